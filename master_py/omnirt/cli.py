@@ -1,0 +1,72 @@
+"""The ``omnirt`` command: one entry point, one sub-command per process or tool.
+
+Argument parsing lives here and in each tool's own ``main(argv)``; the modules below take
+explicit arguments. Sub-commands are imported lazily so ``omnirt --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Callable
+
+__all__ = ["main"]
+
+# name -> (module, function, one-line help)
+_COMMANDS: dict[str, tuple[str, str, str]] = {
+    "demo": ("omnirt.demo", "main", "the main job: simulated seed robot drives a figure-eight, prints a summary"),
+    "master": ("omnirt.master", "main", "run the master (router, control loop, odometry, supervision)"),
+    "sim": ("omnisim.cli", "main", "run the pymunk simulator in place of motors and encoders"),
+    "drive": ("omnirt.drive", "main", "follow a path (square, circle, figure8 or a CSV file)"),
+    "teleop": ("omnirt.teleop", "main", "drive with the keyboard or a gamepad (cmd/twist)"),
+    "calibrate": ("omnirt.calibrate", "main", "check motor/encoder directions and wheel numbering, fix the config"),
+    "monitor": ("omnirt.monitor", "main", "live monitoring in rerun"),
+    "info": ("omnirt.cli", "info", "print what is installed"),
+}
+
+
+def info(argv: list[str] | None = None) -> int:
+    """Print the installed versions and where the C build is."""
+    import importlib.metadata as md
+    from pathlib import Path
+
+    for dist in ("omnirt", "eclipse-zenoh", "pymunk", "rerun-sdk", "numpy"):
+        try:
+            print(f"{dist:14} {md.version(dist)}")
+        except md.PackageNotFoundError:
+            print(f"{dist:14} (missing)")
+    root = Path(__file__).resolve().parents[2]
+    for exe in ("omnirt-slave", "zw-pub", "zw-sub"):
+        p = root / "build" / exe
+        print(f"{exe:14} {p if p.exists() else '(not built)'}")
+    return 0
+
+
+def _usage() -> str:
+    lines = ["usage: omnirt COMMAND [ARGS...]", "", "commands:"]
+    lines += [f"  {name:10} {help_}" for name, (_, _, help_) in _COMMANDS.items()]
+    lines += ["", "omnirt COMMAND --help for the options of one command."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch ``omnirt COMMAND ARGS``; returns the process exit code."""
+    args = sys.argv[1:] if argv is None else argv
+    if not args or args[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if args else 2
+    name, rest = args[0], args[1:]
+    if name not in _COMMANDS:
+        print(f"omnirt: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module, func, _ = _COMMANDS[name]
+    try:
+        entry: Callable[[list[str]], int] = getattr(importlib.import_module(module), func)
+    except ModuleNotFoundError as e:
+        print(f"omnirt: {name} is not available in this build ({e})", file=sys.stderr)
+        return 2
+    return int(entry(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

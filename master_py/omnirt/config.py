@@ -1,0 +1,475 @@
+"""Robot configuration: one TOML file per robot, loaded into a typed, validated object.
+
+Every error names the file and the field (``ConfigError``), and a bad file changes nothing:
+callers load first and start processes only from a returned ``RobotConfig``.
+Units are SI except where a field name says otherwise (``*_deg``, ``*_ms``, ``*_hz``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping, TypeVar
+
+__all__ = [
+    "ConfigError",
+    "WheelConfig",
+    "PidConfig",
+    "LimitsConfig",
+    "RatesConfig",
+    "TimeoutsConfig",
+    "ChassisConfig",
+    "MotorConfig",
+    "SimConfig",
+    "ZenohConfig",
+    "RobotConfig",
+    "load_robot",
+    "parse_robot",
+]
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
+_ENDPOINT_RE = re.compile(r"^tcp/[^:/\s]+:\d{1,5}$")
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A robot config is invalid. ``file`` and ``field`` say where; ``str()`` says all."""
+
+    def __init__(self, file: str, field_name: str, message: str) -> None:
+        self.file = file
+        self.field = field_name
+        self.message = message
+        super().__init__(f"{file}: {field_name}: {message}")
+
+
+@dataclass(frozen=True)
+class WheelConfig:
+    """One wheel: geometry, slave placement and encoder."""
+
+    number: int  # 1-based, in file order
+    name: str
+    x: float  # m, body frame
+    y: float  # m
+    drive_deg: float  # direction of travel of the contact point for a positive rotation
+    radius: float  # m
+    roller_deg: float  # 0 omni, ±45 mecanum
+    host: str  # "linux" or "mcu"
+    max_speed: float  # rad/s at the wheel
+    counts_per_rev: float  # counts per wheel revolution
+    encoder_bits: int  # 16 or 32
+    invert_motor: bool
+    invert_encoder: bool
+    board: str  # MCU board port name (host = "mcu")
+
+
+@dataclass(frozen=True)
+class PidConfig:
+    kp: float
+    ki: float
+    kd: float
+    kv: float
+    ks: float
+    d_filter_hz: float
+    i_limit: float
+    duty_limit: float
+    accel_limit: float  # rad/s²
+    speed_filter_hz: float
+    stall_duty: float
+    stall_ms: int
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    max_speed: float  # m/s
+    max_omega: float  # rad/s
+    max_accel: float  # m/s²
+    max_alpha: float  # rad/s²
+    max_jerk: float  # m/s³, 0 = unlimited
+    desaturation: str  # "keep_direction" | "keep_rotation"
+
+
+@dataclass(frozen=True)
+class RatesConfig:
+    control_hz: int
+    report_hz: int
+    pid_hz: int
+    sim_dt_ms: int
+    status_hz: int
+
+
+@dataclass(frozen=True)
+class TimeoutsConfig:
+    setpoint_ramp_ms: int
+    setpoint_disable_ms: int
+    cmd_watchdog_ms: int
+    wheel_lost_periods: int
+    lost_policy: str  # "stop_all" | "continue"
+    lockstep_timeout_ms: int
+
+
+@dataclass(frozen=True)
+class ChassisConfig:
+    mass: float  # kg
+    inertia: float  # kg·m²
+    footprint: tuple[float, float]  # m, length × width
+
+
+@dataclass(frozen=True)
+class MotorConfig:
+    voltage: float
+    resistance: float
+    kt: float
+    ke: float
+    gear: float
+    rotor_inertia: float
+    wheel_inertia: float
+    viscous: float
+    coulomb: float
+    torque_limit: float
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    clock: str  # "lockstep" | "realtime"
+    substeps: int
+    friction: float
+    seed: int
+    encoder_noise: float
+    walls: tuple[tuple[float, float, float, float], ...]
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    mode: str  # "router" (embedded, listening) | "client" (connect to routers)
+    listen: tuple[str, ...]
+    connect: tuple[str, ...]
+
+    def slave_endpoint(self) -> str:
+        """Endpoint a slave connects to: the first connect endpoint, else the first listen one."""
+        return (self.connect or self.listen)[0]
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    path: str
+    name: str
+    prefix: str
+    zenoh: ZenohConfig
+    wheels: tuple[WheelConfig, ...]
+    center_of_rotation: tuple[float, float]
+    pid: PidConfig
+    limits: LimitsConfig
+    rates: RatesConfig
+    timeouts: TimeoutsConfig
+    chassis: ChassisConfig
+    motor: MotorConfig
+    sim: SimConfig
+    raw: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
+
+    def key(self, *parts: str | int) -> str:
+        """Zenoh key ``<prefix>/<robot>/<parts...>`` (DESIGN.md key space)."""
+        return "/".join([self.prefix, self.name, *(str(p) for p in parts)])
+
+    def with_endpoint(self, endpoint: str) -> "RobotConfig":
+        """A copy whose router listens on (mode router) or connects to (client) ``endpoint``."""
+        if self.zenoh.mode == "router":
+            z = replace(self.zenoh, listen=(endpoint,))
+        else:
+            z = replace(self.zenoh, connect=(endpoint,))
+        return replace(self, zenoh=z)
+
+
+class _Reader:
+    """Typed access to one TOML table, with errors that name file and dotted field."""
+
+    def __init__(self, file: str, table: Mapping[str, Any], where: str) -> None:
+        self.file = file
+        self.table = table
+        self.where = where
+
+    def _name(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def err(self, key: str, msg: str) -> ConfigError:
+        return ConfigError(self.file, self._name(key), msg)
+
+    def sub(self, key: str) -> "_Reader":
+        v = self.table.get(key, {})
+        if not isinstance(v, dict):
+            raise self.err(key, "must be a table")
+        return _Reader(self.file, v, self._name(key))
+
+    def _get(self, key: str, default: T | None) -> Any:
+        if key in self.table:
+            return self.table[key]
+        if default is None:
+            raise self.err(key, "is required")
+        return default
+
+    def num(self, key: str, default: float | None = None, *, lo: float | None = None,
+            hi: float | None = None, lo_open: bool = False) -> float:
+        v = self._get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.err(key, f"must be a number, got {v!r}")
+        f = float(v)
+        if not math.isfinite(f):
+            raise self.err(key, f"must be finite, got {v!r}")
+        if lo is not None and (f < lo or (lo_open and f == lo)):
+            raise self.err(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {v!r}")
+        if hi is not None and f > hi:
+            raise self.err(key, f"must be <= {hi:g}, got {v!r}")
+        return f
+
+    def int_(self, key: str, default: int | None = None, *, lo: int | None = None,
+             hi: int | None = None) -> int:
+        v = self._get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.err(key, f"must be an integer, got {v!r}")
+        if lo is not None and v < lo:
+            raise self.err(key, f"must be >= {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise self.err(key, f"must be <= {hi}, got {v}")
+        return v
+
+    def bool_(self, key: str, default: bool | None = None) -> bool:
+        v = self._get(key, default)
+        if not isinstance(v, bool):
+            raise self.err(key, f"must be true or false, got {v!r}")
+        return v
+
+    def str_(self, key: str, default: str | None = None, *, choices: tuple[str, ...] = (),
+             pattern: re.Pattern[str] | None = None) -> str:
+        v = self._get(key, default)
+        if not isinstance(v, str):
+            raise self.err(key, f"must be a string, got {v!r}")
+        if choices and v not in choices:
+            raise self.err(key, f"must be one of {', '.join(choices)}; got {v!r}")
+        if pattern is not None and not pattern.match(v):
+            raise self.err(key, f"{v!r} is not allowed (must match {pattern.pattern})")
+        return v
+
+    def list_(self, key: str, item: Callable[[Any, str], T], default: list[Any] | None = None) -> tuple[T, ...]:
+        v = self._get(key, default)
+        if not isinstance(v, list):
+            raise self.err(key, f"must be a list, got {v!r}")
+        return tuple(item(x, self._name(f"{key}[{i}]")) for i, x in enumerate(v))
+
+    def unknown(self, allowed: set[str]) -> None:
+        extra = sorted(set(self.table) - allowed)
+        if extra:
+            raise self.err(extra[0], f"unknown field (allowed: {', '.join(sorted(allowed))})")
+
+
+def _endpoint(file: str) -> Callable[[Any, str], str]:
+    def check(v: Any, where: str) -> str:
+        if not isinstance(v, str) or not _ENDPOINT_RE.match(v):
+            raise ConfigError(file, where, f"must be an endpoint like tcp/127.0.0.1:7447, got {v!r}")
+        port = int(v.rsplit(":", 1)[1])
+        if not 0 < port < 65536:
+            raise ConfigError(file, where, f"port must be 1..65535, got {port}")
+        return v
+    return check
+
+
+def _wall(file: str) -> Callable[[Any, str], tuple[float, float, float, float]]:
+    def check(v: Any, where: str) -> tuple[float, float, float, float]:
+        if (not isinstance(v, list) or len(v) != 4
+                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
+            raise ConfigError(file, where, f"must be [x0, y0, x1, y1] in metres, got {v!r}")
+        return (float(v[0]), float(v[1]), float(v[2]), float(v[3]))
+    return check
+
+
+def _pair(r: _Reader, key: str, default: list[float], *, positive: bool = False) -> tuple[float, float]:
+    v = r._get(key, default)
+    if (not isinstance(v, list) or len(v) != 2
+            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
+        raise r.err(key, f"must be a pair of numbers, got {v!r}")
+    if positive and min(v) <= 0:
+        raise r.err(key, f"must be positive, got {v!r}")
+    return (float(v[0]), float(v[1]))
+
+
+_TOP = {"name", "prefix", "zenoh", "geometry", "wheels", "wheel_defaults", "pid", "limits", "rates",
+        "timeouts", "chassis", "motor", "sim"}
+_WHEEL_KEYS = {"name", "x", "y", "drive_deg", "radius", "roller_deg", "host", "max_speed",
+               "counts_per_rev", "encoder_bits", "invert_motor", "invert_encoder", "board"}
+
+
+def _wheels(file: str, top: _Reader) -> tuple[WheelConfig, ...]:
+    defaults = top.sub("wheel_defaults")
+    defaults.unknown(_WHEEL_KEYS - {"name", "x", "y", "drive_deg"})
+    raw = top.table.get("wheels")
+    if not isinstance(raw, list) or not raw:
+        raise top.err("wheels", "must be a non-empty array of [[wheels]] tables")
+    if len(raw) < 3:
+        raise top.err("wheels", f"a holonomic base needs at least 3 wheels, got {len(raw)}")
+    if len(raw) > 16:
+        raise top.err("wheels", f"at most 16 wheels are supported, got {len(raw)}")
+    out = []
+    names: set[str] = set()
+    for i, w in enumerate(raw):
+        if not isinstance(w, dict):
+            raise top.err(f"wheels[{i}]", "must be a table")
+        merged = {**defaults.table, **w}
+        r = _Reader(file, merged, f"wheels[{i}]")
+        r.unknown(_WHEEL_KEYS)
+        name = r.str_("name", f"wheel{i + 1}", pattern=_NAME_RE)
+        if name in names:
+            raise r.err("name", f"duplicate wheel name {name!r}")
+        names.add(name)
+        out.append(WheelConfig(
+            number=i + 1,
+            name=name,
+            x=r.num("x", lo=-10.0, hi=10.0),
+            y=r.num("y", lo=-10.0, hi=10.0),
+            drive_deg=r.num("drive_deg", lo=-360.0, hi=360.0),
+            radius=r.num("radius", lo=0.0, hi=2.0, lo_open=True),
+            roller_deg=r.num("roller_deg", 0.0, lo=-60.0, hi=60.0),
+            host=r.str_("host", "linux", choices=("linux", "mcu")),
+            max_speed=r.num("max_speed", lo=0.0, hi=1000.0, lo_open=True),
+            counts_per_rev=r.num("counts_per_rev", lo=1.0, hi=1e7),
+            encoder_bits=int(r.int_("encoder_bits", 32)),
+            invert_motor=r.bool_("invert_motor", False),
+            invert_encoder=r.bool_("invert_encoder", False),
+            board=r.str_("board", "stm32f4", pattern=_NAME_RE),
+        ))
+        if out[-1].encoder_bits not in (16, 32):
+            raise r.err("encoder_bits", f"must be 16 or 32, got {out[-1].encoder_bits}")
+    return tuple(out)
+
+
+def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
+    """Validate an already-parsed TOML document. Raises ``ConfigError``."""
+    top = _Reader(file, data, "")
+    top.unknown(_TOP)
+    name = top.str_("name", pattern=_NAME_RE)
+    prefix = top.str_("prefix", "omni", pattern=_NAME_RE)
+
+    z = top.sub("zenoh")
+    z.unknown({"mode", "listen", "connect"})
+    zen = ZenohConfig(
+        mode=z.str_("mode", "router", choices=("router", "client")),
+        listen=z.list_("listen", _endpoint(file), ["tcp/127.0.0.1:7447"]),
+        connect=z.list_("connect", _endpoint(file), []),
+    )
+    if zen.mode == "router" and not zen.listen:
+        raise z.err("listen", "router mode needs at least one listen endpoint")
+    if zen.mode == "client" and not zen.connect:
+        raise z.err("connect", "client mode needs at least one router to connect to")
+
+    g = top.sub("geometry")
+    g.unknown({"center_of_rotation"})
+    wheels = _wheels(file, top)
+
+    p = top.sub("pid")
+    p.unknown({"kp", "ki", "kd", "kv", "ks", "d_filter_hz", "i_limit", "duty_limit", "accel_limit",
+               "speed_filter_hz", "stall_duty", "stall_ms"})
+    pid = PidConfig(
+        kp=p.num("kp", lo=0.0, hi=100.0), ki=p.num("ki", 0.0, lo=0.0, hi=1000.0),
+        kd=p.num("kd", 0.0, lo=0.0, hi=10.0), kv=p.num("kv", 0.0, lo=0.0, hi=10.0),
+        ks=p.num("ks", 0.0, lo=0.0, hi=1.0), d_filter_hz=p.num("d_filter_hz", 100.0, lo=0.0, hi=10000.0, lo_open=True),
+        i_limit=p.num("i_limit", 0.5, lo=0.0, hi=1.0), duty_limit=p.num("duty_limit", 1.0, lo=0.0, hi=1.0, lo_open=True),
+        accel_limit=p.num("accel_limit", 400.0, lo=0.0, hi=1e5, lo_open=True),
+        speed_filter_hz=p.num("speed_filter_hz", 200.0, lo=0.0, hi=10000.0),
+        stall_duty=p.num("stall_duty", 0.6, lo=0.0, hi=1.0, lo_open=True),
+        stall_ms=p.int_("stall_ms", 300, lo=10, hi=60000),
+    )
+
+    lim = top.sub("limits")
+    lim.unknown({"max_speed", "max_omega", "max_accel", "max_alpha", "max_jerk", "desaturation"})
+    limits = LimitsConfig(
+        max_speed=lim.num("max_speed", lo=0.0, hi=20.0, lo_open=True),
+        max_omega=lim.num("max_omega", lo=0.0, hi=100.0, lo_open=True),
+        max_accel=lim.num("max_accel", 2.0, lo=0.0, hi=100.0, lo_open=True),
+        max_alpha=lim.num("max_alpha", 8.0, lo=0.0, hi=1000.0, lo_open=True),
+        max_jerk=lim.num("max_jerk", 0.0, lo=0.0, hi=1e4),
+        desaturation=lim.str_("desaturation", "keep_direction", choices=("keep_direction", "keep_rotation")),
+    )
+
+    ra = top.sub("rates")
+    ra.unknown({"control_hz", "report_hz", "pid_hz", "sim_dt_ms", "status_hz"})
+    rates = RatesConfig(
+        control_hz=ra.int_("control_hz", 100, lo=1, hi=2000),
+        report_hz=ra.int_("report_hz", 100, lo=1, hi=1000),
+        pid_hz=ra.int_("pid_hz", 1000, lo=10, hi=20000),
+        sim_dt_ms=ra.int_("sim_dt_ms", 1, lo=1, hi=20),
+        status_hz=ra.int_("status_hz", 10, lo=1, hi=100),
+    )
+
+    t = top.sub("timeouts")
+    t.unknown({"setpoint_ramp_ms", "setpoint_disable_ms", "cmd_watchdog_ms", "wheel_lost_periods",
+               "lost_policy", "lockstep_timeout_ms"})
+    timeouts = TimeoutsConfig(
+        setpoint_ramp_ms=t.int_("setpoint_ramp_ms", 200, lo=10, hi=60000),
+        setpoint_disable_ms=t.int_("setpoint_disable_ms", 500, lo=10, hi=60000),
+        cmd_watchdog_ms=t.int_("cmd_watchdog_ms", 300, lo=10, hi=60000),
+        wheel_lost_periods=t.int_("wheel_lost_periods", 3, lo=1, hi=100),
+        lost_policy=t.str_("lost_policy", "stop_all", choices=("stop_all", "continue")),
+        lockstep_timeout_ms=t.int_("lockstep_timeout_ms", 5000, lo=100, hi=600000),
+    )
+    if timeouts.setpoint_disable_ms <= timeouts.setpoint_ramp_ms:
+        raise t.err("setpoint_disable_ms", f"must be greater than setpoint_ramp_ms ({timeouts.setpoint_ramp_ms})")
+
+    c = top.sub("chassis")
+    c.unknown({"mass", "inertia", "footprint"})
+    chassis = ChassisConfig(
+        mass=c.num("mass", 6.0, lo=0.0, hi=1000.0, lo_open=True),
+        inertia=c.num("inertia", 0.12, lo=0.0, hi=1000.0, lo_open=True),
+        footprint=_pair(c, "footprint", [0.4, 0.4], positive=True),
+    )
+
+    m = top.sub("motor")
+    m.unknown({"voltage", "resistance", "kt", "ke", "gear", "rotor_inertia", "wheel_inertia", "viscous",
+               "coulomb", "torque_limit"})
+    motor = MotorConfig(
+        voltage=m.num("voltage", 12.0, lo=0.0, hi=1000.0, lo_open=True),
+        resistance=m.num("resistance", 2.0, lo=0.0, hi=1000.0, lo_open=True),
+        kt=m.num("kt", 0.02, lo=0.0, hi=100.0, lo_open=True),
+        ke=m.num("ke", 0.02, lo=0.0, hi=100.0, lo_open=True),
+        gear=m.num("gear", 15.0, lo=0.0, hi=10000.0, lo_open=True),
+        rotor_inertia=m.num("rotor_inertia", 2e-6, lo=0.0, hi=10.0),
+        wheel_inertia=m.num("wheel_inertia", 2e-4, lo=0.0, hi=10.0, lo_open=True),
+        viscous=m.num("viscous", 1e-6, lo=0.0, hi=10.0),
+        coulomb=m.num("coulomb", 0.002, lo=0.0, hi=10.0),
+        torque_limit=m.num("torque_limit", 3.0, lo=0.0, hi=10000.0, lo_open=True),
+    )
+
+    s = top.sub("sim")
+    s.unknown({"clock", "substeps", "friction", "seed", "encoder_noise", "walls"})
+    sim = SimConfig(
+        clock=s.str_("clock", "lockstep", choices=("lockstep", "realtime")),
+        substeps=s.int_("substeps", 1, lo=1, hi=100),
+        friction=s.num("friction", 0.8, lo=0.0, hi=5.0, lo_open=True),
+        seed=s.int_("seed", 1, lo=0, hi=2**31 - 1),
+        encoder_noise=s.num("encoder_noise", 0.0, lo=0.0, hi=1e4),
+        walls=s.list_("walls", _wall(file), []),
+    )
+
+    return RobotConfig(
+        path=file, name=name, prefix=prefix, zenoh=zen, wheels=wheels,
+        center_of_rotation=_pair(g, "center_of_rotation", [0.0, 0.0]),
+        pid=pid, limits=limits, rates=rates, timeouts=timeouts, chassis=chassis, motor=motor,
+        sim=sim, raw=dict(data),
+    )
+
+
+def load_robot(path: str | Path) -> RobotConfig:
+    """Read and validate a robot TOML file. Raises ``ConfigError`` naming file and field."""
+    p = Path(path)
+    file = str(p)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(file, "(file)", f"cannot be read: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(file, "(file)", "is not UTF-8 text") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(file, "(syntax)", f"invalid TOML: {e}") from None
+    return parse_robot(data, file)

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Install everything omnirt needs on Debian bookworm (as root), from registries only:
+# Debian packages, a Python virtual environment with the pinned PyPI packages, the C build.
+# Re-running is safe. OMNIRT_SKIP_APT=1 skips the Debian step (for a machine already set up).
+set -euo pipefail
+cd "$(dirname "$0")"
+
+if [ "${OMNIRT_SKIP_APT:-0}" != 1 ]; then
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  # Toolchains (C11 + CMake, clang for libFuzzer, Cortex-M cross compiler), valgrind for the
+  # instruction counts, systemd for unit-file checks, iproute2 for network-fault tests, Chromium
+  # for the web-viewer test.
+  apt-get install -y -qq --no-install-recommends \
+    build-essential cmake ninja-build pkg-config git ca-certificates \
+    python3 python3-venv python3-dev \
+    clang libclang-rt-14-dev gcc-arm-none-eabi libnewlib-arm-none-eabi binutils-arm-none-eabi \
+    valgrind systemd iproute2 procps psmisc chromium >/dev/null
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  python3 -m venv .venv
+fi
+.venv/bin/python -m pip install -q --upgrade "pip==24.3.1"
+.venv/bin/python -m pip install -q -e '.[test]'
+
+.venv/bin/python schemas/gen.py --check
+cmake -S slave_c -B build -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DPython3_EXECUTABLE="$PWD/.venv/bin/python" >/dev/null
+cmake --build build
+echo "omnirt installed: .venv (Python packages omnirt, omnisim), build/ (C slave and tools)"
