@@ -28,6 +28,7 @@ __all__ = [
     "RobotConfig",
     "load_robot",
     "parse_robot",
+    "check_endpoint",
 ]
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
@@ -233,7 +234,7 @@ class _Reader:
             raise self.err(key, f"must be >= {lo}, got {v}")
         if hi is not None and v > hi:
             raise self.err(key, f"must be <= {hi}, got {v}")
-        return v
+        return int(v)
 
     def bool_(self, key: str, default: bool | None = None) -> bool:
         v = self._get(key, default)
@@ -273,6 +274,11 @@ def _endpoint(file: str) -> Callable[[Any, str], str]:
             raise ConfigError(file, where, f"port must be 1..65535, got {port}")
         return v
     return check
+
+
+def check_endpoint(value: str, where: str = "--endpoint") -> str:
+    """Validate an endpoint given on a command line; raises ConfigError naming ``where``."""
+    return _endpoint("(command line)")(value, where)
 
 
 def _wall(file: str) -> Callable[[Any, str], tuple[float, float, float, float]]:

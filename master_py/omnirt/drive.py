@@ -1,0 +1,223 @@
+"""``omnirt drive``: follow a path by publishing cmd/twist (field frame) from odometry feedback.
+
+    omnirt drive --robot deploy/robots/seed-sim.toml --path figure8 [--speed 0.5] [--size 1.0]
+
+Runs on the robot's clock (sim time in lockstep), publishes the path's waypoints on
+``<prefix>/<robot>/path`` (JSON) for monitors, and prints a summary: RMS tracking error against
+odometry and, when the simulator publishes it, against ground truth, plus odometry drift.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
+from types import FrameType
+
+import zenoh
+
+from . import messages as M
+from .config import ConfigError, RobotConfig, check_endpoint, load_robot
+from .timesource import MonotonicTime, SimTime, TimeSource
+from .trajectory import BUILTIN_PATHS, Path, PathError, Reference, Tracker, builtin_path, csv_path
+from .zconf import client_config
+
+__all__ = ["Summary", "follow", "main"]
+
+
+@dataclass
+class Summary:
+    path: str
+    duration_s: float
+    samples: int
+    rms_error_odom_m: float
+    max_error_odom_m: float
+    rms_error_truth_m: float | None
+    max_error_truth_m: float | None
+    distance_m: float
+    odom_error_m: float | None
+    odom_drift_pct: float | None
+    rejected: int
+
+    def table(self) -> str:
+        def f(v: float | None, unit: str, k: float = 1.0) -> str:
+            return "n/a (no sim/truth)" if v is None else f"{v * k:.2f} {unit}"
+        return "\n".join([
+            f"path                      {self.path} ({self.duration_s:.1f} s, {self.samples} steps)",
+            f"distance travelled        {self.distance_m:.2f} m",
+            f"tracking RMS vs odometry  {f(self.rms_error_odom_m, 'cm', 100)} (max {f(self.max_error_odom_m, 'cm', 100)})",
+            f"tracking RMS vs truth     {f(self.rms_error_truth_m, 'cm', 100)} (max {f(self.max_error_truth_m, 'cm', 100)})",
+            f"odometry error at end     {f(self.odom_error_m, 'cm', 100)} ({f(self.odom_drift_pct, '% of distance')})",
+        ])
+
+
+class _Latest:
+    """Newest decoded message of one key, written by a Zenoh callback."""
+
+    def __init__(self, session: zenoh.Session, key: str, cls: type[M.Odometry]) -> None:
+        self.value: M.Odometry | None = None
+        self.history: list[M.Odometry] = []
+        self.keep = False
+        self.rejected = 0
+        self._cls = cls
+        self._cond = threading.Condition()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        try:
+            v = self._cls.decode(sample.payload.to_bytes())
+        except M.DecodeError:
+            self.rejected += 1
+            return
+        with self._cond:
+            self.value = v
+            if self.keep:
+                self.history.append(v)
+            self._cond.notify_all()
+
+    def wait(self, timeout_s: float) -> M.Odometry | None:
+        with self._cond:
+            self._cond.wait_for(lambda: self.value is not None, timeout=timeout_s)
+            return self.value
+
+    def close(self) -> None:
+        self._sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSource,
+           stop: threading.Event, tracker: Tracker | None = None, wait_s: float = 30.0) -> Summary:
+    """Drive ``path`` from the robot's current odometry pose; returns the summary.
+    Raises TimeoutError when no odometry arrives within ``wait_s`` (wall time)."""
+    tracker = tracker or Tracker()
+    odom = _Latest(session, cfg.key("odom"), M.Odometry)
+    truth = _Latest(session, cfg.key("sim", "truth"), M.Odometry)
+    pub = session.declare_publisher(cfg.key("cmd", "twist"), express=True)
+    try:
+        start = odom.wait(wait_s)
+        if start is None:
+            raise TimeoutError(f"no odometry on {cfg.key('odom')} within {wait_s:.0f} s: is the master running?")
+        x0, y0, th0 = start.x, start.y, start.theta
+        c, s = math.cos(th0), math.sin(th0)
+
+        def placed(t: float) -> tuple[float, float, float, float, float, float]:
+            r = path.sample(t)
+            return (x0 + c * r.x - s * r.y, y0 + s * r.x + c * r.y, th0 + r.theta,
+                    c * r.vx - s * r.vy, s * r.vx + c * r.vy, r.omega)
+
+        session.put(cfg.key("path"), json.dumps({
+            "name": path.name,
+            "points": [[x0 + c * px - s * py, y0 + s * px + c * py] for px, py in path.points]}))
+        period = 1_000_000_000 // cfg.rates.control_hz
+        t0 = clock.now_ns()
+        truth.keep = True
+        truth_start = truth.value
+        errors: list[float] = []
+        seq = 0
+        nxt = t0
+        wall_last_progress = time.monotonic()
+        while not stop.is_set():
+            if not clock.wait_until(nxt, stop, max_wall_s=0.5):
+                if time.monotonic() - wall_last_progress > wait_s:
+                    raise TimeoutError("the robot's clock stopped (is the simulator running?)")
+                continue
+            wall_last_progress = time.monotonic()
+            now = clock.now_ns()
+            t = (now - t0) / 1e9
+            if t > path.duration:
+                break
+            o = odom.value
+            assert o is not None
+            rx, ry, rth, rvx, rvy, rw = placed(t)
+            errors.append(math.hypot(rx - o.x, ry - o.y))
+            cmd = tracker.command(Reference(rx, ry, rth, rvx, rvy, rw), o.x, o.y, o.theta)
+            seq += 1
+            pub.put(M.Twist(seq=seq, stamp_ns=now, frame=M.TWIST_FRAME_FIELD,
+                            vx=cmd.vx, vy=cmd.vy, omega=cmd.omega).encode())
+            nxt += period
+        # Stop: a zero twist now, rather than waiting for the master's command watchdog.
+        pub.put(M.Twist(seq=seq + 1, stamp_ns=clock.now_ns(), frame=M.TWIST_FRAME_BODY).encode())
+        truth.keep = False
+        end = odom.value
+        assert end is not None
+        terr: list[float] = []
+        for tr in truth.history:
+            t = (tr.stamp_ns - t0) / 1e9
+            if 0 <= t <= path.duration:
+                rx, ry, *_ = placed(t)
+                terr.append(math.hypot(rx - tr.x, ry - tr.y))
+        dist = end.distance - start.distance
+        odom_err = drift = None
+        if truth.value is not None and truth_start is not None:
+            # Both frames start where the robot stood at the start of the run.
+            ox, oy = end.x - start.x, end.y - start.y
+            tx, ty = truth.value.x - truth_start.x, truth.value.y - truth_start.y
+            odom_err = math.hypot(ox - tx, oy - ty)
+            drift = 100 * odom_err / dist if dist > 0 else None
+
+        def rms(v: list[float]) -> float:
+            return math.sqrt(sum(e * e for e in v) / len(v)) if v else 0.0
+
+        return Summary(path=path.name, duration_s=path.duration, samples=len(errors),
+                       rms_error_odom_m=rms(errors), max_error_odom_m=max(errors, default=0.0),
+                       rms_error_truth_m=rms(terr) if terr else None,
+                       max_error_truth_m=max(terr) if terr else None,
+                       distance_m=dist, odom_error_m=odom_err, odom_drift_pct=drift,
+                       rejected=odom.rejected + truth.rejected)
+    finally:
+        pub.undeclare()  # type: ignore[no-untyped-call]
+        odom.close()
+        truth.close()
+
+
+def load_path(spec: str, speed: float, size: float) -> Path:
+    return builtin_path(spec, speed, size) if spec in BUILTIN_PATHS else csv_path(spec)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="omnirt drive", description="Follow a path with the robot.")
+    ap.add_argument("--robot", required=True, help="robot config (TOML)")
+    ap.add_argument("--path", default="figure8", help=f"{', '.join(BUILTIN_PATHS)} or a CSV file t,x,y[,theta]")
+    ap.add_argument("--speed", type=float, default=0.5, help="peak path speed (m/s)")
+    ap.add_argument("--size", type=float, default=1.0, help="path size (m)")
+    ap.add_argument("--endpoint", help="router to connect to (default: the robot's)")
+    ap.add_argument("--clock", choices=("auto", "sim", "monotonic"), default="auto")
+    ap.add_argument("--json", action="store_true", help="print the summary as JSON")
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        cfg = load_robot(args.robot)
+        endpoint = check_endpoint(args.endpoint) if args.endpoint else cfg.zenoh.slave_endpoint()
+        path = load_path(args.path, args.speed, args.size)
+    except (ConfigError, PathError) as e:
+        print(f"omnirt drive: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
+    try:
+        session = zenoh.open(client_config(endpoint))
+    except zenoh.ZError as e:
+        print(f"omnirt drive: cannot connect to {endpoint}: {e}", file=sys.stderr)
+        return 1
+    with session:
+        clock: TimeSource = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
+        try:
+            summary = follow(session, cfg, path, clock, stop)
+        except TimeoutError as e:
+            print(f"omnirt drive: {e}", file=sys.stderr)
+            return 1
+    print(json.dumps(asdict(summary)) if args.json else summary.table())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,427 @@
+"""The master process: Zenoh session (embedded router by default), control loop, odometry,
+slave supervision, configuration push and telemetry.
+
+    omnirt master --robot deploy/robots/seed-sim.toml [--endpoint tcp/HOST:PORT] [--clock auto]
+
+Zenoh callbacks only decode, validate and store; the loop thread does all the work at the
+configured rate, so a flood on any key cannot stall the control period (bad payloads are
+dropped and counted in Status.rx_rejected).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+import zlib
+from dataclasses import replace
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import zenoh
+
+from . import messages as M
+from .config import ConfigError, RobotConfig, check_endpoint, load_robot
+from .control import ControlCore
+from .odometry import Odometry
+from .supervisor import Supervisor
+from .timesource import MonotonicTime, SimTime, TimeSource
+from .zconf import master_config
+
+__all__ = ["wheel_config_message", "Master", "main"]
+
+log = logging.getLogger("omnirt.master")
+
+CONFIG_RESEND_S = 0.5  # re-push a config the slave has not echoed yet (it may start later)
+
+
+def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
+    """The WheelConfig for wheel ``number``, with an id derived from its content (non-zero), so
+    a slave's echo tells whether it runs exactly this configuration."""
+    w = cfg.wheels[number - 1]
+    p = cfg.pid
+    flags = (M.CONFIG_INVERT_MOTOR if w.invert_motor else 0) | (M.CONFIG_INVERT_ENCODER if w.invert_encoder else 0)
+    msg = M.WheelConfig(
+        config_id=0, kp=p.kp, ki=p.ki, kd=p.kd, kv=p.kv, ks=p.ks, d_filter_hz=p.d_filter_hz,
+        i_limit=p.i_limit, duty_limit=p.duty_limit, accel_limit=p.accel_limit, max_speed=w.max_speed,
+        counts_per_rev=w.counts_per_rev, speed_filter_hz=p.speed_filter_hz,
+        ramp_ms=cfg.timeouts.setpoint_ramp_ms, disable_ms=cfg.timeouts.setpoint_disable_ms,
+        report_hz=cfg.rates.report_hz, flags=flags, encoder_bits=w.encoder_bits,
+        stall_duty=p.stall_duty, stall_ms=p.stall_ms,
+    )
+    msg.config_id = (zlib.crc32(msg.encode() + bytes([number])) & 0x7FFFFFFF) or 1
+    return msg
+
+
+class _LoopStats:
+    """Control-period statistics over one status interval, on the master's clock."""
+
+    def __init__(self, period_ns: int) -> None:
+        self.period_ns = period_ns
+        self.overruns = 0
+        self._reset()
+
+    def _reset(self) -> None:
+        self.n = 0
+        self.sum_ns = 0
+        self.worst_dev_ns = 0
+
+    def record(self, dt_ns: int, compute_ns: int) -> None:
+        self.n += 1
+        self.sum_ns += dt_ns
+        self.worst_dev_ns = max(self.worst_dev_ns, abs(dt_ns - self.period_ns))
+        if compute_ns > self.period_ns:
+            self.overruns += 1
+
+    def take(self) -> tuple[float, float]:
+        """(mean period µs, worst deviation µs) since the last take."""
+        mean = self.sum_ns / self.n / 1e3 if self.n else 0.0
+        dev = self.worst_dev_ns / 1e3
+        self._reset()
+        return mean, dev
+
+
+class Master:
+    """The control loop of one robot on an open Zenoh session."""
+
+    def __init__(self, cfg: RobotConfig, session: zenoh.Session, clock: TimeSource) -> None:
+        self.cfg = cfg
+        self.session = session
+        self.clock = clock
+        self.core = ControlCore(cfg)
+        self.odom = Odometry(self.core.geometry)
+        self.sup = Supervisor(cfg)
+        self.rejected = 0
+        self._lock = threading.Lock()
+        self._n = len(cfg.wheels)
+        self._configs = [wheel_config_message(cfg, w.number) for w in cfg.wheels]
+        self._config_sent_at = [0.0] * self._n
+        self._reported_refusal = [0] * self._n
+        self._last_pos: list[int | None] = [None] * self._n
+        self._rad_per_count = [2 * math.pi / w.counts_per_rev for w in cfg.wheels]
+        self._theta = 0.0  # unwrapped heading (rad)
+        self._wrapped = 0.0
+        self._seq = 0
+        self._odom_seq = 0
+        self._status_seq = 0
+        self._state_count = 0
+        self._state_count_t = time.monotonic()
+        self._state_rate = 0.0
+        self._hold = False
+        self._config_mtime = self._mtime()
+        self._config_checked = time.monotonic()
+        period_ns = 1_000_000_000 // cfg.rates.control_hz
+        self.stats = _LoopStats(period_ns)
+        k = cfg.key
+        self._pub_sp = [session.declare_publisher(k("wheel", w.number, "setpoint"), express=True)
+                        for w in cfg.wheels]
+        self._pub_cfg = [session.declare_publisher(k("wheel", w.number, "config")) for w in cfg.wheels]
+        self._pub_odom = session.declare_publisher(k("odom"))
+        self._pub_status = session.declare_publisher(k("status"))
+        self._subs = [
+            session.declare_subscriber(k("cmd", "twist"), self._on_twist),
+            session.declare_subscriber(k("cmd", "polar"), self._on_polar),
+            session.declare_subscriber(k("wheel", "*", "state"), self._on_state),
+            session.liveliness().declare_subscriber(k("wheel", "*", "alive"), self._on_token, history=True),
+        ]
+
+    # -- callbacks (Zenoh threads): decode, validate, store -----------------------------------
+
+    def _reject(self, what: str, err: Exception) -> None:
+        with self._lock:
+            self.rejected += 1
+            n = self.rejected
+        if n <= 10 or n % 1000 == 0:
+            log.warning("dropped %s: %s (%d rejected so far)", what, err, n)
+
+    def _on_twist(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = M.Twist.decode(sample.payload.to_bytes())
+        except M.DecodeError as e:
+            self._reject("cmd/twist", e)
+            return
+        with self._lock:
+            self.core.command_twist(msg, self.clock.now_ns())
+
+    def _on_polar(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = M.Polar.decode(sample.payload.to_bytes())
+            with self._lock:
+                self.core.command_polar(msg, self.clock.now_ns())
+        except ValueError as e:  # DecodeError or out of [-full_scale, full_scale]
+            self._reject("cmd/polar", e)
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = M.WheelState.decode(sample.payload.to_bytes())
+            number = int(str(sample.key_expr).split("/")[-2])
+        except (M.DecodeError, ValueError) as e:
+            self._reject("wheel state", e)
+            return
+        if msg.wheel != number:
+            self._reject("wheel state", ValueError(f"wheel field {msg.wheel} on the key of wheel {number}"))
+            return
+        with self._lock:
+            if not self.sup.on_state(msg, self.clock.now_ns()):
+                self.rejected += 1
+            self._state_count += 1
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        try:
+            number = int(str(sample.key_expr).split("/")[-2])
+        except ValueError:
+            return
+        if not 1 <= number <= self._n:
+            return
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            if alive:
+                self.sup.on_token(number, True)
+            elif self.sup.mark_lost(number):
+                self._wheel_event(number, "lost", "liveliness token gone")
+
+    # -- the loop -----------------------------------------------------------------------------
+
+    def _wheel_event(self, number: int, event: str, why: str = "") -> None:
+        """Called with the lock held."""
+        name = self.cfg.wheels[number - 1].name
+        now = self.clock.now_ns()
+        if event == "lost":
+            log.error("wheel %d (%s) lost%s", number, name, f": {why}" if why else "")
+            if self.cfg.timeouts.lost_policy == "stop_all":
+                self._hold = True
+        else:
+            log.info("wheel %d (%s) %s", number, name, "is up" if event == "up" else "is back")
+            self._config_sent_at[number - 1] = 0.0  # push its config again now
+            if event == "back":
+                self.core.require_fresh_command(now)
+            if self._hold and self.sup.lost_mask() == 0:
+                self._hold = False
+                self.core.require_fresh_command(now)
+                log.info("all wheels back: the robot resumes on the next command")
+
+    def _mtime(self) -> float:
+        try:
+            return os.stat(self.cfg.path).st_mtime
+        except OSError:
+            return 0.0
+
+    def _maybe_reload(self) -> None:
+        """Config pushed on change: reload the robot file when it changes; a bad file is
+        reported and the running configuration stays."""
+        t = time.monotonic()
+        if t - self._config_checked < 1.0:
+            return
+        self._config_checked = t
+        mtime = self._mtime()
+        if mtime == self._config_mtime:
+            return
+        self._config_mtime = mtime
+        try:
+            new = load_robot(self.cfg.path)
+        except ConfigError as e:
+            log.error("config change refused, keeping the running one: %s", e)
+            return
+        if len(new.wheels) != self._n or new.name != self.cfg.name:
+            log.error("config change refused: wheel count or name changed (restart the master)")
+            return
+        new = replace(new, zenoh=self.cfg.zenoh)
+        with self._lock:
+            self.cfg = new
+            self._configs = [wheel_config_message(new, w.number) for w in new.wheels]
+            self._config_sent_at = [0.0] * self._n
+        log.info("config %s reloaded; pushing it to the wheels", new.path)
+
+    def _push_configs(self) -> None:
+        t = time.monotonic()
+        for i, c in enumerate(self._configs):
+            s = self.sup.wheels[i].state
+            echoed = s is not None and s.config_id == c.config_id
+            refused = s is not None and s.config_refused_id == c.config_id
+            if refused and self._reported_refusal[i] != c.config_id:
+                self._reported_refusal[i] = c.config_id
+                log.error("wheel %d refused config %d (error %d); it keeps its previous config",
+                          i + 1, c.config_id, s.config_error if s else 0)
+            if echoed or refused or t - self._config_sent_at[i] < CONFIG_RESEND_S:
+                continue
+            self._config_sent_at[i] = t
+            self._pub_cfg[i].put(c.encode())
+
+    def _odometry(self, now_ns: int, dt_s: float) -> None:
+        deltas = []
+        stamp = 0
+        for i, w in enumerate(self.sup.wheels):
+            s = w.state
+            if s is None:
+                deltas.append(0.0)
+                continue
+            stamp = max(stamp, s.stamp_ns)
+            last = self._last_pos[i]
+            self._last_pos[i] = s.position
+            deltas.append(0.0 if last is None else (s.position - last) * self._rad_per_count[i])
+        before = self.odom.pose.theta
+        pose = self.odom.update(deltas, dt=dt_s if dt_s > 0 else None)
+        self._theta += math.remainder(pose.theta - before, math.tau)
+        tw = self.odom.twist
+        self._odom_seq += 1
+        msg = M.Odometry(seq=self._odom_seq, stamp_ns=now_ns, x=pose.x, y=pose.y, theta=self._theta,
+                         vx=tw.vx if tw else 0.0, vy=tw.vy if tw else 0.0, omega=tw.omega if tw else 0.0,
+                         distance=self.odom.distance)
+        self._pub_odom.put(msg.encode())
+
+    def step(self, now_ns: int, dt_ns: int) -> None:
+        """One control period (called by ``run`` on the master's clock)."""
+        t0 = time.perf_counter_ns()
+        with self._lock:
+            for number, event in self.sup.check(now_ns):
+                self._wheel_event(number, event)
+            self._push_configs()
+            wheels = self.core.step(now_ns, self._theta, hold=self._hold or not self.sup.all_seen())
+            self._odometry(now_ns, dt_ns / 1e9)
+            self._seq = (self._seq + 1) & 0xFFFFFFFF or 1
+            seq = self._seq
+            states = [w.state for w in self.sup.wheels]
+        for i, omega in enumerate(wheels):
+            s = states[i]
+            flags = M.SETPOINT_ENABLE
+            if s is not None and s.faults & M.FAULT_WATCHDOG_DISABLE:
+                flags |= M.SETPOINT_CLEAR_FAULTS  # a fresh master clears the watchdog latch
+            self._pub_sp[i].put(M.WheelSetpoint(seq=seq, stamp_ns=now_ns, omega=omega, flags=flags).encode())
+        self.stats.record(dt_ns, time.perf_counter_ns() - t0)
+
+    def status(self, now_ns: int) -> M.Status:
+        with self._lock:
+            refused = configured = 0
+            for i, w in enumerate(self.sup.wheels):
+                if w.state is not None and w.state.config_refused_id == self._configs[i].config_id:
+                    refused |= 1 << i
+                if w.state is not None and w.state.config_id == self._configs[i].config_id:
+                    configured |= 1 << i
+            lost = self.sup.lost_mask()
+            faulted = self.sup.faulted_mask()
+            healthy = configured & ~(lost | faulted | refused)
+            t = time.monotonic()
+            if t - self._state_count_t >= 0.5:
+                self._state_rate = self._state_count / (t - self._state_count_t)
+                self._state_count = 0
+                self._state_count_t = t
+            source = self.core.source(now_ns)
+            all_wheels = (1 << self._n) - 1
+            if (lost and self.sup.all_seen()) or faulted or refused:
+                state = M.STATUS_FAULT
+            elif configured != all_wheels:
+                state = M.STATUS_STARTING
+            else:
+                state = M.STATUS_RUNNING if source else M.STATUS_STOPPED
+            mean, dev = self.stats.take()
+            self._status_seq += 1
+            return M.Status(seq=self._status_seq, stamp_ns=now_ns, state=state, wheel_count=self._n,
+                            wheels_healthy=healthy, wheels_lost=lost, wheels_config_refused=refused,
+                            wheels_faulted=faulted, cmd_source=source, cmd_age_ms=self.core.cmd_age_ms(now_ns),
+                            loop_period_us=mean, loop_jitter_us=dev, loop_overruns=self.stats.overruns,
+                            rx_rejected=self.rejected, state_rate_hz=self._state_rate)
+
+    def publish_status(self, now_ns: int) -> None:
+        self._pub_status.put(self.status(now_ns).encode())
+
+    def run(self, stop: threading.Event) -> None:
+        """The loop: a control step every period of the master's clock, a Status every
+        1/status_hz. While sim time stands still (lockstep with a stalled simulator) the
+        supervision and Status keep going on wall time."""
+        period = self.stats.period_ns
+        status_every = max(1, self.cfg.rates.control_hz // self.cfg.rates.status_hz)
+        last_wall_status = time.monotonic()
+        nxt = self.clock.now_ns() + period
+        last: int | None = None
+        k = 0
+        while not stop.is_set():
+            if self.clock.wait_until(nxt, stop, max_wall_s=0.1):
+                now = self.clock.now_ns()
+                self.step(now, 0 if last is None else now - last)
+                last = now
+                # Never try to catch up on missed periods: schedule from now.
+                nxt = nxt + period if now - nxt < period else now + period
+                k += 1
+                if k % status_every == 0:
+                    self.publish_status(now)
+                    last_wall_status = time.monotonic()
+            elif time.monotonic() - last_wall_status >= 1.0 / self.cfg.rates.status_hz:
+                with self._lock:
+                    now = self.clock.now_ns()
+                    for number, event in self.sup.check(now):
+                        self._wheel_event(number, event)
+                self.publish_status(self.clock.now_ns())
+                last_wall_status = time.monotonic()
+            self._maybe_reload()
+
+    def stop_wheels(self) -> None:
+        """Zero setpoints with the enable bit cleared: the slaves stop their motors now."""
+        now = self.clock.now_ns()
+        self._seq = (self._seq + 1) & 0xFFFFFFFF or 1
+        for pub in self._pub_sp:
+            pub.put(M.WheelSetpoint(seq=self._seq, stamp_ns=now, omega=0.0, flags=0).encode())
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()  # type: ignore[no-untyped-call]
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="omnirt master", description="Run the master of one robot.")
+    ap.add_argument("--robot", required=True, help="robot config (TOML)")
+    ap.add_argument("--endpoint", help="override: listen here (router mode) or connect here (client mode)")
+    ap.add_argument("--clock", choices=("auto", "sim", "monotonic"), default="auto",
+                    help="auto: sim time when the config's sim.clock is lockstep, else monotonic")
+    ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parse(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(level=args.log_level, stream=sys.stderr,
+                        format="%(asctime)s master %(levelname)s %(message)s")
+    try:
+        cfg = load_robot(args.robot)
+        if args.endpoint:
+            cfg = cfg.with_endpoint(check_endpoint(args.endpoint))
+    except ConfigError as e:
+        print(f"omnirt master: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
+    try:
+        session = zenoh.open(master_config(cfg))
+    except zenoh.ZError as e:
+        print(f"omnirt master: cannot open the Zenoh session ({cfg.zenoh.mode} "
+              f"{list(cfg.zenoh.listen if cfg.zenoh.mode == 'router' else cfg.zenoh.connect)}): {e}",
+              file=sys.stderr)
+        return 1
+    with session:
+        clock: Any = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
+        master = Master(cfg, session, clock)
+        log.info("robot %s: %d wheels, %s %s, %s time, control %d Hz", cfg.name, len(cfg.wheels),
+                 cfg.zenoh.mode, ",".join(cfg.zenoh.listen if cfg.zenoh.mode == "router" else cfg.zenoh.connect),
+                 "sim" if use_sim else "monotonic", cfg.rates.control_hz)
+        try:
+            master.run(stop)
+        finally:
+            master.stop_wheels()
+            master.close()
+            log.info("stopped: zero setpoints sent")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

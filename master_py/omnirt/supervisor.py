@@ -1,0 +1,93 @@
+"""Slave supervision, pure: which wheels report in time, which are lost, faulted or refused config.
+
+A wheel is lost when its WheelState has not arrived for ``wheel_lost_periods`` report periods
+(master clock), or at once when its liveliness token vanishes. It is back when states arrive
+again. Times are ns of the master's clock, passed in by the caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .config import RobotConfig
+from .messages import FAULT_ENCODER_STALL, FAULT_HAL, FAULT_WATCHDOG_DISABLE, WheelState
+
+__all__ = ["WheelHealth", "Supervisor", "SERIOUS_FAULTS"]
+
+# Faults that make a wheel unhealthy. The watchdog ramp is a transient, not a fault of the wheel.
+SERIOUS_FAULTS = FAULT_WATCHDOG_DISABLE | FAULT_ENCODER_STALL | FAULT_HAL
+
+
+@dataclass(slots=True)
+class WheelHealth:
+    number: int
+    name: str
+    state: WheelState | None = None
+    last_rx_ns: int | None = None
+    token: bool = False
+    lost: bool = True  # until the first state arrives
+    was_up: bool = False
+    states: int = field(default=0)
+
+
+class Supervisor:
+    """Tracks every wheel; ``check`` returns the status changes as human-readable events."""
+
+    def __init__(self, cfg: RobotConfig) -> None:
+        self.wheels = [WheelHealth(w.number, w.name) for w in cfg.wheels]
+        self._timeout_ns = cfg.timeouts.wheel_lost_periods * 1_000_000_000 // cfg.rates.report_hz
+
+    def on_state(self, msg: WheelState, now_ns: int) -> bool:
+        """Record a state; False if it names a wheel this robot does not have."""
+        if not 1 <= msg.wheel <= len(self.wheels):
+            return False
+        w = self.wheels[msg.wheel - 1]
+        w.state = msg
+        w.last_rx_ns = now_ns
+        w.states += 1
+        return True
+
+    def on_token(self, number: int, alive: bool) -> None:
+        if 1 <= number <= len(self.wheels):
+            self.wheels[number - 1].token = alive
+
+    def check(self, now_ns: int) -> list[tuple[int, str]]:
+        """Update lost flags; returns (wheel number, event) for each change: 'up' (first
+        state), 'lost' or 'back'."""
+        events = []
+        for w in self.wheels:
+            lost = w.last_rx_ns is None or now_ns - w.last_rx_ns > self._timeout_ns
+            if lost != w.lost:
+                events.append((w.number, "lost" if lost else ("back" if w.was_up else "up")))
+                w.lost = lost
+                w.was_up = w.was_up or not lost
+        return events
+
+    def mark_lost(self, number: int) -> bool:
+        """Liveliness said the wheel is gone: lost now, without waiting for the timeout.
+        Returns True when this is a change."""
+        w = self.wheels[number - 1]
+        w.token = False
+        w.last_rx_ns = None
+        if w.lost:
+            return False
+        w.lost = True
+        return True
+
+    # -- masks for Status (bit n-1 for wheel n) ----------------------------------------------
+
+    def _mask(self, pred: object) -> int:
+        m = 0
+        for w in self.wheels:
+            if pred(w):  # type: ignore[operator]
+                m |= 1 << (w.number - 1)
+        return m
+
+    def lost_mask(self) -> int:
+        return self._mask(lambda w: w.lost)
+
+    def faulted_mask(self) -> int:
+        return self._mask(lambda w: w.state is not None and (w.state.faults & SERIOUS_FAULTS) != 0)
+
+    def all_seen(self) -> bool:
+        return all(w.state is not None for w in self.wheels)

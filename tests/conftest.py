@@ -1,0 +1,181 @@
+"""Shared fixtures: free ports, child processes that are always cleaned up, a Zenoh router."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import pytest
+import zenoh
+
+from omnirt.zconf import client_config, router_config
+
+ROOT = Path(__file__).resolve().parent.parent
+BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
+PYTHON = sys.executable
+OMNIRT = [PYTHON, "-m", "omnirt.cli"]
+
+
+def free_port() -> int:
+    """A TCP port nobody listens on right now (bound, then released)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for(pred: Callable[[], bool], timeout: float, what: str, interval: float = 0.01) -> None:
+    """Poll ``pred`` until true; fail naming ``what`` after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(interval)
+
+
+class Procs:
+    """Child processes of one test, each in its own process group, killed at teardown."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.procs: list[tuple[str, subprocess.Popen[bytes]]] = []
+
+    def start(self, name: str, argv: Sequence[str], env: dict[str, str] | None = None,
+              stdin: int | None = subprocess.DEVNULL) -> subprocess.Popen[bytes]:
+        log = open(self.log_dir / f"{name}.log", "wb")
+        e = dict(os.environ)
+        e.update(env or {})
+        p = subprocess.Popen(list(argv), stdout=log, stderr=subprocess.STDOUT, stdin=stdin,
+                             start_new_session=True, env=e, cwd=ROOT)
+        log.close()
+        self.procs.append((name, p))
+        return p
+
+    def log(self, name: str) -> str:
+        f = self.log_dir / f"{name}.log"
+        return f.read_text(errors="replace") if f.exists() else ""
+
+    def stop(self, p: subprocess.Popen[bytes], sig: int = signal.SIGTERM, timeout: float = 10.0) -> int:
+        """Signal the process and wait for it; SIGKILL if it does not exit in time."""
+        if p.poll() is None:
+            try:
+                os.kill(p.pid, sig)
+            except ProcessLookupError:
+                pass
+            try:
+                return p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                return p.wait(5)
+        return int(p.returncode)
+
+    def cleanup(self) -> None:
+        for _, p in reversed(self.procs):
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    continue
+        deadline = time.monotonic() + 5
+        for _, p in self.procs:
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait(5)
+            # the group may hold grandchildren
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
+@pytest.fixture
+def procs(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Procs]:
+    ps = Procs(tmp_path)
+    try:
+        yield ps
+    finally:
+        ps.cleanup()
+        rep = getattr(request.node, "rep_call", None)
+        if rep is not None and rep.failed:
+            for name, _ in ps.procs:
+                sys.stderr.write(f"\n----- {name} log (tail) -----\n{ps.log(name)[-3000:]}\n")
+
+
+@pytest.hookimpl(tryfirst=True, hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    outcome = yield
+    rep = outcome.get_result()  # type: ignore[attr-defined]
+    setattr(item, "rep_" + rep.when, rep)
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def router(endpoint: str) -> Iterator[zenoh.Session]:
+    """A Python Zenoh router listening on ``endpoint`` (stands in for the master's)."""
+    with zenoh.open(router_config([endpoint])) as s:
+        yield s
+
+
+@pytest.fixture
+def client_session() -> Callable[[str], zenoh.Session]:
+    """Open client sessions to an endpoint; all closed at teardown."""
+    opened: list[zenoh.Session] = []
+
+    def open_(ep: str) -> zenoh.Session:
+        s = zenoh.open(client_config(ep))
+        opened.append(s)
+        return s
+
+    yield open_  # type: ignore[misc]
+    for s in opened:
+        s.close()  # type: ignore[no-untyped-call]
+
+
+class Collector:
+    """Collects decoded messages from one key; ``wait(n)`` blocks until n arrived."""
+
+    def __init__(self, session: zenoh.Session, key: str, decode: Callable[[bytes], object]) -> None:
+        self.items: list[object] = []
+        self.keys: list[str] = []
+        self.bad = 0
+        self._decode = decode
+        self._cond = threading.Condition()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        try:
+            v = self._decode(sample.payload.to_bytes())
+        except ValueError:
+            self.bad += 1
+            return
+        with self._cond:
+            self.items.append(v)
+            self.keys.append(str(sample.key_expr))
+            self._cond.notify_all()
+
+    def wait(self, pred: Callable[[list[object]], bool], timeout: float, what: str) -> list[object]:
+        with self._cond:
+            if not self._cond.wait_for(lambda: pred(self.items), timeout=timeout):
+                raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what} "
+                                     f"({len(self.items)} received)")
+            return list(self.items)
+
+    @property
+    def last(self) -> object:
+        with self._cond:
+            return self.items[-1] if self.items else None
