@@ -1,0 +1,5 @@
+"""``python -m omnisim`` = ``omnirt sim``."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,93 @@
+"""``omnirt sim``: run the simulator for one robot config on the master's Zenoh router."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from types import FrameType
+
+import zenoh
+
+from omnirt.config import ConfigError, load_robot
+
+from ._faults import FAULT_KINDS, FaultError, parse_faults
+from ._world import World
+from ._zenoh import client_config
+from .node import SimNode
+
+__all__ = ["main", "build_parser"]
+
+EXIT_USAGE = 2
+EXIT_ZENOH = 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="omnirt sim", description="pymunk simulator standing in for the "
+                                "motors and encoders of one robot (DESIGN.md, docs/sim.md)")
+    p.add_argument("--robot", required=True, metavar="FILE", help="robot config (TOML)")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), help="default: the config's sim.clock")
+    p.add_argument("--endpoint", metavar="tcp/HOST:PORT",
+                   help="router to connect to (default: the config's slave endpoint)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help=f"inject a fault, repeatable: {', '.join(FAULT_KINDS)} (docs/sim.md)")
+    p.add_argument("--seed", type=int, help="RNG seed for encoder noise (default: sim.seed)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of sim time")
+    p.add_argument("--on-missing", choices=("wait", "exit"), default="wait",
+                   help="lockstep: when a slave misses the timeout, report and keep waiting (default) "
+                        "or report and exit with status 3")
+    p.add_argument("--lockstep-timeout-ms", type=int, metavar="MS",
+                   help="default: the config's timeouts.lockstep_timeout_ms")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="how long to retry connecting to the router (default 10)")
+    p.add_argument("--quiet", action="store_true", help="no summary line at exit")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point. Returns 0 on a clean stop (duration, SIGINT, SIGTERM), 3 when a lockstep slave
+    went missing with --on-missing exit, 2 for bad arguments or config, 1 for a Zenoh failure."""
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = load_robot(args.robot)
+        faults = parse_faults(args.fault, len(cfg.wheels))
+    except (ConfigError, FaultError) as e:
+        print(f"omnisim: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.duration is not None and not args.duration > 0:
+        print("omnisim: --duration must be > 0", file=sys.stderr)
+        return EXIT_USAGE
+    if args.lockstep_timeout_ms is not None and args.lockstep_timeout_ms <= 0:
+        print("omnisim: --lockstep-timeout-ms must be > 0", file=sys.stderr)
+        return EXIT_USAGE
+    endpoint = args.endpoint or cfg.zenoh.slave_endpoint()
+    world = World.from_config(cfg, faults=faults, seed=args.seed)
+    try:
+        conf = client_config(endpoint, args.connect_timeout)
+    except zenoh.ZError as e:
+        print(f"omnisim: bad endpoint {endpoint!r}: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as e:
+        print(f"omnisim: cannot connect to {endpoint}: {e}", file=sys.stderr)
+        return EXIT_ZENOH
+    with session:
+        node = SimNode(world, session, clock=args.clock or cfg.sim.clock, on_missing=args.on_missing,
+                       lockstep_timeout_s=(None if args.lockstep_timeout_ms is None
+                                           else args.lockstep_timeout_ms / 1000.0),
+                       duration=args.duration)
+
+        def stop(signum: int, frame: FrameType | None) -> None:
+            node.request_stop()
+
+        old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            code = node.run()
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            node.close()
+        if not args.quiet:
+            print(node.summary(), file=sys.stderr, flush=True)
+    return code

@@ -1,0 +1,230 @@
+"""omnisim over real Zenoh in lockstep: a router-mode session stands in for the master, scripted
+Python stand-ins for the slaves (omnisim.standin), the sim as a real process."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from omnirt.config import load_robot
+from omnirt.messages import Odometry
+from omnisim._zenoh import router_config
+from omnisim.standin import StandInSlave
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED_TOML = str(ROOT / "deploy/robots/seed-sim.toml")
+CFG = load_robot(SEED_TOML)
+DEADLINE = 60.0  # s: generous bound on any wait; a healthy run takes well under a second
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def router() -> Iterator[tuple[zenoh.Session, str]]:
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(router_config(ep)) as session:
+        yield session, ep
+
+
+class Sim:
+    """The sim process, with its stderr collected line by line."""
+
+    def __init__(self, ep: str, *args: str) -> None:
+        self.lines: list[str] = []
+        self._changed = threading.Condition()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "omnisim", "--robot", SEED_TOML, "--endpoint", ep, "--clock", "lockstep",
+             *args], stderr=subprocess.PIPE, text=True, cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            with self._changed:
+                self.lines.append(line)
+                self._changed.notify_all()
+
+    def wait_line(self, pattern: str, count: int = 1, timeout: float = DEADLINE) -> list[str]:
+        rx = re.compile(pattern)
+        with self._changed:
+            ok = self._changed.wait_for(lambda: len([x for x in self.lines if rx.search(x)]) >= count, timeout)
+            got = [x for x in self.lines if rx.search(x)]
+        assert ok, f"no {count} lines matching {pattern!r} in {self.lines!r}"
+        return got
+
+    def wait(self, timeout: float = DEADLINE) -> int:
+        rc = self.proc.wait(timeout)
+        self._reader.join(timeout)
+        return rc
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+class Truths:
+    def __init__(self, session: zenoh.Session) -> None:
+        self.items: list[bytes] = []
+        self._cond = threading.Condition()
+        self._sub = session.declare_subscriber(CFG.key("sim", "truth"), self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        with self._cond:
+            self.items.append(sample.payload.to_bytes())
+            self._cond.notify_all()
+
+    def wait_count(self, n: int, timeout: float = DEADLINE) -> list[bytes]:
+        with self._cond:
+            assert self._cond.wait_for(lambda: len(self.items) >= n, timeout), (len(self.items), n)
+            return list(self.items)
+
+
+def slaves(ep: str, wheels: tuple[int, ...] = (1, 2, 3, 4)) -> list[StandInSlave]:
+    return [StandInSlave(CFG, n, ep) for n in wheels]
+
+
+def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5) -> list[bytes]:
+    session, ep = router
+    truths = Truths(session)
+    standins = slaves(ep)
+    sim = Sim(ep, "--duration", str(duration))
+    try:
+        assert sim.wait() == 0, sim.lines
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    n = round(duration * CFG.rates.report_hz) + 1  # one at tick 0, then every 10 ticks
+    got = truths.wait_count(n)
+    assert len(got) == n
+    assert sim.wait_line(r"bad payloads 0")
+    return got
+
+
+def test_lockstep_sameInputs_sameTrajectory(router: tuple[zenoh.Session, str]) -> None:
+    a = one_run(router)
+    b = one_run(router)
+    assert a == b
+    last = Odometry.decode(a[-1])
+    assert last.stamp_ns == 500_000_000 and last.seq == len(a) - 1
+    assert last.distance > 0.01  # the stand-ins' duty profile moved the base
+    seqs = [Odometry.decode(x).seq for x in a]
+    assert seqs == list(range(len(a)))
+
+
+def test_lockstep_slaveStartsLate_simWaitsForIt(router: tuple[zenoh.Session, str]) -> None:
+    session, ep = router
+    truths = Truths(session)
+    sim = Sim(ep, "--duration", "0.2")
+    standins: list[StandInSlave] = []
+    try:
+        standins = slaves(ep)
+        assert sim.wait() == 0
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    assert len(truths.wait_count(21)) == 21
+
+
+def test_lockstep_missingSlave_exitFlag_reportsWheelByNameAndExits(router: tuple[zenoh.Session, str]) -> None:
+    _, ep = router
+    standins = slaves(ep, (1, 2, 3))
+    sim = Sim(ep, "--duration", "5", "--on-missing", "exit", "--lockstep-timeout-ms", "300")
+    try:
+        assert sim.wait() == 3
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    (line,) = sim.wait_line(r"lockstep tick \d+: .*wheel 4 \(rear_left\)")
+    assert "wheel 1" not in line and "exiting" in line
+
+
+def test_lockstep_missingSlave_waitFlag_keepsWaitingThenResumes(router: tuple[zenoh.Session, str]) -> None:
+    session, ep = router
+    truths = Truths(session)
+    standins = slaves(ep, (1, 3, 4))
+    sim = Sim(ep, "--duration", "0.3", "--lockstep-timeout-ms", "200")
+    try:
+        sim.wait_line(r"wheel 2 \(front_left\).*still waiting", count=2)
+        assert sim.proc.poll() is None  # still running, not hung in a way we cannot stop
+        standins += slaves(ep, (2,))
+        assert sim.wait() == 0
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    assert len(truths.wait_count(31)) == 31
+
+
+def test_lockstep_badPayloads_droppedAndCounted(router: tuple[zenoh.Session, str]) -> None:
+    session, ep = router
+    standins = slaves(ep)
+    sim = Sim(ep, "--duration", "0.3")
+    try:
+        for s in standins:
+            s.ticks_seen.wait(DEADLINE)
+        key = CFG.key("sim", "wheel", 2, "drive")
+        for junk in (b"", b"\x01\x02", b"\x07" + bytes(10), b"\x01\x03" + bytes(9),
+                     b"\x01\x02\x00\x00\x00\x00\x00\x00\xc0\x7f\x01"):  # short, short, version 7, wrong wheel, NaN duty
+            session.put(key, junk)
+        assert sim.wait() == 0
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    (line,) = sim.wait_line(r"bad payloads")
+    assert re.search(r"bad payloads 5 \(length 2, version 1, value 2\)", line), line
+
+
+def test_lockstep_sigterm_cleanExit(router: tuple[zenoh.Session, str]) -> None:
+    _, ep = router
+    standins = slaves(ep, (1, 2))  # two missing: the sim is blocked waiting when the signal comes
+    sim = Sim(ep, "--lockstep-timeout-ms", "100")
+    try:
+        sim.wait_line(r"not present")
+        sim.proc.send_signal(signal.SIGTERM)
+        assert sim.wait() == 0
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    sim.wait_line(r"omnisim: 0 ticks")
+
+
+def test_realtime_pacedByWallClock_usesLatestDrives(router: tuple[zenoh.Session, str]) -> None:
+    session, ep = router
+    truths = Truths(session)
+    standins = slaves(ep)
+    sim = Sim(ep, "--duration", "0.5", "--clock", "realtime")
+    try:
+        assert sim.wait() == 0
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    (line,) = sim.wait_line(r"ticks, 0\.500 s sim in ([\d.]+) s wall")
+    wall = float(re.search(r"in ([\d.]+) s wall", line)[1])  # type: ignore[index]
+    assert 0.45 <= wall < 5.0  # paced: never faster than real time
+    got = truths.wait_count(51)
+    stamps = [Odometry.decode(x).stamp_ns for x in got]
+    assert stamps == sorted(stamps)
+    assert Odometry.decode(got[-1]).distance > 0.0  # drives arrived and moved the base
+    assert all(s.answered > 0 for s in standins)
