@@ -3,6 +3,10 @@
 Lockstep: publish ``clock`` and every wheel's ``SimEncoder`` for tick k, wait (on a condition the
 subscriber callbacks signal) until every slave's ``SimDrive`` for tick k is in, then step. Tick 0's
 encoders are re-published until every slave has answered, so slaves may start after the sim.
+A slave whose liveliness token (``wheel/<n>/alive``) was seen and then vanished is not waited
+for: its motor driver is treated as off (the motor coasts), as on hardware when a motor
+controller dies, and the world goes on, so the master sees that wheel's states stop in sim time.
+When its token is back, the sim waits for it again from the next tick.
 Realtime: step at wall-clock pace with the latest drive of each wheel; encoders every tick.
 """
 
@@ -25,7 +29,7 @@ __all__ = ["SimNode", "NodeStats", "EXIT_OK", "EXIT_MISSING_SLAVE"]
 EXIT_OK = 0
 EXIT_MISSING_SLAVE = 3
 _TICK_MASK = 0xFFFFFFFF
-_TICK0_REPUBLISH_S = 0.05  # how often tick 0's encoders are re-sent while slaves join
+_REPUBLISH_S = 0.05  # how often a stalled tick's encoders are re-sent (slaves joining or restarting)
 _REALTIME_MAX_LAG_S = 0.1  # behind by more than this: skip ahead instead of racing to catch up
 
 
@@ -88,6 +92,7 @@ class SimNode:
         self._wait_tick = -1
         self._answered = [False] * n
         self._remaining = n
+        self._gone = [False] * n  # token seen, then vanished: not waited for
         self._truth_seq = 0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         self._enc_pub = [session.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"),
@@ -98,6 +103,32 @@ class SimNode:
                                                     congestion_control=cc)
         self._subs = [session.declare_subscriber(cfg.key("sim", "wheel", i + 1, "drive"), self._callback(i))
                       for i in range(n)]
+        self._tokens = session.liveliness().declare_subscriber(cfg.key("wheel", "*", "alive"), self._on_token,
+                                                               history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        """A slave's liveliness token appeared or vanished."""
+        try:
+            i = int(str(sample.key_expr).split("/")[-2]) - 1
+        except ValueError:
+            return
+        if not 0 <= i < len(self._gone):
+            return
+        gone = sample.kind == zenoh.SampleKind.DELETE
+        with self._cond:
+            if gone == self._gone[i]:
+                return
+            self._gone[i] = gone
+            if gone:
+                self._enabled[i] = False
+                self._duty[i] = 0.0
+                if self._wait_tick >= 0 and not self._answered[i]:
+                    self._answered[i] = True
+                    self._remaining -= 1
+                    if self._remaining == 0:
+                        self._cond.notify_all()
+        print(f"omnisim: wheel {i + 1} ({self._names[i]}) slave {'gone: its motor coasts' if gone else 'back'}",
+              file=self.log, flush=True)
 
     # ---- subscriber side (zenoh threads) ------------------------------------------------------
 
@@ -150,12 +181,15 @@ class SimNode:
     def _stamp(self) -> int:
         return self.world.time_ns if self.lockstep else time.monotonic_ns()
 
-    def _publish_encoders(self) -> None:
+    def _publish_encoders(self, only: list[int] | None = None) -> None:
+        """This tick's encoders for every wheel, or for the wheel indexes in ``only``."""
         w = self.world
         tick = w.tick & _TICK_MASK
         stamp = self._stamp()
         ls = 1 if self.lockstep else 0
         for i, pub in enumerate(self._enc_pub):
+            if only is not None and i not in only:
+                continue
             pub.put(SimEncoder(i + 1, tick, stamp, w.encoder_raw(i + 1), ls).encode())
 
     def _publish_truth(self) -> None:
@@ -201,8 +235,7 @@ class SimNode:
             while self._remaining and not self._stop.is_set():
                 now = time.monotonic()
                 wait = deadline - now
-                if tick == 0:
-                    wait = min(wait, _TICK0_REPUBLISH_S)
+                wait = min(wait, _REPUBLISH_S)
                 if wait > 0 and cond.wait(wait):
                     continue
                 if self._remaining == 0 or self._stop.is_set():
@@ -213,10 +246,11 @@ class SimNode:
                     if self.on_missing == "exit":
                         return False
                     deadline = time.monotonic() + timeout
-                if tick == 0:
+                if self._remaining:
+                    waiting = [i for i, a in enumerate(self._answered) if not a]
                     cond.release()
                     try:
-                        self._publish_encoders()
+                        self._publish_encoders(waiting)
                     finally:
                         cond.acquire()
         return not self._stop.is_set()
@@ -240,8 +274,8 @@ class SimNode:
             tick = w.tick & _TICK_MASK
             with self._cond:
                 self._wait_tick = tick
-                self._answered = [False] * n
-                self._remaining = n
+                self._answered = list(self._gone)
+                self._remaining = n - sum(self._gone)
             self._clock_pub.put(Clock(tick, w.time_ns, dt_ns).encode())
             self._publish_encoders()
             if not self._wait_all(tick):
