@@ -1,0 +1,7 @@
+"""``python -m omnirt.deploy``: the ``omnirt-deploy`` command."""
+
+import sys
+
+from ._cli import main
+
+sys.exit(main())

@@ -1,0 +1,242 @@
+"""``omnirt-deploy`` argument parsing and printing; the work is in the other modules."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import TextIO
+
+from ..config import ConfigError
+from . import _runner
+from ._firmware import FirmwareError, build_firmware
+from ._paths import Tools
+from ._plan import ROUTER_CHOICES, parse_endpoint
+from ._runner import DeployError, StatusReport
+from ._state import StateError, load_state
+from ._systemd import install
+
+__all__ = ["main", "build_parser", "format_status"]
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+_STATE_NAMES = {0: "starting", 1: "running", 2: "stopped (no command)", 3: "fault"}
+
+
+def _fmt_uptime(s: float | None) -> str:
+    if s is None:
+        return "-"
+    s = int(s)
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s // 3600}h{s % 3600 // 60:02d}m"
+
+
+def format_status(r: StatusReport) -> str:
+    """The status table: processes, then wheels."""
+    lines = [f"robot {r.robot}   endpoint {r.endpoint}   run dir {r.run_dir}", "",
+             f"{'PROCESS':10} {'PID':>7}  {'STATE':5}  {'UPTIME':>8}  COMMAND"]
+    for p in r.processes:
+        cmd = " ".join(Path(a).name if i == 0 else a for i, a in enumerate(p.argv))
+        lines.append(f"{p.name:10} {p.pid:>7}  {'up' if p.running else 'DOWN':5}  "
+                     f"{_fmt_uptime(p.uptime_s):>8}  {cmd}")
+    lines += ["", f"{'WHEEL':5}  {'NAME':14} {'HOST':6} HEALTH"]
+    for w in r.wheels:
+        lines.append(f"{w.number:<5}  {w.name:14} {w.host:6} {w.health}")
+    state = _STATE_NAMES.get(r.master_state, str(r.master_state)) if r.master_state is not None else "-"
+    lines.append(f"\nmaster state: {state}" + (f"   ({r.note})" if r.note else ""))
+    return "\n".join(lines)
+
+
+def _run_dir_args(p: argparse.ArgumentParser, positional: bool) -> None:
+    if positional:
+        p.add_argument("robot", nargs="?", metavar="ROBOT.toml", help="the deployed robot's config")
+    else:
+        p.add_argument("--robot", metavar="ROBOT.toml", help="the deployed robot's config")
+    p.add_argument("--run-dir", type=Path, metavar="DIR",
+                   help="run dir of the deployment (default: run/<robot>, or the only one there)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="omnirt-deploy", description="start, check, stop and install the "
+                                 "processes of an omnirt robot (docs/deploy.md)")
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("up", help="validate a robot config, start its processes, wait until healthy")
+    p.add_argument("config", metavar="ROBOT.toml")
+    p.add_argument("--sim", action="store_true", help="run the simulator in place of motors and encoders")
+    p.add_argument("--run-dir", type=Path, metavar="DIR", help="default: $OMNIRT_RUN_DIR/<robot> or run/<robot>")
+    p.add_argument("--endpoint", metavar="tcp/HOST:PORT", help="router endpoint replacing the config's")
+    p.add_argument("--timeout", type=float, default=_runner.DEFAULT_WAIT_S, metavar="S",
+                   help=f"wait this long for every wheel to be healthy (default {_runner.DEFAULT_WAIT_S:g}; 0: don't wait)")
+    p.add_argument("--router", choices=ROUTER_CHOICES, default="auto",
+                   help="client-mode configs: start a router, use a running one, or start one only "
+                        "when none listens (auto, default)")
+
+    p = sub.add_parser("status", help="processes and wheel health; non-zero exit when anything is down")
+    _run_dir_args(p, positional=True)
+    p.add_argument("--look", type=float, default=2.0, metavar="S", help="how long to listen for status")
+
+    p = sub.add_parser("logs", help="print (or follow) the processes' logs")
+    p.add_argument("process", nargs="?", help="one process (master, slave-1, sim, router); default all")
+    p.add_argument("-n", type=int, default=20, metavar="N", help="last N lines (default 20)")
+    p.add_argument("-f", "--follow", action="store_true", help="keep printing new lines (Ctrl-C stops)")
+    _run_dir_args(p, positional=False)
+
+    p = sub.add_parser("down", help="stop everything (master first), check nothing is left")
+    _run_dir_args(p, positional=True)
+    p.add_argument("--grace", type=float, default=_runner.DEFAULT_GRACE_S, metavar="S",
+                   help="SIGTERM to SIGKILL delay")
+
+    p = sub.add_parser("restart", help="restart one process with its original command line")
+    p.add_argument("process")
+    _run_dir_args(p, positional=False)
+    p.add_argument("--timeout", type=float, default=_runner.DEFAULT_WAIT_S, metavar="S",
+                   help="wait this long for every wheel to be healthy again (0: don't wait)")
+
+    p = sub.add_parser("install", help="write systemd units and /etc/omnirt/<robot>.toml")
+    p.add_argument("config", metavar="ROBOT.toml")
+    p.add_argument("--root", type=Path, metavar="DIR", help="write under DIR (nothing is enabled)")
+    p.add_argument("--user", metavar="USER", help="User= of the services (default: the invoking user)")
+    p.add_argument("--venv", type=Path, metavar="DIR", help="venv whose bin/omnirt the units run")
+    p.add_argument("--slave-bin", type=Path, metavar="PATH", help="omnirt-slave the units run")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--router", dest="router", action="store_true", default=None,
+                   help="also a router unit (default: when the config is in client mode)")
+    g.add_argument("--no-router", dest="router", action="store_false")
+
+    p = sub.add_parser("firmware", help="build one wheel's MCU firmware and print how to flash it")
+    p.add_argument("config", metavar="ROBOT.toml")
+    p.add_argument("--wheel", type=int, required=True, metavar="N")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: build-firmware/<robot>/wheel-<N>")
+    p.add_argument("--endpoint", metavar="tcp/HOST:PORT", help="router address the board connects to")
+    p.add_argument("--force", action="store_true", help="build even for a wheel whose host is not mcu")
+    p.add_argument("--lwip", type=Path, metavar="DIR", help="lwIP tree for the real network stack "
+                   "(default $OMNIRT_LWIP; without it a stub network build)")
+    return ap
+
+
+def _err(msg: str) -> None:
+    print(f"omnirt-deploy: {msg}", file=sys.stderr)
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _logs(run_dir: Path, process: str | None, n: int, follow: bool, out: TextIO) -> int:
+    st = load_state(run_dir) if (run_dir / "deploy.json").exists() else None
+    logdir = run_dir / "logs"
+    if process is not None:
+        files = [logdir / f"{process}.log"]
+        if not files[0].exists():
+            known = sorted(p.stem for p in logdir.glob("*.log"))
+            _err(f"no log for {process!r} in {logdir}; known: {', '.join(known) or 'none'}")
+            return EXIT_USAGE
+    elif st is not None:
+        files = [Path(p.log) for p in st.processes]
+    else:
+        files = sorted(logdir.glob("*.log"))
+    if not files:
+        _err(f"no logs in {logdir}")
+        return EXIT_FAIL
+    many = len(files) > 1
+    for f in files:
+        if many:
+            print(f"==> {f.stem} <==", file=out)
+        for line in _runner.tail(f, n):
+            print(line, file=out)
+    out.flush()
+    if not follow:
+        return EXIT_OK
+    pos = {f: f.stat().st_size if f.exists() else 0 for f in files}
+    try:
+        while True:
+            for f in files:
+                size = f.stat().st_size if f.exists() else 0
+                if size < pos[f]:  # truncated by a new `up`
+                    pos[f] = 0
+                if size > pos[f]:
+                    with open(f, "r", encoding="utf-8", errors="replace") as fh:
+                        fh.seek(pos[f])
+                        chunk = fh.read()
+                        pos[f] = fh.tell()
+                    for line in chunk.splitlines():
+                        print(f"{f.stem}: {line}" if many else line, file=out)
+                    out.flush()
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        return EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``omnirt-deploy`` / ``python -m omnirt.deploy``; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.cmd == "up":
+            if args.endpoint is not None:
+                try:
+                    parse_endpoint(args.endpoint)
+                except ValueError as e:
+                    _err(f"{e}\nnothing was started")
+                    return EXIT_USAGE
+            dep = _runner.up(args.config, sim=args.sim, run_dir=args.run_dir, endpoint=args.endpoint,
+                             wait_healthy_s=args.timeout, router=args.router, log=_log)
+            report = dep.status()
+            print(format_status(report))
+            return EXIT_OK if report.ok or args.timeout <= 0 else EXIT_FAIL
+        if args.cmd == "status":
+            report = _runner.status(_runner.resolve_run_dir(args.run_dir, args.robot), args.look)
+            print(format_status(report))
+            return EXIT_OK if report.ok else EXIT_FAIL
+        if args.cmd == "logs":
+            return _logs(_runner.resolve_run_dir(args.run_dir, args.robot), args.process, args.n,
+                         args.follow, sys.stdout)
+        if args.cmd == "down":
+            for line in _runner.down(_runner.resolve_run_dir(args.run_dir, args.robot), args.grace):
+                print(line)
+            return EXIT_OK
+        if args.cmd == "restart":
+            rdir = _runner.resolve_run_dir(args.run_dir, args.robot)
+            _runner.restart(rdir, args.process, wait_healthy_s=args.timeout, log=_log)
+            print(format_status(_runner.status(rdir)))
+            return EXIT_OK
+        if args.cmd == "install":
+            base = Tools.default()
+            venv_bin = args.venv / "bin" if args.venv else None
+            tools = Tools(python=venv_bin / "python" if venv_bin else base.python,
+                          omnirt=venv_bin / "omnirt" if venv_bin else base.omnirt,
+                          slave=args.slave_bin or base.slave, build_firmware=base.build_firmware)
+            res = install(args.config, root=args.root, user=args.user, tools=tools, router=args.router)
+            print(f"config  {res.config}")
+            for u in res.units:
+                print(f"unit    {u}")
+            for note in res.notes:
+                print(note)
+            return EXIT_OK
+        if args.cmd == "firmware":
+            fw = build_firmware(args.config, args.wheel, args.out, args.endpoint, args.force, lwip=args.lwip)
+            if fw.output:
+                print(fw.output)
+            print(f"\nimage   {fw.bin or '-'}\nelf     {fw.elf or '-'}")
+            if fw.sizes:
+                flash = fw.sizes.get("text", 0) + fw.sizes.get("data", 0)
+                ram = fw.sizes.get("data", 0) + fw.sizes.get("bss", 0)
+                print("size    " + "  ".join(f"{k} {v}" for k, v in fw.sizes.items())
+                      + (f"   (flash {flash} B, RAM {ram} B)" if "text" in fw.sizes else ""))
+            print("flash with:")
+            for c in fw.flash:
+                print(f"  {c}")
+            return EXIT_OK
+    except ConfigError as e:
+        _err(f"{e}\nnothing was started")
+        return EXIT_USAGE
+    except StateError as e:
+        _err(str(e))
+        return EXIT_FAIL
+    except (DeployError, FirmwareError, RuntimeError, OSError) as e:
+        _err(str(e))
+        return EXIT_FAIL
+    raise AssertionError(args.cmd)

@@ -1,0 +1,117 @@
+"""What to run for a robot config: the process list, their command lines and the endpoints.
+
+Pure functions of (config, options, tools): nothing is started here, so ``up`` can print or
+check the whole plan before the first process exists.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..config import ConfigError, RobotConfig
+from ._paths import Tools
+
+__all__ = ["ProcessSpec", "Plan", "make_plan", "parse_endpoint", "local_endpoint", "STOP_ORDER",
+           "ROUTER_CHOICES"]
+
+_ENDPOINT_RE = re.compile(r"^tcp/(\[[0-9A-Fa-f:]+\]|[^:/\s\[\]]+):(\d{1,5})$")
+_WILDCARDS = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
+
+ROUTER_CHOICES = ("auto", "start", "external")
+
+# ``down`` stops kinds in this order: the master first (it sends zero setpoints on SIGTERM
+# while the slaves still listen), then the slaves, the simulator, the router last.
+STOP_ORDER = ("master", "slave", "sim", "router")
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """One process to run: a unique name (log file stem), its kind and its command line."""
+
+    name: str
+    kind: str  # one of STOP_ORDER
+    argv: tuple[str, ...]
+    wheel: int = 0  # wheel number for slaves
+
+
+@dataclass(frozen=True)
+class Plan:
+    robot: str
+    endpoint: str  # where the router listens (as configured or --endpoint)
+    connect: str  # what local processes connect to (wildcard host replaced by loopback)
+    owns_port: bool  # we start the listener (master in router mode, or our router)
+    processes: tuple[ProcessSpec, ...]  # in start order
+
+    @property
+    def host_port(self) -> tuple[str, int]:
+        return parse_endpoint(self.endpoint)
+
+    @property
+    def connect_host_port(self) -> tuple[str, int]:
+        return parse_endpoint(self.connect)
+
+
+def parse_endpoint(endpoint: str, what: str = "--endpoint") -> tuple[str, int]:
+    """``tcp/HOST:PORT`` → (host, port); brackets stripped from IPv6 hosts. Raises ValueError."""
+    m = _ENDPOINT_RE.match(endpoint)
+    if not m or not 0 < int(m.group(2)) < 65536:
+        raise ValueError(f"{what}: must be an endpoint like tcp/127.0.0.1:7447 "
+                         f"(tcp/HOST:PORT, port 1..65535), got {endpoint!r}")
+    return m.group(1).strip("[]"), int(m.group(2))
+
+
+def local_endpoint(endpoint: str) -> str:
+    """The endpoint a process on this machine connects to: ``0.0.0.0`` → ``127.0.0.1``."""
+    host = endpoint[len("tcp/"):].rsplit(":", 1)[0]
+    if host in _WILDCARDS:
+        return endpoint.replace(host, _WILDCARDS[host], 1)
+    return endpoint
+
+
+def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
+              endpoint: str | None = None, router: str = "auto",
+              external_router_up: bool = False) -> Plan:
+    """The processes for ``cfg``: [router], master, one slave per Linux wheel (every wheel with
+    ``sim``: the simulator stands in for the MCU boards too), [sim].
+
+    router: in client mode, "start" runs ``omnirt router`` on the connect endpoint, "external"
+    uses one already running, "auto" starts one unless ``external_router_up``. Raises ValueError
+    for a bad option, ConfigError for a config that cannot be deployed.
+    """
+    if router not in ROUTER_CHOICES:
+        raise ValueError(f"--router: must be one of {', '.join(ROUTER_CHOICES)}, got {router!r}")
+    if endpoint is not None:
+        parse_endpoint(endpoint)
+        cfg = cfg.with_endpoint(endpoint)
+    z = cfg.zenoh
+    ep = z.listen[0] if z.mode == "router" else z.connect[0]
+    field = "zenoh.listen[0]" if z.mode == "router" else "zenoh.connect[0]"
+    try:
+        parse_endpoint(ep, field)
+    except ValueError as e:
+        raise ConfigError(cfg.path, field, str(e).split(": ", 1)[1]) from None
+    connect = local_endpoint(ep)
+    cfg_arg = str(cfg_path.resolve())
+    procs: list[ProcessSpec] = []
+    start_router = z.mode == "client" and (router == "start" or (router == "auto" and not external_router_up))
+    if start_router:
+        procs.append(ProcessSpec("router", "router",
+                                 (str(tools.python), "-m", "omnirt.router", "--listen", ep)))
+    procs.append(ProcessSpec("master", "master",
+                             (str(tools.omnirt), "master", "--robot", cfg_arg, "--endpoint",
+                              ep if z.mode == "router" else connect)))
+    for w in cfg.wheels:
+        if w.host != "linux" and not sim:
+            continue  # firmware on its board connects by itself
+        argv = [str(tools.slave), "--robot", cfg.name, "--wheel", str(w.number), "--connect", connect,
+                "--prefix", cfg.prefix, "--config", cfg_arg]
+        if sim:
+            argv += ["--hal", "sim"]
+        procs.append(ProcessSpec(f"slave-{w.number}", "slave", tuple(argv), wheel=w.number))
+    if sim:
+        procs.append(ProcessSpec("sim", "sim",
+                                 (str(tools.omnirt), "sim", "--robot", cfg_arg, "--endpoint", connect)))
+    return Plan(robot=cfg.name, endpoint=ep, connect=connect,
+                owns_port=z.mode == "router" or start_router, processes=tuple(procs))

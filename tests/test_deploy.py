@@ -1,0 +1,261 @@
+"""omnirt-deploy against the real processes (master, C slaves, simulator, router) on loopback:
+up/status/down, a process killed behind its back, duplicate refusal, and a fleet of two robots
+on one router without crosstalk. Every test brings its deployments down (and kills leftovers)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Iterator
+
+import pytest
+import zenoh
+
+from omnirt import deploy
+from omnirt.messages import Odometry, Twist
+from omnirt.zconf import client_config
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy" / "omnirt-deploy"
+ROBOTS = ROOT / "deploy" / "robots"
+SEED_SIM = ROBOTS / "seed-sim.toml"
+UP_TIMEOUT_S = 120.0  # generous: a loaded machine runs the lockstep sim slowly, never differently
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _alive(pid: int, start_ticks: int) -> bool:
+    try:
+        raw = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    rest = raw[raw.rindex(")") + 2:].split()
+    return rest[0] not in ("Z", "X") and int(rest[19]) == start_ticks
+
+
+def _group(pgid: int) -> list[str]:
+    """Live processes in process group ``pgid`` (as /proc/<pid>/stat lines)."""
+    out = []
+    for d in os.listdir("/proc"):
+        try:
+            raw = (Path("/proc") / d / "stat").read_text() if d.isdigit() else ""
+        except OSError:
+            continue
+        rest = raw.rsplit(")", 1)[1].split() if raw else []
+        if rest and rest[0] not in ("Z", "X") and rest[2] == str(pgid):
+            out.append(raw)
+    return out
+
+
+def _state(run_dir: Path) -> dict:  # type: ignore[type-arg]
+    return json.loads((run_dir / "deploy.json").read_text())
+
+
+def _cli(*args: str | Path, timeout: float = UP_TIMEOUT_S + 60) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(DEPLOY), *map(str, args)], capture_output=True, text=True,
+                          env=dict(os.environ), timeout=timeout, check=False)
+
+
+def _cleanup(run_dir: Path) -> None:
+    try:
+        st = _state(run_dir)
+    except FileNotFoundError:
+        return
+    try:
+        deploy.down(run_dir, grace_s=3.0)
+    except Exception:  # noqa: BLE001 - kill what is left below, whatever went wrong
+        pass
+    for p in st["processes"]:
+        if _alive(p["pid"], p["start_ticks"]):
+            for kill in (lambda: os.killpg(p["pgid"], signal.SIGKILL), lambda: os.kill(p["pid"], signal.SIGKILL)):
+                try:
+                    kill()
+                except (ProcessLookupError, PermissionError):
+                    pass
+
+
+@pytest.fixture
+def run_dirs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[[str], Path]]:
+    """Hands out run dirs under tmp_path; brings each down (and kills leftovers) at the end."""
+    monkeypatch.setenv("OMNIRT_RUN_DIR", str(tmp_path / "runs"))
+    made: list[Path] = []
+
+    def make(name: str) -> Path:
+        d = tmp_path / "runs" / name
+        made.append(d)
+        return d
+
+    yield make
+    for d in reversed(made):
+        _cleanup(d)
+
+
+def _realtime_copy(src: Path, dst: Path) -> Path:
+    """The same robot on the realtime clock (a restarted slave rejoins a running realtime sim)."""
+    text = src.read_text()
+    assert 'clock = "lockstep"' in text
+    dst.write_text(text.replace('clock = "lockstep"', 'clock = "realtime"', 1))
+    return dst
+
+
+def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str], Path]) -> None:
+    run_dir = run_dirs("seed")
+    port = _free_port()
+    r = _cli("up", SEED_SIM, "--sim", "--run-dir", run_dir, "--endpoint", f"tcp/127.0.0.1:{port}",
+             "--timeout", str(UP_TIMEOUT_S))
+    assert r.returncode == 0, r.stdout + r.stderr
+    st = _state(run_dir)
+    names = [p["name"] for p in st["processes"]]
+    assert names == ["master", "slave-1", "slave-2", "slave-3", "slave-4", "sim"]
+    assert st["robot"] == "seed" and st["endpoint"] == f"tcp/127.0.0.1:{port}"
+    for p in st["processes"]:
+        assert _alive(p["pid"], p["start_ticks"]), p["name"]
+        assert (run_dir / "logs" / f"{p['name']}.log").is_file()
+        assert p["argv"][0].startswith("/")
+    assert not _port_free(port)
+
+    r = _cli("status", "--run-dir", run_dir)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rows: dict[str, list[str]] = {}
+    for line in r.stdout.splitlines():
+        if line.split():
+            rows.setdefault(line.split()[0], line.split())
+    for name in names:
+        assert rows[name][2] == "up", r.stdout
+    for n, wheel in enumerate(("front_right", "front_left", "rear_right", "rear_left"), start=1):
+        assert rows[str(n)][1:] == [wheel, "linux", "healthy"], r.stdout
+
+    r = _cli("logs", "master", "-n", "5", "--run-dir", run_dir)
+    assert r.returncode == 0 and r.stdout.strip()
+
+    r = _cli("down", "--run-dir", run_dir)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "master" in r.stdout.splitlines()[0]  # the master is stopped first
+    for p in st["processes"]:
+        assert not _alive(p["pid"], p["start_ticks"]), p["name"]
+        assert _group(p["pgid"]) == [], p  # nothing left in its process group either
+    assert _port_free(port)
+    assert not (run_dir / "deploy.json").exists()
+    master_log = (run_dir / "logs" / "master.log").read_text()
+    assert "zero setpoints" in master_log  # SIGTERM reached the master while slaves still ran
+
+
+def test_killedBehindItsBack_showsDown_restartBringsItBack(run_dirs: Callable[[str], Path],
+                                                          tmp_path: Path) -> None:
+    cfg = _realtime_copy(SEED_SIM, tmp_path / "seed-rt.toml")
+    run_dir = run_dirs("seed")
+    port = _free_port()
+    dep = deploy.up(cfg, sim=True, run_dir=run_dir, endpoint=f"tcp/127.0.0.1:{port}",
+                    wait_healthy_s=UP_TIMEOUT_S)
+    assert dep.status().ok
+
+    # A second `up` is refused, from the same run dir (live state) and from another (port taken).
+    with pytest.raises(deploy.DeployError, match="already up"):
+        deploy.up(cfg, sim=True, run_dir=run_dir, endpoint=f"tcp/127.0.0.1:{port}")
+    other = run_dirs("other")
+    with pytest.raises(deploy.DeployError, match=f"port {port} is already in use"):
+        deploy.up(cfg, sim=True, run_dir=other, endpoint=f"tcp/127.0.0.1:{port}")
+    assert not (other / "deploy.json").exists()
+    assert len(_state(run_dir)["processes"]) == 6
+
+    victim = dep.state.proc("slave-3")
+    assert victim is not None
+    os.kill(victim.pid, signal.SIGKILL)
+    report = dep.status(look_s=0.5)
+    assert report.down == ["slave-3"] and not report.ok
+    r = _cli("status", "--run-dir", run_dir, "--look", "0.5")
+    assert r.returncode != 0
+    assert [line.split()[2] for line in r.stdout.splitlines() if line.startswith("slave-3")] == ["DOWN"]
+
+    new = dep.restart("slave-3", wait_healthy_s=UP_TIMEOUT_S)
+    assert new.pid != victim.pid
+    report = dep.status()
+    assert report.ok, deploy.format_status(report)
+    assert [p.pid for p in report.processes if p.name == "slave-3"] == [new.pid]
+
+    lines = dep.down()
+    assert lines[-1].startswith("seed: all processes stopped")
+    assert _port_free(port)
+
+
+class _Truth:
+    """The newest sim/truth of one robot; on each one, re-sends that robot's command (so the
+    command stream follows sim time, and the master's command watchdog never trips)."""
+
+    def __init__(self, session: zenoh.Session, prefix: str, robot: str, cmd: Twist) -> None:
+        self.last: Odometry | None = None
+        self.cond = threading.Condition()
+        self._cmd = cmd
+        self._pub = session.declare_publisher(f"{prefix}/{robot}/cmd/twist")
+        session.declare_subscriber(f"{prefix}/{robot}/sim/truth", self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        t = Odometry.decode(sample.payload.to_bytes())
+        self._cmd.seq += 1
+        self._cmd.stamp_ns = t.stamp_ns
+        self._pub.put(self._cmd.encode())
+        with self.cond:
+            self.last = t
+            self.cond.notify_all()
+
+    def wait(self, until: Callable[[Odometry], bool], timeout_s: float) -> Odometry:
+        with self.cond:
+            assert self.cond.wait_for(lambda: self.last is not None and until(self.last), timeout_s), self.last
+            assert self.last is not None
+            return self.last
+
+
+def test_fleet_twoRobotsOneRouter_eachFollowsOnlyItsOwnCommand(run_dirs: Callable[[str], Path],
+                                                              tmp_path: Path) -> None:
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    # Robot A (mecanum, client mode): `up` starts an `omnirt router` on the endpoint.
+    a_dir = run_dirs("mecanum")
+    a = deploy.up(ROBOTS / "mecanum-sim.toml", sim=True, run_dir=a_dir, endpoint=endpoint,
+                  wait_healthy_s=UP_TIMEOUT_S)
+    assert [p.name for p in a.state.processes][0] == "router"
+    # Robot B (3-wheel omni, its master switched to client mode) joins the same router.
+    text = (ROBOTS / "omni3-sim.toml").read_text()
+    b_cfg = tmp_path / "omni3-client.toml"
+    b_cfg.write_text(text.replace('mode = "router"', 'mode = "client"', 1)
+                     .replace('listen = ["tcp/127.0.0.1:7448"]', "listen = []", 1)
+                     .replace("connect = []", f'connect = ["{endpoint}"]', 1))
+    b_dir = run_dirs("omni3")
+    b = deploy.up(b_cfg, sim=True, run_dir=b_dir, router="external", wait_healthy_s=UP_TIMEOUT_S)
+    assert "router" not in [p.kind for p in b.state.processes]
+
+    with zenoh.open(client_config(endpoint)) as session:
+        ta = _Truth(session, "omni", "mecanum", Twist(vy=0.3))  # A strafes left
+        tb = _Truth(session, "omni", "omni3", Twist(omega=1.5))  # B turns on the spot
+        end_a = ta.wait(lambda t: t.y > 0.15, UP_TIMEOUT_S)
+        end_b = tb.wait(lambda t: t.theta > 1.0, UP_TIMEOUT_S)
+    # Each moved only as its own command says (crosstalk would turn A or move B).
+    assert abs(end_a.x) < 0.05 and abs(end_a.theta) < 0.1, end_a
+    assert abs(end_b.x) < 0.05 and abs(end_b.y) < 0.05, end_b
+
+    assert b.status().ok and a.status().ok
+    b.down()
+    assert _port_free(port) is False  # the router (A's) still serves robot A
+    assert a.status().ok
+    a.down()
+    assert _port_free(port)

@@ -1,0 +1,123 @@
+"""omnirt-deploy install (systemd units that systemd-analyze accepts) and firmware (an image for
+the wheel's board, its size and the flash command; refusals for non-MCU wheels)."""
+
+from __future__ import annotations
+
+import configparser
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy" / "omnirt-deploy"
+ROBOTS = ROOT / "deploy" / "robots"
+VENV_OMNIRT = ROOT / ".venv" / "bin" / "omnirt"
+SLAVE = ROOT / "build" / "omnirt-slave"
+
+
+def _cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(DEPLOY), *map(str, args)], capture_output=True, text=True,
+                          env=dict(os.environ), timeout=600, check=False)
+
+
+def _unit(path: Path) -> configparser.ConfigParser:
+    cp = configparser.ConfigParser(strict=False, interpolation=None)
+    cp.optionxform = str  # type: ignore[assignment,method-assign]
+    cp.read_string(path.read_text())
+    return cp
+
+
+def _verify(units: list[Path]) -> None:
+    r = subprocess.run(["systemd-analyze", "verify", *map(str, units)], capture_output=True, text=True,
+                       check=False, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    # verify only warns about unknown keys and bad values: none may appear for our units
+    ours = [line for line in (r.stdout + r.stderr).splitlines() if "omnirt-" in line]
+    assert ours == [], ours
+
+
+def test_install_routerModeRobot_unitsVerifiedAndOrdered(tmp_path: Path) -> None:
+    r = _cli("install", ROBOTS / "seed-sim.toml", "--root", tmp_path, "--user", "root")
+    assert r.returncode == 0, r.stderr
+    unit_dir = tmp_path / "etc" / "systemd" / "system"
+    names = sorted(p.name for p in unit_dir.iterdir())
+    assert names == sorted(["omnirt-seed.target", "omnirt-master-seed.service"]
+                           + [f"omnirt-slave-seed-{n}.service" for n in range(1, 5)])
+    assert (tmp_path / "etc" / "omnirt" / "seed.toml").read_text() == (ROBOTS / "seed-sim.toml").read_text()
+    master = _unit(unit_dir / "omnirt-master-seed.service")
+    assert master["Service"]["ExecStart"] == f"{VENV_OMNIRT} master --robot /etc/omnirt/seed.toml"
+    for n in range(1, 5):
+        s = _unit(unit_dir / f"omnirt-slave-seed-{n}.service")
+        assert "omnirt-master-seed.service" in s["Unit"]["After"].split()
+        assert "omnirt-master-seed.service" in s["Unit"]["Wants"].split()
+        assert s["Unit"]["PartOf"] == "omnirt-seed.target"
+        svc = s["Service"]
+        assert svc["ExecStart"].startswith(f"{SLAVE} --robot seed --wheel {n} --connect tcp/127.0.0.1:7447")
+        assert svc["Restart"] == "on-failure" and int(svc["RestartSec"]) > 0
+        assert svc["KillSignal"] == "SIGTERM" and int(svc["TimeoutStopSec"]) > 0
+        assert svc["User"] == "root"
+    target = _unit(unit_dir / "omnirt-seed.target")
+    assert len(target["Unit"]["Wants"].split()) == 5
+    assert "nothing enabled" in r.stdout
+    _verify(sorted(unit_dir.iterdir()))
+
+
+def test_install_clientModeRobot_hasRouterUnit(tmp_path: Path) -> None:
+    r = _cli("install", ROBOTS / "mecanum-sim.toml", "--root", tmp_path, "--user", "root")
+    assert r.returncode == 0, r.stderr
+    unit_dir = tmp_path / "etc" / "systemd" / "system"
+    router = _unit(unit_dir / "omnirt-router-mecanum.service")
+    assert router["Service"]["ExecStart"].endswith("-m omnirt.router --listen tcp/127.0.0.1:7449")
+    master = _unit(unit_dir / "omnirt-master-mecanum.service")
+    assert "omnirt-router-mecanum.service" in master["Unit"]["After"].split()
+    _verify(sorted(unit_dir.iterdir()))
+
+
+def test_install_mcuRobot_noSlaveUnits(tmp_path: Path) -> None:
+    r = _cli("install", ROBOTS / "seed.toml", "--root", tmp_path, "--user", "root")
+    assert r.returncode == 0, r.stderr
+    unit_dir = tmp_path / "etc" / "systemd" / "system"
+    assert sorted(p.name for p in unit_dir.iterdir()) == ["omnirt-master-seed.service", "omnirt-seed.target"]
+    _verify(sorted(unit_dir.iterdir()))
+
+
+def test_install_badConfig_writesNothing(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text((ROBOTS / "seed-sim.toml").read_text().replace('host = "linux"', 'host = "pc"'))
+    r = _cli("install", bad, "--root", tmp_path / "root")
+    assert r.returncode == 2
+    assert f"{bad}: wheel_defaults.host" in r.stderr or f"{bad}: wheels[0].host" in r.stderr
+    assert not (tmp_path / "root").exists()
+
+
+def test_firmware_linuxWheel_refused(tmp_path: Path) -> None:
+    r = _cli("firmware", ROBOTS / "seed-sim.toml", "--wheel", "1", "--out", tmp_path)
+    assert r.returncode == 1
+    assert "wheels[0].host is 'linux'" in r.stderr and "--force" in r.stderr
+
+
+def test_firmware_wildcardEndpoint_needsBoardReachableAddress(tmp_path: Path) -> None:
+    r = _cli("firmware", ROBOTS / "seed.toml", "--wheel", "2", "--out", tmp_path)
+    assert r.returncode == 1
+    assert "tcp/0.0.0.0:7447 is a wildcard address" in r.stderr and "--endpoint" in r.stderr
+
+
+def test_firmware_wheelOutOfRange_refused(tmp_path: Path) -> None:
+    r = _cli("firmware", ROBOTS / "seed.toml", "--wheel", "5", "--endpoint", "tcp/10.0.0.1:7447")
+    assert r.returncode == 1 and "wheels 1..4" in r.stderr
+
+
+@pytest.mark.parametrize("wheel", [1, 3])
+def test_firmware_mcuWheel_buildsImageAndReportsSize(tmp_path: Path, wheel: int) -> None:
+    r = _cli("firmware", ROBOTS / "seed.toml", "--wheel", str(wheel), "--endpoint", "tcp/192.168.7.1:7447",
+             "--out", tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    bins = list(tmp_path.glob("*.bin"))
+    elfs = list(tmp_path.glob("*.elf"))
+    assert bins and elfs
+    assert bins[0].stat().st_size > 1000
+    assert "size    " in r.stdout and "flash " in r.stdout
+    assert f"st-flash --reset write {bins[0] if len(bins) == 1 else ''}" in r.stdout
+    assert "openocd -f interface/stlink.cfg -f target/stm32f4x.cfg" in r.stdout
