@@ -1,0 +1,194 @@
+/* om_cfgfile.c - start-up configuration from a robot TOML or a flat key = value file. */
+#define _POSIX_C_SOURCE 200809L
+#include "om_cfgfile.h"
+
+#include <ctype.h>
+#include <errno.h>
+#include <stdbool.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef enum { K_F32, K_U16, K_U8, K_FLAG, K_PIDHZ } om_kind_t;
+
+typedef struct {
+    const char *name;
+    om_kind_t kind;
+    size_t offset;
+    uint8_t flag;
+} om_key_t;
+
+#define F(n) {#n, K_F32, offsetof(om_wheel_config_t, n), 0}
+#define U16(n) {#n, K_U16, offsetof(om_wheel_config_t, n), 0}
+
+/* WheelConfig fields a file may set (flat form and [pid]/[wheel] tables). */
+static const om_key_t om_keys[] = {
+    F(kp), F(ki), F(kd), F(kv), F(ks), F(d_filter_hz), F(i_limit), F(duty_limit), F(accel_limit),
+    F(max_speed), F(counts_per_rev), F(speed_filter_hz), F(stall_duty), U16(ramp_ms),
+    U16(disable_ms), U16(report_hz), U16(stall_ms),
+    {"encoder_bits", K_U8, offsetof(om_wheel_config_t, encoder_bits), 0},
+    {"invert_motor", K_FLAG, 0, OM_CONFIG_INVERT_MOTOR},
+    {"invert_encoder", K_FLAG, 0, OM_CONFIG_INVERT_ENCODER},
+    {"pid_hz", K_PIDHZ, 0, 0},
+    /* robot-file spellings */
+    {"setpoint_ramp_ms", K_U16, offsetof(om_wheel_config_t, ramp_ms), 0},
+    {"setpoint_disable_ms", K_U16, offsetof(om_wheel_config_t, disable_ms), 0},
+};
+
+static const om_key_t *om_find(const char *name) {
+    for (size_t i = 0; i < sizeof om_keys / sizeof om_keys[0]; i++) {
+        if (strcmp(om_keys[i].name, name) == 0) {
+            return &om_keys[i];
+        }
+    }
+    return NULL;
+}
+
+static char *om_trim(char *s) {
+    while (isspace((unsigned char)*s)) {
+        s++;
+    }
+    char *e = s + strlen(s);
+    while (e > s && isspace((unsigned char)e[-1])) {
+        *--e = '\0';
+    }
+    return s;
+}
+
+/* Robot-file tables whose keys we take, and which keys of each. */
+static bool om_table_takes(const char *table, const char *key) {
+    if (strcmp(table, "pid") == 0 || strcmp(table, "wheel_defaults") == 0 || strcmp(table, "wheels") == 0) {
+        return om_find(key) != NULL && strcmp(key, "pid_hz") != 0;
+    }
+    if (strcmp(table, "timeouts") == 0) {
+        return strcmp(key, "setpoint_ramp_ms") == 0 || strcmp(key, "setpoint_disable_ms") == 0;
+    }
+    if (strcmp(table, "rates") == 0) {
+        return strcmp(key, "report_hz") == 0 || strcmp(key, "pid_hz") == 0;
+    }
+    return false;
+}
+
+static int om_set(const om_key_t *k, const char *val, om_wheel_config_t *cfg, uint32_t *pid_hz) {
+    char *end = NULL;
+    if (k->kind == K_FLAG) {
+        if (strcmp(val, "true") == 0) {
+            cfg->flags = (uint8_t)(cfg->flags | k->flag);
+        } else if (strcmp(val, "false") == 0) {
+            cfg->flags = (uint8_t)(cfg->flags & (uint8_t)~k->flag);
+        } else {
+            return -1;
+        }
+        return 0;
+    }
+    errno = 0;
+    if (k->kind == K_F32) {
+        const float v = strtof(val, &end);
+        if (end == val || *end != '\0' || errno != 0) {
+            return -1;
+        }
+        memcpy((char *)cfg + k->offset, &v, sizeof v);
+        return 0;
+    }
+    const long v = strtol(val, &end, 10);
+    if (end == val || *end != '\0' || errno != 0 || v < 0) {
+        return -1;
+    }
+    if (k->kind == K_U16 && v <= 65535) {
+        const uint16_t u = (uint16_t)v;
+        memcpy((char *)cfg + k->offset, &u, sizeof u);
+    } else if (k->kind == K_U8 && v <= 255) {
+        const uint8_t u = (uint8_t)v;
+        memcpy((char *)cfg + k->offset, &u, sizeof u);
+    } else if (k->kind == K_PIDHZ && v >= 1 && v <= 100000) {
+        *pid_hz = (uint32_t)v;
+    } else {
+        return -1;
+    }
+    return 0;
+}
+
+int om_cfgfile_load(const char *path, uint8_t wheel, om_wheel_config_t *cfg, uint32_t *pid_hz,
+                    char *err, size_t err_cap) {
+    FILE *f = fopen(path, "r");
+    if (f == NULL) {
+        (void)snprintf(err, err_cap, "%s: cannot be read: %s", path, strerror(errno));
+        return -1;
+    }
+    char line[512];
+    char table[64] = "";
+    unsigned wheels_seen = 0;
+    unsigned lineno = 0;
+    int depth = 0; /* open '[' of a multi-line array value being skipped */
+    int rc = 0;
+    while (rc == 0 && fgets(line, sizeof line, f) != NULL) {
+        lineno++;
+        char *hash = strchr(line, '#'); /* no '#' inside the strings we read */
+        if (hash != NULL) {
+            *hash = '\0';
+        }
+        char *s = om_trim(line);
+        if (depth > 0) {
+            for (const char *c = s; *c; c++) {
+                depth += (*c == '[') - (*c == ']');
+            }
+            continue;
+        }
+        if (*s == '\0') {
+            continue;
+        }
+        if (s[0] == '[') {
+            const bool array = s[1] == '[';
+            char *name = s + (array ? 2 : 1);
+            char *close = strchr(name, ']');
+            if (close == NULL) {
+                (void)snprintf(err, err_cap, "%s:%u: bad table header", path, lineno);
+                rc = -1;
+                break;
+            }
+            *close = '\0';
+            name = om_trim(name);
+            (void)snprintf(table, sizeof table, "%s", name);
+            if (array && strcmp(table, "wheels") == 0) {
+                wheels_seen++;
+            }
+            continue;
+        }
+        char *eq = strchr(s, '=');
+        if (eq == NULL) {
+            (void)snprintf(err, err_cap, "%s:%u: expected key = value", path, lineno);
+            rc = -1;
+            break;
+        }
+        *eq = '\0';
+        char *key = om_trim(s);
+        char *val = om_trim(eq + 1);
+        if (val[0] == '[') {
+            for (const char *c = val; *c; c++) {
+                depth += (*c == '[') - (*c == ']');
+            }
+            continue; /* arrays are never ours */
+        }
+        const bool flat = table[0] == '\0' || strcmp(table, "slave") == 0;
+        const om_key_t *k = om_find(key);
+        if (flat) {
+            if (k == NULL) {
+                if (val[0] == '"') {
+                    continue; /* robot file top level: name, prefix */
+                }
+                (void)snprintf(err, err_cap, "%s:%u: unknown key %s", path, lineno, key);
+                rc = -1;
+                break;
+            }
+        } else if (!om_table_takes(table, key) ||
+                   (strcmp(table, "wheels") == 0 && wheels_seen != wheel)) {
+            continue;
+        }
+        if (om_set(k, val, cfg, pid_hz) != 0) {
+            (void)snprintf(err, err_cap, "%s:%u: %s: bad value %s", path, lineno, key, val);
+            rc = -1;
+        }
+    }
+    (void)fclose(f);
+    return rc;
+}

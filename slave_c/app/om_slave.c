@@ -1,0 +1,211 @@
+/* om_slave.c - the slave app layer: om_wheel on a zw session (see om_slave.h). */
+#include "omni/om_slave.h"
+
+#include <string.h>
+
+#include "omni/om_hal.h"
+
+static const char *const om_mode_names[] = {"idle", "running", "ramping", "disabled"};
+
+static bool om_slave_append(char *buf, size_t cap, size_t *len, const char *s) {
+    const size_t n = strlen(s);
+    if (*len + n + 1u > cap) {
+        return false;
+    }
+    memcpy(buf + *len, s, n);
+    *len += n;
+    buf[*len] = '\0';
+    return true;
+}
+
+om_err_t om_slave_make_key(char *buf, size_t cap, const char *prefix, const char *robot,
+                           const char *middle, uint8_t n, const char *leaf) {
+    if (buf == NULL || cap == 0u || prefix == NULL || robot == NULL || middle == NULL ||
+        leaf == NULL || prefix[0] == '\0' || robot[0] == '\0') {
+        return OM_ERR_ARG;
+    }
+    char num[4];
+    size_t k = 0;
+    if (n >= 100u) {
+        num[k++] = (char)('0' + n / 100u);
+    }
+    if (n >= 10u) {
+        num[k++] = (char)('0' + (n / 10u) % 10u);
+    }
+    num[k++] = (char)('0' + n % 10u);
+    num[k] = '\0';
+    size_t len = 0;
+    buf[0] = '\0';
+    const char *parts[] = {prefix, "/", robot, "/", middle, "/", num, "/", leaf};
+    for (size_t i = 0; i < sizeof parts / sizeof parts[0]; i++) {
+        if (!om_slave_append(buf, cap, &len, parts[i])) {
+            return OM_ERR_BUFFER;
+        }
+    }
+    return OM_OK;
+}
+
+static int64_t om_slave_rx_time(const om_slave_t *s) {
+    return s->live_clock ? om_hal_now_ns() : s->now_ns;
+}
+
+static void om_slave_lock(const om_slave_t *s) {
+    if (s->lock != NULL) {
+        s->lock();
+    }
+}
+
+static void om_slave_unlock(const om_slave_t *s) {
+    if (s->unlock != NULL) {
+        s->unlock();
+    }
+}
+
+static void om_slave_on_setpoint(const zw_sample_t *sample, void *ctx) {
+    om_slave_t *s = ctx;
+    if (sample->kind != ZW_SAMPLE_PUT) {
+        return;
+    }
+    const int64_t t = om_slave_rx_time(s);
+    om_slave_lock(s);
+    (void)om_wheel_setpoint_rx(&s->wheel, t, sample->payload, sample->payload_len);
+    om_slave_unlock(s);
+}
+
+static void om_slave_on_config(const zw_sample_t *sample, void *ctx) {
+    om_slave_t *s = ctx;
+    if (sample->kind != ZW_SAMPLE_PUT) {
+        return;
+    }
+    const char *field = NULL;
+    om_slave_lock(s);
+    const uint32_t before = s->wheel.cfg.config_id;
+    const om_err_t rc = om_wheel_config_rx(&s->wheel, sample->payload, sample->payload_len, &field);
+    const uint32_t running = s->wheel.cfg.config_id;
+    const uint32_t refused = s->wheel.config_refused_id;
+    om_slave_unlock(s);
+    if (rc == OM_OK) {
+        if (running != before) {
+            om_hal_log(OM_LOG_INFO, "config %u applied", (unsigned)running);
+        }
+    } else if (field != NULL) {
+        om_hal_log(OM_LOG_WARN, "config %u refused: %s out of range (error %d); config %u still runs",
+                   (unsigned)refused, field, rc, (unsigned)running);
+    } else {
+        om_hal_log(OM_LOG_WARN, "config payload dropped (error %d, %u bytes)", rc,
+                   (unsigned)sample->payload_len);
+    }
+}
+
+om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, uint64_t now_ms, int *zw_rc) {
+    if (s == NULL || p == NULL || p->locator == NULL) {
+        return OM_ERR_ARG;
+    }
+    memset(s, 0, sizeof *s);
+    OM_RETURN_IF_ERR(om_wheel_init(&s->wheel, p->wheel, p->config));
+    om_wheel_set_stamp_check(&s->wheel, p->stamp_check);
+    s->live_clock = p->live_clock;
+    s->lock = p->lock;
+    s->unlock = p->unlock;
+    s->last_mode = OM_MODE_IDLE;
+
+    char key[ZW_MAX_KEY_LEN + 1];
+    /* Declarations are recorded even while disconnected and re-sent on every (re)connect. */
+    zw_options_t opts;
+    zw_options_default(&opts);
+    opts.reconnect = true;
+    const int rc = zw_open(&s->zs, p->locator, &opts, now_ms);
+    if (zw_rc != NULL) {
+        *zw_rc = rc;
+    }
+    if (rc == ZW_ERR_ARG) {
+        return OM_ERR_ARG;
+    }
+    OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "setpoint"));
+    if (zw_declare_subscriber(&s->zs, key, om_slave_on_setpoint, s, &s->sub_setpoint) < 0) {
+        return OM_ERR_HAL;
+    }
+    OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "config"));
+    if (zw_declare_subscriber(&s->zs, key, om_slave_on_config, s, &s->sub_config) < 0) {
+        return OM_ERR_HAL;
+    }
+    OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "state"));
+    if (zw_declare_keyexpr(&s->zs, key, &s->state_kid) < 0) {
+        return OM_ERR_HAL;
+    }
+    OM_RETURN_IF_ERR(om_slave_make_key(s->alive_key, sizeof s->alive_key, p->prefix, p->robot, "wheel",
+                                       p->wheel, "alive"));
+    s->connected = zw_is_connected(&s->zs);
+    s->link_lost_seen = zw_counters(&s->zs)->link_lost;
+    return OM_OK;
+}
+
+om_err_t om_slave_declare_alive(om_slave_t *s) {
+    return zw_declare_token(&s->zs, s->alive_key, &s->token) < 0 ? OM_ERR_HAL : OM_OK;
+}
+
+int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
+    const int rc = zw_poll(&s->zs, now_ms, timeout_ms);
+    const bool up = zw_is_connected(&s->zs);
+    const uint32_t lost = zw_counters(&s->zs)->link_lost;
+    if (lost != s->link_lost_seen || (s->connected && !up)) {
+        /* Whatever the master said before is void: no replay, a restarted master may restart seq. */
+        om_slave_lock(s);
+        om_wheel_session_lost(&s->wheel);
+        om_slave_unlock(s);
+        s->sessions_lost++;
+        s->link_lost_seen = lost;
+        om_hal_log(OM_LOG_WARN, "session lost (%d): setpoint forgotten, ramping to 0", rc);
+    }
+    if (up && !s->connected) {
+        om_hal_log(OM_LOG_INFO, "session open");
+    }
+    s->connected = up;
+    return rc;
+}
+
+void om_slave_set_now(om_slave_t *s, int64_t now_ns) {
+    s->now_ns = now_ns;
+}
+
+void om_slave_step(om_slave_t *s, int64_t now_ns, uint32_t raw, om_wheel_out_t *out) {
+    s->now_ns = now_ns;
+    om_slave_lock(s);
+    om_wheel_step(&s->wheel, now_ns, raw, out);
+    om_slave_unlock(s);
+    om_slave_report(s, now_ns);
+}
+
+void om_slave_report(om_slave_t *s, int64_t now_ns) {
+    om_wheel_state_t st;
+    om_slave_lock(s);
+    const uint8_t mode = s->wheel.mode;
+    const uint16_t faults = s->wheel.faults;
+    const bool due = om_wheel_report_due(&s->wheel, now_ns);
+    if (due) {
+        om_wheel_report(&s->wheel, &st);
+    }
+    om_slave_unlock(s);
+    if (mode != s->last_mode) {
+        om_hal_log(OM_LOG_INFO, "mode %s -> %s (faults 0x%04x)", om_mode_names[s->last_mode & 3u],
+                   om_mode_names[mode & 3u], (unsigned)faults);
+        s->last_mode = mode;
+    }
+    if (due) {
+        uint8_t buf[OM_WHEEL_STATE_SIZE];
+        if (om_wheel_state_pack(&st, buf, sizeof buf) == OM_WHEEL_STATE_SIZE) {
+            /* Not connected: the report is dropped, as Zenoh drops unroutable data. */
+            const int rc = zw_put(&s->zs, zw_key_id(s->state_kid), buf, sizeof buf, NULL);
+            (void)rc;
+        }
+    }
+}
+
+void om_slave_close(om_slave_t *s) {
+    if (zw_is_connected(&s->zs) && s->token != 0u) {
+        const int rc = zw_undeclare_token(&s->zs, s->token);
+        (void)rc; /* CLOSE removes it anyway */
+    }
+    zw_close(&s->zs);
+    s->connected = false;
+}

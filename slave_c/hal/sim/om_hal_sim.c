@@ -1,0 +1,135 @@
+/* om_hal_sim.c - HAL for the Linux slave: the simulator's motor and encoder over Zenoh. */
+#define _POSIX_C_SOURCE 200809L
+#include "om_hal_sim.h"
+
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+#include <time.h>
+
+#include "omni/om_hal.h"
+#include "omni/om_slave.h"
+
+typedef struct {
+    zw_session_t *zs;
+    om_hal_sim_tick_cb_t cb;
+    void *ctx;
+    uint32_t sub_id;
+    uint32_t tick;
+    uint32_t count;
+    uint32_t rx_bad;
+    uint16_t drive_kid;
+    uint8_t wheel;
+    bool have_count;
+    om_log_level_t log_level;
+} om_hal_sim_t;
+
+static om_hal_sim_t g_sim = {.log_level = OM_LOG_INFO};
+
+om_err_t om_hal_init(uint8_t wheel) {
+    if (wheel == 0u) {
+        return OM_ERR_HAL;
+    }
+    g_sim.wheel = wheel;
+    g_sim.have_count = false;
+    return OM_OK;
+}
+
+int64_t om_hal_now_ns(void) {
+    struct timespec ts;
+    (void)clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + (int64_t)ts.tv_nsec;
+}
+
+uint64_t om_hal_now_us(void) {
+    return (uint64_t)om_hal_now_ns() / 1000u;
+}
+
+static void om_hal_sim_on_encoder(const zw_sample_t *sample, void *ctx) {
+    (void)ctx;
+    if (sample->kind != ZW_SAMPLE_PUT) {
+        return;
+    }
+    om_sim_encoder_t enc;
+    if (om_sim_encoder_unpack(&enc, sample->payload, sample->payload_len) != OM_OK ||
+        enc.wheel != g_sim.wheel) {
+        g_sim.rx_bad++;
+        return;
+    }
+    g_sim.tick = enc.tick;
+    g_sim.count = enc.count;
+    g_sim.have_count = true;
+    if (g_sim.cb != NULL) {
+        g_sim.cb(&enc, g_sim.ctx);
+    }
+}
+
+om_err_t om_hal_sim_attach(zw_session_t *zs, const char *prefix, const char *robot,
+                           om_hal_sim_tick_cb_t cb, void *ctx) {
+    char key[ZW_MAX_KEY_LEN + 1];
+    g_sim.zs = zs;
+    g_sim.cb = cb;
+    g_sim.ctx = ctx;
+    OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, prefix, robot, "sim/wheel", g_sim.wheel, "encoder"));
+    if (zw_declare_subscriber(zs, key, om_hal_sim_on_encoder, NULL, &g_sim.sub_id) < 0) {
+        return OM_ERR_HAL;
+    }
+    OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, prefix, robot, "sim/wheel", g_sim.wheel, "drive"));
+    if (zw_declare_keyexpr(zs, key, &g_sim.drive_kid) < 0) {
+        return OM_ERR_HAL;
+    }
+    return OM_OK;
+}
+
+uint32_t om_hal_sim_tick(void) {
+    return g_sim.tick;
+}
+
+uint32_t om_hal_sim_rx_bad(void) {
+    return g_sim.rx_bad;
+}
+
+om_err_t om_hal_drive(float duty, bool enabled) {
+    if (g_sim.zs == NULL) {
+        return OM_ERR_HAL;
+    }
+    if (!enabled || !(duty == duty)) {
+        duty = 0.0f;
+    }
+    duty = duty > 1.0f ? 1.0f : (duty < -1.0f ? -1.0f : duty);
+    const om_sim_drive_t d = {.wheel = g_sim.wheel, .tick = g_sim.tick, .duty = duty,
+                              .enabled = enabled ? 1u : 0u};
+    uint8_t buf[OM_SIM_DRIVE_SIZE];
+    if (om_sim_drive_pack(&d, buf, sizeof buf) != OM_SIM_DRIVE_SIZE) {
+        return OM_ERR_HAL;
+    }
+    return zw_put(g_sim.zs, zw_key_id(g_sim.drive_kid), buf, sizeof buf, NULL) < 0 ? OM_ERR_HAL : OM_OK;
+}
+
+om_err_t om_hal_encoder_read(uint32_t *raw) {
+    if (!g_sim.have_count) {
+        return OM_ERR_HAL;
+    }
+    *raw = g_sim.count;
+    return OM_OK;
+}
+
+void om_hal_set_log_level(om_log_level_t level) {
+    g_sim.log_level = level;
+}
+
+void om_hal_log(om_log_level_t level, const char *fmt, ...) {
+    static const char tag[] = "EWID";
+    if (level > g_sim.log_level) {
+        return;
+    }
+    char line[256];
+    va_list ap;
+    va_start(ap, fmt);
+    (void)vsnprintf(line, sizeof line, fmt, ap);
+    va_end(ap);
+    const int64_t t = om_hal_now_ns();
+    (void)fprintf(stderr, "omnirt-slave[%u] %c %lld.%06lld %s\n", (unsigned)g_sim.wheel,
+                  tag[(unsigned)level & 3u], (long long)(t / 1000000000LL),
+                  (long long)((t / 1000) % 1000000), line);
+}
