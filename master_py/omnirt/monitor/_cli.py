@@ -1,0 +1,102 @@
+"""``omnirt monitor``: argument parsing, outputs (viewer, web, file), signals, duration."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import urllib.parse
+from types import FrameType
+
+import rerun as rr
+
+from ..config import ConfigError, load_robot
+from ._monitor import Monitor, Sink
+
+__all__ = ["main", "parser"]
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="omnirt monitor",
+        description="Subscribe to one robot over Zenoh and show it in rerun (live viewer, web viewer or .rrd file).",
+    )
+    p.add_argument("config", nargs="?", help="robot config (deploy/robots/*.toml): name, prefix, endpoint, geometry")
+    p.add_argument("--robot", help="robot name, when no config file is given")
+    p.add_argument("--connect", metavar="ENDPOINT", help="Zenoh router to connect to, e.g. tcp/127.0.0.1:7447 (default: from the config)")
+    p.add_argument("--prefix", help="key prefix (default: the config's, else 'omni')")
+    p.add_argument("--wheels", type=int, default=4, help="wheel count when no config file is given (default 4)")
+    out = p.add_argument_group("outputs (any combination; --spawn when none is given)")
+    out.add_argument("--spawn", action="store_true", help="start the native rerun viewer and stream to it")
+    out.add_argument("--viewer-port", type=int, default=9876, help="port of the spawned native viewer (default 9876)")
+    out.add_argument("--serve", action="store_true", help="host a gRPC server and the web viewer; prints the URL")
+    out.add_argument("--web-port", type=int, default=9090, help="web viewer HTTP port (default 9090)")
+    out.add_argument("--grpc-port", type=int, default=9876, help="gRPC server port for --serve (default 9876)")
+    out.add_argument("--save", metavar="FILE.rrd", help="write the recording to this file")
+    p.add_argument("--flush-ms", type=float, default=20.0, help="logging batch period: lower = less lag, bigger file (default 20)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(sys.argv[1:] if argv is None else argv)
+    if args.config:
+        try:
+            cfg = load_robot(args.config)
+        except (ConfigError, OSError) as e:
+            print(f"omnirt monitor: {e}", file=sys.stderr)
+            return 2
+        mon = Monitor(cfg, args.prefix, args.connect, flush_s=args.flush_ms / 1e3)
+    elif args.robot and args.connect:
+        mon = Monitor(args.robot, args.prefix, args.connect, wheels=args.wheels, flush_s=args.flush_ms / 1e3)
+    else:
+        print("omnirt monitor: give a ROBOT.toml, or --robot NAME --connect ENDPOINT", file=sys.stderr)
+        return 2
+    if not (args.spawn or args.serve or args.save):
+        args.spawn = True
+
+    sinks: list[Sink] = []
+    if args.save:
+        sinks.append(rr.FileSink(args.save))
+    if args.spawn:
+        rr.spawn(port=args.viewer_port, connect=False)
+        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{args.viewer_port}/proxy"))
+    if args.serve:
+        server = rr.GrpcServerSink(port=args.grpc_port)
+        sinks.append(server)
+
+    stop = threading.Event()
+
+    def request_stop() -> None:
+        stop.set()
+        mon._stop.set()  # also interrupts a connect that is still waiting for a router
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        request_stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    timer = threading.Timer(args.duration, request_stop) if args.duration is not None else None
+    if timer is not None:
+        timer.daemon = True
+        timer.start()  # --duration counts from now, waiting for the router included
+    try:
+        if not mon.start(sinks):
+            return 0
+        if args.serve:
+            url = server.uri
+            rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
+            print(f"omnirt monitor: web viewer at http://127.0.0.1:{args.web_port}/?url={urllib.parse.quote(url, safe='')}", flush=True)
+            print(f"omnirt monitor: native viewer: rerun {url}", flush=True)
+        print(f"omnirt monitor: watching {mon.prefix}/{mon.robot} via {mon.endpoint}", file=sys.stderr, flush=True)
+        stop.wait()
+    finally:
+        if timer is not None:
+            timer.cancel()
+        mon.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+    st = mon.stats()
+    bad = sum(st.bad.values())
+    print(f"omnirt monitor: {sum(st.received.values())} messages, {bad} bad payloads dropped, {st.logged} samples logged", file=sys.stderr)
+    return 0

@@ -1,0 +1,150 @@
+"""The Zenoh side of the monitor: subscribe to a robot's keys, decode, count, enqueue.
+
+Callbacks run on Zenoh's threads and must stay cheap: they decode (a few µs), stamp the wall-clock
+arrival time and put one tuple on a queue. Anything that fails to decode is counted per key kind and
+dropped; nothing here ever raises into Zenoh.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Union
+
+import zenoh
+
+from .. import messages as m
+from ..zconf import client_config
+
+__all__ = ["Path", "Item", "KINDS", "open_session", "Source"]
+
+
+@dataclass(frozen=True)
+class Path:
+    """Waypoints the robot follows (``<prefix>/<robot>/path``, JSON, not a schema message)."""
+
+    name: str
+    points: tuple[tuple[float, float], ...]
+
+
+Payload = Union[m.Odometry, m.WheelState, m.WheelSetpoint, m.Status, m.Twist, Path]
+# (kind, wheel number or 0, decoded message, wall-clock arrival ns)
+Item = tuple[str, int, Payload, int]
+
+KINDS = ("odom", "truth", "state", "setpoint", "status", "twist", "path")
+
+
+def open_session(endpoint: str, stop: threading.Event, on_wait: Callable[[str], None] | None = None) -> zenoh.Session | None:
+    """Open a client session, retrying (0.5 s per attempt) until it connects or ``stop`` is set (-> None)."""
+    warned = False
+    while not stop.is_set():
+        try:
+            return zenoh.open(client_config(endpoint, connect_timeout_s=0.5))
+        except zenoh.ZError as e:
+            if on_wait is not None and not warned:
+                on_wait(f"waiting for a Zenoh router at {endpoint} ({e})")
+                warned = True
+            stop.wait(0.1)
+    return None
+
+
+def parse_path(data: bytes) -> Path:
+    """``{"name": str, "points": [[x, y], ...]}`` with finite numbers; raises ValueError otherwise."""
+    obj: Any = json.loads(data.decode("utf-8"))
+    if not isinstance(obj, dict) or not isinstance(obj.get("points"), list):
+        raise ValueError("path: expected an object with a 'points' list")
+    pts: list[tuple[float, float]] = []
+    for p in obj["points"]:
+        if not (isinstance(p, list) and len(p) >= 2 and all(isinstance(v, (int, float)) for v in p[:2])):
+            raise ValueError(f"path: bad point {p!r}")
+        x, y = float(p[0]), float(p[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"path: non-finite point {p!r}")
+        pts.append((x, y))
+    return Path(name=str(obj.get("name", "")), points=tuple(pts))
+
+
+class Source:
+    """Subscriptions of one robot; decoded items go to ``out``."""
+
+    def __init__(self, session: zenoh.Session, prefix: str, robot: str, out: "queue.SimpleQueue[Item]") -> None:
+        self._out = out
+        self._lock = threading.Lock()
+        self.received = dict.fromkeys(KINDS, 0)
+        self.bad = dict.fromkeys(KINDS, 0)
+        base = f"{prefix}/{robot}"
+        self._base_len = len(base) + len("/wheel/")
+        simple: list[tuple[str, str, Callable[[bytes], Payload]]] = [
+            ("odom", f"{base}/odom", m.Odometry.decode),
+            ("truth", f"{base}/sim/truth", m.Odometry.decode),
+            ("status", f"{base}/status", m.Status.decode),
+            ("twist", f"{base}/cmd/twist", m.Twist.decode),
+            ("path", f"{base}/path", parse_path),
+        ]
+        self._subs: list[Any] = [session.declare_subscriber(k, self._simple(kind, dec)) for kind, k, dec in simple]
+        self._subs.append(session.declare_subscriber(f"{base}/wheel/*/state", self._on_state))
+        self._subs.append(session.declare_subscriber(f"{base}/wheel/*/setpoint", self._on_setpoint))
+
+    def _count(self, kind: str, ok: bool) -> None:
+        with self._lock:
+            self.received[kind] += 1
+            if not ok:
+                self.bad[kind] += 1
+
+    def _simple(self, kind: str, decode: Callable[[bytes], Payload]) -> Callable[[zenoh.Sample], None]:
+        def cb(sample: zenoh.Sample) -> None:
+            try:
+                msg = decode(sample.payload.to_bytes())
+            except (m.DecodeError, ValueError, UnicodeDecodeError):  # JSONDecodeError is a ValueError
+                self._count(kind, False)
+                return
+            self._count(kind, True)
+            self._out.put((kind, 0, msg, time.time_ns()))
+
+        return cb
+
+    def _wheel_number(self, sample: zenoh.Sample) -> int:
+        """n from ``.../wheel/<n>/...``; 0 when it is not a positive integer."""
+        part = str(sample.key_expr)[self._base_len :].split("/", 1)[0]
+        return int(part) if part.isdigit() and int(part) > 0 else 0
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        n = self._wheel_number(sample)
+        try:
+            msg = m.WheelState.decode(sample.payload.to_bytes())
+        except m.DecodeError:
+            msg = None
+        if msg is None or n == 0 or msg.wheel != n:  # a state on another wheel's key is not trusted
+            self._count("state", False)
+            return
+        self._count("state", True)
+        self._out.put(("state", n, msg, time.time_ns()))
+
+    def _on_setpoint(self, sample: zenoh.Sample) -> None:
+        n = self._wheel_number(sample)
+        try:
+            msg = m.WheelSetpoint.decode(sample.payload.to_bytes())
+        except m.DecodeError:
+            msg = None
+        if msg is None or n == 0:
+            self._count("setpoint", False)
+            return
+        self._count("setpoint", True)
+        self._out.put(("setpoint", n, msg, time.time_ns()))
+
+    def counts(self) -> tuple[dict[str, int], dict[str, int]]:
+        with self._lock:
+            return dict(self.received), dict(self.bad)
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except zenoh.ZError:
+                pass
+        self._subs.clear()
