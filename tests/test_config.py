@@ -31,7 +31,7 @@ def test_seed_config_numbers_wheels_in_file_order() -> None:
     assert [w.number for w in cfg.wheels] == [1, 2, 3, 4]
     assert [w.name for w in cfg.wheels] == ["front_right", "front_left", "rear_right", "rear_left"]
     # wheel_defaults fill every wheel
-    assert all(w.counts_per_rev == 2048.0 and w.host == "linux" for w in cfg.wheels)
+    assert all(w.counts_per_rev == 30000.0 and w.host == "linux" for w in cfg.wheels)
 
 
 def _set(d: dict[str, Any], dotted: str, value: Any) -> None:

@@ -61,7 +61,7 @@ BAD = [
     ("mode", lambda t: _edit(t, 'mode = "router"', 'mode = "mesh"'), "zenoh.mode", "router, client"),
     ("unknown-field", lambda t: _edit(t, 'prefix = "omni"', 'prefix = "omni"\ncolour = "red"'), "colour",
      "unknown field"),
-    ("negative-gain", lambda t: _edit(t, "kp = 0.02", "kp = -0.02"), "pid.kp", ">= 0"),
+    ("negative-gain", lambda t: _edit(t, "kp = 0.08", "kp = -0.08"), "pid.kp", ">= 0"),
     ("clock", lambda t: _edit(t, 'clock = "lockstep"', 'clock = "fast"'), "sim.clock", "lockstep, realtime"),
     ("watchdog-order", lambda t: _edit(t, "setpoint_disable_ms = 500", "setpoint_disable_ms = 100"),
      "timeouts.setpoint_disable_ms", "greater than setpoint_ramp_ms"),

@@ -164,7 +164,7 @@ def test_master_drivesFakeWheels_endToEnd(procs: Procs, endpoint: str, client_se
 
 def test_master_badConfig_refusedNamingField(procs: Procs, tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
-    bad.write_text(ROBOT.read_text().replace("kp = 0.02", "kp = -3.0"))
+    bad.write_text(ROBOT.read_text().replace("kp = 0.08", "kp = -3.0"))
     p = procs.start("master", [*OMNIRT, "master", "--robot", str(bad)])
     assert p.wait(30) == 2
     assert f"{bad}: pid.kp: must be >= 0" in procs.log("master")

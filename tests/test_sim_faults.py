@@ -130,11 +130,11 @@ def test_fault_dropout_counterFreezesThenResumes() -> None:
     w.set_wheel_speed(2, 2 * math.pi)
     run(w, 100)
     frozen = w.encoder_count(2)
-    assert frozen == 202  # last sample before t = 0.1 s: floor(0.099 s · 2048)
+    assert frozen == math.floor(0.099 * CFG.wheels[1].counts_per_rev)  # last sample before t = 0.1 s
     run(w, 150)
     assert w.encoder_count(2) == frozen  # t = 0.25 s: inside [0.1, 0.3)
     run(w, 100)
-    assert w.encoder_count(2) == pytest.approx(716, abs=1)  # t = 0.35 s: back to the true angle
+    assert w.encoder_count(2) == pytest.approx(0.35 * CFG.wheels[1].counts_per_rev, abs=1)  # t = 0.35 s: back to the true angle
 
 
 @pytest.mark.parametrize("spec", ["nope:1", "dead_motor", "dead_motor:5", "swap:1:1", "swap:1", "radius:1",

@@ -128,14 +128,15 @@ def test_encoder_countsPerRev_quantizedFloor() -> None:
     world.set_wheel_speed(1, 2 * math.pi)  # one revolution per second
     for _ in range(250):
         world.step()
-    assert world.encoder_count(1) == math.floor(world.wheel_angle(1) * 2048 / (2 * math.pi))
-    assert world.encoder_count(1) == pytest.approx(512, abs=1)
+    cpr = cfg.wheels[0].counts_per_rev
+    assert world.encoder_count(1) == math.floor(world.wheel_angle(1) * cpr / (2 * math.pi))
+    assert world.encoder_count(1) == pytest.approx(cpr / 4, abs=1)
     world.set_wheel_speed(1, -2 * math.pi)
     for _ in range(500):
         world.step()
-    assert world.encoder_count(1) == pytest.approx(-512, abs=1)
+    assert world.encoder_count(1) == pytest.approx(-cpr / 4, abs=1)
     assert world.encoder_raw(1) == world.encoder_count(1) & 0xFFFFFFFF
-    assert world.encoder_raw(1) > 2**32 - 600  # the u32 register wrapped below zero
+    assert world.encoder_raw(1) > 2**32 - cpr  # the u32 register wrapped below zero
 
 
 def test_encoder_noise_seededAndDeterministic() -> None:
@@ -152,6 +153,7 @@ def test_encoder_noise_seededAndDeterministic() -> None:
 
     a, b, c = run(7), run(7), run(8)
     assert a == b and a != c
-    ideal = [math.floor(0.001 * (i + 1) * 2048 / (2 * math.pi)) for i in range(200)]
+    cpr = cfg.wheels[0].counts_per_rev
+    ideal = [math.floor(0.001 * (i + 1) * cpr / (2 * math.pi)) for i in range(200)]
     errors = [x - y for x, y in zip(a, ideal)]
     assert 1.5 < math.sqrt(sum(e * e for e in errors) / len(errors)) < 4.5

@@ -113,15 +113,20 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
             "name": path.name,
             "points": [[x0 + c * px - s * py, y0 + s * px + c * py] for px, py in path.points]}))
         period = 1_000_000_000 // cfg.rates.control_hz
-        t0 = clock.now_ns()
+        # Half a period after the master's steps: in lockstep the master then always has this
+        # period's twist when it runs, whatever the speed of the machine.
+        t0 = (clock.now_ns() // period + 1) * period + period // 2
+        clock.join("drive")
         truth.keep = True
         truth_start = truth.value
         errors: list[float] = []
         seq = 0
         nxt = t0
+        clock.wait_until(t0, stop, max_wall_s=wait_s)
         wall_last_progress = time.monotonic()
         while not stop.is_set():
             if not clock.wait_until(nxt, stop, max_wall_s=0.5):
+                clock.ack(nxt)  # re-announce: the simulator may be waiting on a lost ack
                 if time.monotonic() - wall_last_progress > wait_s:
                     raise TimeoutError("the robot's clock stopped (is the simulator running?)")
                 continue
@@ -139,6 +144,7 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
             pub.put(M.Twist(seq=seq, stamp_ns=now, frame=M.TWIST_FRAME_FIELD,
                             vx=cmd.vx, vy=cmd.vy, omega=cmd.omega).encode())
             nxt += period
+            clock.ack(nxt)
         # Stop: a zero twist now, rather than waiting for the master's command watchdog.
         pub.put(M.Twist(seq=seq + 1, stamp_ns=clock.now_ns(), frame=M.TWIST_FRAME_BODY).encode())
         truth.keep = False
@@ -169,6 +175,7 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
                        distance_m=dist, odom_error_m=odom_err, odom_drift_pct=drift,
                        rejected=odom.rejected + truth.rejected)
     finally:
+        clock.leave()
         pub.undeclare()  # type: ignore[no-untyped-call]
         odom.close()
         truth.close()

@@ -337,28 +337,40 @@ class Master:
         period = self.stats.period_ns
         status_every = max(1, self.cfg.rates.control_hz // self.cfg.rates.status_hz)
         last_wall_status = time.monotonic()
-        nxt = self.clock.now_ns() + period
+        # Periods on exact multiples of the period: in lockstep they land on sim ticks.
+        nxt = (self.clock.now_ns() // period + 1) * period
+        self.clock.join("master")
         last: int | None = None
         k = 0
-        while not stop.is_set():
-            if self.clock.wait_until(nxt, stop, max_wall_s=0.1):
-                now = self.clock.now_ns()
-                self.step(now, 0 if last is None else now - last)
-                last = now
-                # Never try to catch up on missed periods: schedule from now.
-                nxt = nxt + period if now - nxt < period else now + period
-                k += 1
-                if k % status_every == 0:
-                    self.publish_status(now)
-                    last_wall_status = time.monotonic()
-            elif time.monotonic() - last_wall_status >= 1.0 / self.cfg.rates.status_hz:
-                with self._lock:
+        try:
+            while not stop.is_set():
+                if self.clock.wait_until(nxt, stop, max_wall_s=0.1):
                     now = self.clock.now_ns()
-                    for number, event in self.sup.check(now):
-                        self._wheel_event(number, event)
-                self.publish_status(self.clock.now_ns())
-                last_wall_status = time.monotonic()
-            self._maybe_reload()
+                    self.step(now, 0 if last is None else now - last)
+                    last = now
+                    # Never try to catch up on missed periods: schedule from now.
+                    nxt = nxt + period if now - nxt < period else (now // period + 1) * period
+                    k += 1
+                    if k % status_every == 0:
+                        self.publish_status(now)
+                        last_wall_status = time.monotonic()
+                    self.clock.ack(nxt)
+                    self._maybe_reload()
+                    continue
+                # Sim time stands still: tell the simulator again where we are (an ack may have
+                # been lost while a link was congested or a router restarted), and keep the
+                # supervision and Status going on wall time.
+                self.clock.ack(nxt)
+                if time.monotonic() - last_wall_status >= 1.0 / self.cfg.rates.status_hz:
+                    with self._lock:
+                        now = self.clock.now_ns()
+                        for number, event in self.sup.check(now):
+                            self._wheel_event(number, event)
+                    self.publish_status(self.clock.now_ns())
+                    last_wall_status = time.monotonic()
+                self._maybe_reload()
+        finally:
+            self.clock.leave()
 
     def stop_wheels(self) -> None:
         """Zero setpoints with the enable bit cleared: the slaves stop their motors now."""

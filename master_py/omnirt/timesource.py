@@ -27,9 +27,30 @@ class TimeSource(Protocol):
         Returns True when ``t_ns`` was reached."""
         ...
 
+    def join(self, name: str) -> None:
+        """Take part in the lockstep barrier (no-op on a real clock)."""
+        ...
+
+    def ack(self, next_ns: int) -> None:
+        """Done with this period; act next at ``next_ns`` (no-op on a real clock)."""
+        ...
+
+    def leave(self) -> None:
+        """Stop taking part in the lockstep barrier (no-op on a real clock)."""
+        ...
+
 
 class MonotonicTime:
     """The process's own monotonic clock (realtime operation)."""
+
+    def join(self, name: str) -> None:
+        pass
+
+    def ack(self, next_ns: int) -> None:
+        pass
+
+    def leave(self) -> None:
+        pass
 
     def now_ns(self) -> int:
         return time.monotonic_ns()
@@ -42,13 +63,23 @@ class MonotonicTime:
 
 
 class SimTime:
-    """Sim time from ``<prefix>/<robot>/clock`` (lockstep). Before the first tick it is 0."""
+    """Sim time from ``<prefix>/<robot>/clock`` (lockstep). Before the first tick it is 0.
+
+    ``join(name)`` makes this process a lockstep participant: after its work for a tick it calls
+    ``ack(next_ns)``, and the simulator will not step past ``next_ns`` until it acks again
+    (``<clock key>/sync/<name>``, with a liveliness token on the same key so a dead participant
+    is not waited for)."""
 
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self._cond = threading.Condition()
         self._now = 0
+        self._dt_ns = 1_000_000
         self._started = False
         self.rejected = 0
+        self._session = session
+        self._key = key
+        self._ack_pub: zenoh.Publisher | None = None
+        self._token: zenoh.LivelinessToken | None = None
         self._sub = session.declare_subscriber(key, self._on_clock)
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
@@ -60,8 +91,39 @@ class SimTime:
         with self._cond:
             if c.stamp_ns > self._now or not self._started:
                 self._now = c.stamp_ns
+                if c.dt_ns > 0:
+                    self._dt_ns = c.dt_ns
                 self._started = True
                 self._cond.notify_all()
+
+    @property
+    def dt_ns(self) -> int:
+        """Length of one sim tick (ns)."""
+        return self._dt_ns
+
+    def join(self, name: str) -> None:
+        """Take part in the lockstep barrier as ``name`` (a key segment)."""
+        key = f"{self._key}/sync/{name}"
+        # Blocking, not dropping: a lost ack would stall the simulator (it is re-sent anyway
+        # whenever sim time stands still, see ``wait_until`` callers).
+        self._ack_pub = self._session.declare_publisher(key, express=True,
+                                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        self._token = self._session.liveliness().declare_token(key)
+
+    def ack(self, next_ns: int) -> None:
+        """Done with the current tick; the next tick this process acts on is at ``next_ns``."""
+        if self._ack_pub is not None:
+            tick = (next_ns // self._dt_ns) & 0xFFFFFFFF
+            self._ack_pub.put(Clock(tick=tick, stamp_ns=next_ns, dt_ns=self._dt_ns).encode())
+
+    def leave(self) -> None:
+        """Stop taking part: the simulator no longer waits for this process."""
+        if self._token is not None:
+            self._token.undeclare()  # type: ignore[no-untyped-call]
+            self._token = None
+        if self._ack_pub is not None:
+            self._ack_pub.undeclare()  # type: ignore[no-untyped-call]
+            self._ack_pub = None
 
     @property
     def started(self) -> bool:
@@ -81,4 +143,5 @@ class SimTime:
             return self._now >= t_ns
 
     def close(self) -> None:
+        self.leave()
         self._sub.undeclare()  # type: ignore[no-untyped-call]

@@ -7,6 +7,11 @@ A slave whose liveliness token (``wheel/<n>/alive``) was seen and then vanished 
 for: its motor driver is treated as off (the motor coasts), as on hardware when a motor
 controller dies, and the world goes on, so the master sees that wheel's states stop in sim time.
 When its token is back, the sim waits for it again from the next tick.
+Other lockstep participants (the master, a path follower) join the barrier through
+``<prefix>/<robot>/clock/sync/<name>``: each publishes a Clock whose ``tick`` is the next tick it
+must act on, after finishing its work for the current one, and holds a liveliness token on the
+same key. The sim does not step past a tick a live participant still has to act on, so their
+periods land on exact ticks whatever the speed of the machine.
 Realtime: step at wall-clock pace with the latest drive of each wheel; encoders every tick.
 """
 
@@ -93,6 +98,7 @@ class SimNode:
         self._answered = [False] * n
         self._remaining = n
         self._gone = [False] * n  # token seen, then vanished: not waited for
+        self._parts: dict[str, int] = {}  # lockstep participant -> next tick it acts on
         self._truth_seq = 0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         self._enc_pub = [session.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"),
@@ -105,6 +111,35 @@ class SimNode:
                       for i in range(n)]
         self._tokens = session.liveliness().declare_subscriber(cfg.key("wheel", "*", "alive"), self._on_token,
                                                                history=True)
+        self._sync_sub = session.declare_subscriber(cfg.key("clock", "sync", "*"), self._on_sync)
+        self._sync_tokens = session.liveliness().declare_subscriber(cfg.key("clock", "sync", "*"),
+                                                                    self._on_sync_token, history=True)
+
+    def _on_sync(self, sample: zenoh.Sample) -> None:
+        """A participant finished its work and names the next tick it acts on."""
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        try:
+            ack = Clock.decode(sample.payload.to_bytes())
+        except DecodeError:
+            with self._cond:
+                self.stats.bad_value += 1
+            return
+        with self._cond:
+            self._parts[name] = ack.tick
+            self._cond.notify_all()
+
+    def _on_sync_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.DELETE:
+            return
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._cond:
+            if self._parts.pop(name, None) is not None:
+                self._cond.notify_all()
+        print(f"omnisim: lockstep participant {name} gone", file=self.log, flush=True)
+
+    def _pending(self, tick: int) -> list[str]:
+        """Participants that still have to act on ``tick`` (call with the lock held)."""
+        return [name for name, nxt in self._parts.items() if nxt <= tick]
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         """A slave's liveliness token appeared or vanished."""
@@ -227,22 +262,21 @@ class SimNode:
     # ---- lockstep -----------------------------------------------------------------------------
 
     def _wait_all(self, tick: int) -> bool:
-        """Block until every slave answered ``tick``. False when stopping or giving up."""
+        """Block until every slave answered ``tick`` and every participant is past it.
+        False when stopping or giving up."""
         cond = self._cond
         timeout = self.timeout_s
         deadline = time.monotonic() + timeout
         with cond:
-            while self._remaining and not self._stop.is_set():
-                now = time.monotonic()
-                wait = deadline - now
-                wait = min(wait, _REPUBLISH_S)
+            while (self._remaining or self._pending(tick)) and not self._stop.is_set():
+                wait = min(deadline - time.monotonic(), _REPUBLISH_S)
                 if wait > 0 and cond.wait(wait):
                     continue
-                if self._remaining == 0 or self._stop.is_set():
+                if (self._remaining == 0 and not self._pending(tick)) or self._stop.is_set():
                     break
                 if time.monotonic() >= deadline:
                     missing = [i for i, a in enumerate(self._answered) if not a]
-                    self._report_missing(tick, missing)
+                    self._report_missing(tick, missing, self._pending(tick))
                     if self.on_missing == "exit":
                         return False
                     deadline = time.monotonic() + timeout
@@ -255,11 +289,12 @@ class SimNode:
                         cond.acquire()
         return not self._stop.is_set()
 
-    def _report_missing(self, tick: int, missing: list[int]) -> None:
+    def _report_missing(self, tick: int, missing: list[int], parts: list[str] | None = None) -> None:
         self.stats.missing_reports += 1
         self.stats.missing = [i + 1 for i in missing]
-        names = ", ".join(f"wheel {i + 1} ({self._names[i]})" for i in missing)
-        what = "slave not present" if tick == 0 else "no SimDrive"
+        names = ", ".join([f"wheel {i + 1} ({self._names[i]})" for i in missing]
+                          + [f"participant {p}" for p in parts or ()])
+        what = "slave not present" if tick == 0 and missing else "no answer"
         print(f"omnisim: lockstep tick {tick}: {what} after {self.timeout_s * 1000:.0f} ms from {names}"
               f"{'; exiting' if self.on_missing == 'exit' else '; still waiting'}",
               file=self.log, flush=True)

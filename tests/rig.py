@@ -1,0 +1,346 @@
+"""The closed-loop test rig: the real simulator and four real C slaves in lockstep on loopback,
+either with the real master (``with_master=True``, started through ``omnirt.deploy.up``) or with
+this process playing the master (its own Zenoh router, setpoints published by the test).
+
+Shared by the integration tests and ``bench/closed_loop``. Every measurement is in sim time.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import zenoh
+
+from omnirt import messages as M
+from omnirt.config import RobotConfig, load_robot
+from omnirt.master import wheel_config_message
+from omnirt.zconf import client_config, router_config
+
+ROOT = Path(__file__).resolve().parent.parent
+BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
+SEED_SIM = ROOT / "deploy" / "robots" / "seed-sim.toml"
+
+
+def free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def robot_copy(dst_dir: Path, src: Path = SEED_SIM, port: int | None = None,
+               edit: Callable[[str], str] | None = None) -> Path:
+    """A copy of a robot config listening on a free port (so tests never collide)."""
+    port = port or free_port()
+    text = src.read_text().replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    if edit is not None:
+        text = edit(text)
+    dst = dst_dir / src.name
+    dst.write_text(text)
+    return dst
+
+
+class Series:
+    """Time-stamped samples of one key, kept in arrival order (thread-safe)."""
+
+    def __init__(self, session: zenoh.Session, key: str, decode: Callable[[bytes], object]) -> None:
+        self.items: list[object] = []
+        self.bad = 0
+        self._decode = decode
+        self._cond = threading.Condition()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        try:
+            v = self._decode(sample.payload.to_bytes())
+        except ValueError:
+            self.bad += 1
+            return
+        with self._cond:
+            self.items.append(v)
+            self._cond.notify_all()
+
+    def wait(self, pred: Callable[[list[object]], bool], timeout: float, what: str) -> list[object]:
+        with self._cond:
+            if not self._cond.wait_for(lambda: pred(self.items), timeout=timeout):
+                raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what} ({len(self.items)} received)")
+            return list(self.items)
+
+    def snapshot(self) -> list[object]:
+        with self._cond:
+            return list(self.items)
+
+    @property
+    def last(self) -> object:
+        with self._cond:
+            return self.items[-1] if self.items else None
+
+
+class SimClock:
+    """Sim time from ``clock``; ``wait_until(t_ns)`` blocks on the stream (no sleeps)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.now = -1
+        self._cond = threading.Condition()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        c = M.Clock.decode(sample.payload.to_bytes())
+        with self._cond:
+            self.now = c.stamp_ns
+            self._cond.notify_all()
+
+    def wait_until(self, t_ns: int, timeout: float = 60.0) -> int:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self.now >= t_ns, timeout=timeout):
+                raise AssertionError(f"sim time stuck at {self.now / 1e9:.3f} s waiting for {t_ns / 1e9:.3f} s")
+            return self.now
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen[bytes]
+    log: Path
+
+
+class Rig:
+    """Sim + C slaves (+ master) for one robot config; a context manager that always cleans up."""
+
+    def __init__(self, cfg_path: Path, work: Path, *, with_master: bool = False,
+                 faults: Sequence[str] = (), slave_args: Sequence[str] = ()) -> None:
+        self.cfg_path = cfg_path
+        self.cfg: RobotConfig = load_robot(cfg_path)
+        self.work = work
+        self.with_master = with_master
+        self.faults = list(faults)
+        self.slave_args = list(slave_args)
+        self.endpoint = self.cfg.zenoh.listen[0]
+        self.procs: list[Proc] = []
+        self.router: zenoh.Session | None = None
+        self.session: zenoh.Session | None = None
+        self._deployment: object | None = None
+
+    # -- processes ------------------------------------------------------------------------------
+
+    def start(self, name: str, argv: Sequence[str]) -> Proc:
+        log = self.work / f"{name}.log"
+        with open(log, "wb") as fh:
+            p = subprocess.Popen(list(argv), stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                 start_new_session=True, cwd=ROOT)
+        proc = Proc(name, p, log)
+        self.procs.append(proc)
+        return proc
+
+    def slave_argv(self, n: int) -> list[str]:
+        return [str(BUILD / "omnirt-slave"), "--robot", self.cfg.name, "--prefix", self.cfg.prefix,
+                "--wheel", str(n), "--connect", self.endpoint, "--hal", "sim", *self.slave_args]
+
+    def sim_argv(self) -> list[str]:
+        argv = [sys.executable, "-m", "omnisim", "--robot", str(self.cfg_path), "--endpoint", self.endpoint]
+        for f in self.faults:
+            argv += ["--fault", f]
+        return argv
+
+    def __enter__(self) -> "Rig":
+        try:
+            if self.with_master:
+                from omnirt import deploy
+                self._deployment = deploy.up(self.cfg_path, sim=True, run_dir=self.work / "run",
+                                             endpoint=self.endpoint)
+                if self.faults:
+                    raise ValueError("faults need with_master=False (deploy starts the sim without them)")
+            else:
+                self.router = zenoh.open(router_config([self.endpoint]))
+                for w in self.cfg.wheels:
+                    self.start(f"slave-{w.number}", self.slave_argv(w.number))
+                self.start("sim", self.sim_argv())
+            self.session = zenoh.open(client_config(self.endpoint))
+            self.clock = SimClock(self.session, self.cfg.key("clock"))
+            self.truth = Series(self.session, self.cfg.key("sim", "truth"), M.Odometry.decode)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.session is not None:
+            self.session.close()  # type: ignore[no-untyped-call]
+            self.session = None
+        if self._deployment is not None:
+            self._deployment.down()  # type: ignore[attr-defined]
+            self._deployment = None
+        for p in reversed(self.procs):
+            stop_process(p.popen)
+        if self.router is not None:
+            self.router.close()  # type: ignore[no-untyped-call]
+            self.router = None
+
+    def log(self, name: str) -> str:
+        for p in self.procs:
+            if p.name == name:
+                return p.log.read_text(errors="replace")
+        return ""
+
+    # -- playing the master (with_master=False) ------------------------------------------------
+
+    def push_configs(self, cfg: RobotConfig | None = None, timeout: float = 30.0) -> None:
+        """Send every wheel its config and wait until each echoes the id in its state."""
+        cfg = cfg or self.cfg
+        s = self.session
+        assert s is not None
+        states = [Series(s, cfg.key("wheel", w.number, "state"), M.WheelState.decode) for w in cfg.wheels]
+        msgs = [wheel_config_message(cfg, w.number) for w in cfg.wheels]
+        deadline = time.monotonic() + timeout
+        while True:
+            for w, m in zip(cfg.wheels, msgs):
+                s.put(cfg.key("wheel", w.number, "config"), m.encode())
+            try:
+                for st, m in zip(states, msgs):
+                    st.wait(lambda xs, m=m: bool(xs) and xs[-1].config_id == m.config_id, 0.5, "config echo")  # type: ignore[attr-defined, misc]
+                return
+            except AssertionError:
+                if time.monotonic() > deadline:
+                    raise
+
+
+def stop_process(p: subprocess.Popen[bytes], timeout: float = 10.0) -> None:
+    import signal
+    if p.poll() is None:
+        try:
+            os.killpg(p.pid, signal.SIGTERM)
+            p.wait(timeout)
+        except ProcessLookupError:
+            pass
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(5)
+    try:
+        os.killpg(p.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+# -- analysis (pure) -----------------------------------------------------------------------------
+
+@dataclass
+class StepMetrics:
+    rise_ms: float  # 10 % -> 90 % of the step
+    overshoot_pct: float
+    steady_error_pct: float
+
+
+def step_metrics(t_s: Sequence[float], y: Sequence[float], t_step: float, target: float,
+                 settle_from: float) -> StepMetrics:
+    """Rise time, overshoot and steady-state error of ``y`` stepping to ``target`` at ``t_step``.
+    The steady state is the mean of the samples after ``settle_from``."""
+    sign = 1.0 if target >= 0 else -1.0
+    t10 = t90 = None
+    peak = 0.0
+    for t, v in zip(t_s, y):
+        if t < t_step:
+            continue
+        r = sign * v / abs(target)
+        peak = max(peak, r)
+        if t10 is None and r >= 0.1:
+            t10 = t
+        if t90 is None and r >= 0.9:
+            t90 = t
+    tail = [sign * v for t, v in zip(t_s, y) if t >= settle_from]
+    if t10 is None or t90 is None or not tail:
+        return StepMetrics(math.inf, 0.0, 100.0)
+    ss = sum(tail) / len(tail)
+    return StepMetrics((t90 - t10) * 1e3, max(0.0, (peak - 1.0) * 100), abs(ss - abs(target)) / abs(target) * 100)
+
+
+MS = 1_000_000
+
+
+def hold(rig: Rig, clock: SimClock, duration_s: float, vx: float = 0.0, vy: float = 0.0,
+         omega: float = 0.0) -> int:
+    """Publish a body-frame twist every 50 ms of sim time for ``duration_s``; returns the end time."""
+    assert rig.session is not None
+    t = clock.wait_until(0)
+    end = t + int(duration_s * 1e9)
+    seq = 0
+    while t < end:
+        seq += 1
+        rig.session.put(rig.cfg.key("cmd", "twist"), M.Twist(seq=seq, stamp_ns=t, vx=vx, vy=vy, omega=omega).encode())
+        t = clock.wait_until(t + 50 * MS)
+    return t
+
+
+def nearest(series: Sequence[M.Odometry], t_ns: int) -> M.Odometry:
+    """The sample nearest to ``t_ns``."""
+    return min(series, key=lambda o: abs(o.stamp_ns - t_ns))
+
+
+@dataclass
+class MotionResult:
+    direction_err_deg: float  # translation: angle between commanded and true velocity
+    speed_err_pct: float  # translation speed, or yaw rate for a spin
+    heading_change_rad: float
+    drift_m_s: float  # spin: speed of the centre
+
+
+def measure_motion(rig: Rig, clock: SimClock, truth: Series, vx: float, vy: float, omega: float,
+                   duration_s: float = 2.0) -> MotionResult:
+    """Command a constant body twist; compare the true motion over the steady part (after 1 s)."""
+    t0 = clock.wait_until(0)
+    end = hold(rig, clock, duration_s, vx, vy, omega)
+    xs: list[M.Odometry] = truth.snapshot()  # type: ignore[assignment]
+    a, b = nearest(xs, t0 + 1000 * MS), nearest(xs, end - 50 * MS)
+    dt = (b.stamp_ns - a.stamp_ns) / 1e9
+    clock.wait_until(end + 1000 * MS)  # let the robot stop (command watchdog + deceleration)
+    if dt <= 0.5:
+        raise AssertionError(f"steady window too short: {dt:.2f} s of truth samples")
+    dth = b.theta - a.theta
+    if omega:
+        rate = dth / dt
+        return MotionResult(0.0, abs(rate - omega) / abs(omega) * 100, dth, math.hypot(b.x - a.x, b.y - a.y) / dt)
+    th = a.theta
+    want = (vx * math.cos(th) - vy * math.sin(th), vx * math.sin(th) + vy * math.cos(th))
+    got = ((b.x - a.x) / dt, (b.y - a.y) / dt)
+    err = math.degrees(abs(math.remainder(math.atan2(got[1], got[0]) - math.atan2(want[1], want[0]), math.tau)))
+    speed = abs(math.hypot(*got) - math.hypot(*want)) / math.hypot(*want) * 100
+    return MotionResult(err, speed, dth, 0.0)
+
+
+def measure_wheel_step(rig: Rig, target: float = 10.0, pattern: Sequence[int] = (1, -1, 1, -1)) -> list[StepMetrics]:
+    """With the rig playing the master: a spin-in-place step of ``target`` rad/s at every wheel,
+    the robot on the ground; per-wheel rise, overshoot and steady error of the measured speed."""
+    s = rig.session
+    assert s is not None
+    cfg = rig.cfg
+    rig.push_configs()
+    clock = rig.clock
+    states = [Series(s, cfg.key("wheel", w.number, "state"), M.WheelState.decode) for w in cfg.wheels]
+    t = t0 = clock.wait_until(0)
+    t_step = t0 + 100 * MS
+    seq = 0
+    while t < t0 + 700 * MS:
+        t = clock.wait_until(t + 10 * MS)
+        seq += 1
+        for w, sign in zip(cfg.wheels, pattern):
+            omega = sign * target if t >= t_step else 0.0
+            s.put(cfg.key("wheel", w.number, "setpoint"),
+                  M.WheelSetpoint(seq=seq, stamp_ns=t, omega=omega, flags=M.SETPOINT_ENABLE).encode())
+    out = []
+    for sign, st in zip(pattern, states):
+        xs: list[M.WheelState] = st.snapshot()  # type: ignore[assignment]
+        out.append(step_metrics([x.stamp_ns / 1e9 for x in xs], [x.omega_measured for x in xs],
+                                t_step / 1e9, sign * target, t_step / 1e9 + 0.4))
+    return out
+
+
+def which(exe: str) -> str | None:
+    return shutil.which(exe)
