@@ -18,6 +18,7 @@ import pytest
 import zenoh
 
 from omnirt import deploy
+from omnirt.deploy import _proc
 from omnirt.messages import Odometry, Twist
 from omnirt.zconf import client_config
 
@@ -181,6 +182,11 @@ def test_killedBehindItsBack_showsDown_restartBringsItBack(run_dirs: Callable[[s
     victim = dep.state.proc("slave-3")
     assert victim is not None
     os.kill(victim.pid, signal.SIGKILL)
+    # kill() returns before the kernel has torn the process down: wait until it is gone.
+    deadline = time.monotonic() + 10
+    while _proc.is_running(victim.pid, victim.start_ticks):
+        assert time.monotonic() < deadline, "SIGKILLed slave still running"
+        time.sleep(0.01)
     report = dep.status(look_s=0.5)
     assert report.down == ["slave-3"] and not report.ok
     r = _cli("status", "--run-dir", run_dir, "--look", "0.5")

@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         with zenoh.open(client_config(ep)) as session:
             if args.save:
                 from .monitor import Monitor
-                recorder = Monitor(cfg, ep, session=session)
+                recorder = Monitor(cfg, endpoint=ep, session=session)
                 recorder.start_save(args.save)
             clock: TimeSource = SimTime(session, cfg.key("clock")) if cfg.sim.clock == "lockstep" else MonotonicTime()
             print(f"omnirt demo: driving a {path.name} ({path.duration:.1f} s of robot time)", flush=True)

@@ -101,6 +101,7 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
         start = odom.wait(wait_s)
         if start is None:
             raise TimeoutError(f"no odometry on {cfg.key('odom')} within {wait_s:.0f} s: is the master running?")
+        truth.wait(0.5)  # in the simulator, ground truth is there too (none on hardware)
         x0, y0, th0 = start.x, start.y, start.theta
         c, s = math.cos(th0), math.sin(th0)
 
