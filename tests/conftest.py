@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
@@ -16,18 +14,12 @@ import pytest
 import zenoh
 
 from omnirt.zconf import client_config, router_config
+from rig import Series, free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
 PYTHON = sys.executable
 OMNIRT = [PYTHON, "-m", "omnirt.cli"]
-
-
-def free_port() -> int:
-    """A TCP port nobody listens on right now (bound, then released)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def wait_for(pred: Callable[[], bool], timeout: float, what: str, interval: float = 0.01) -> None:
@@ -146,36 +138,5 @@ def client_session() -> Callable[[str], zenoh.Session]:
         s.close()  # type: ignore[no-untyped-call]
 
 
-class Collector:
-    """Collects decoded messages from one key; ``wait(n)`` blocks until n arrived."""
-
-    def __init__(self, session: zenoh.Session, key: str, decode: Callable[[bytes], object]) -> None:
-        self.items: list[object] = []
-        self.keys: list[str] = []
-        self.bad = 0
-        self._decode = decode
-        self._cond = threading.Condition()
-        self._sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, sample: zenoh.Sample) -> None:
-        try:
-            v = self._decode(sample.payload.to_bytes())
-        except ValueError:
-            self.bad += 1
-            return
-        with self._cond:
-            self.items.append(v)
-            self.keys.append(str(sample.key_expr))
-            self._cond.notify_all()
-
-    def wait(self, pred: Callable[[list[object]], bool], timeout: float, what: str) -> list[object]:
-        with self._cond:
-            if not self._cond.wait_for(lambda: pred(self.items), timeout=timeout):
-                raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what} "
-                                     f"({len(self.items)} received)")
-            return list(self.items)
-
-    @property
-    def last(self) -> object:
-        with self._cond:
-            return self.items[-1] if self.items else None
+# One implementation of "collect decoded samples of a key" for every test.
+Collector = Series

@@ -11,18 +11,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import tempfile
-import threading
 from dataclasses import asdict
 from pathlib import Path
-from types import FrameType
 
 import zenoh
 
 from .config import ConfigError, check_endpoint, load_robot
 from .drive import follow, load_path
+from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
 from .trajectory import BUILTIN_PATHS, PathError
 from .zconf import client_config
@@ -52,40 +50,34 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, PathError) as e:
         print(f"omnirt demo: {e}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    run_dir = Path(args.run_dir) if args.run_dir else Path(tempfile.mkdtemp(prefix="omnirt-demo-"))
-    print(f"omnirt demo: starting {cfg.name} in the simulator (sim + {len(cfg.wheels)} C slaves + master); "
-          f"logs in {run_dir / 'logs'}", flush=True)
-    try:
-        dep = deploy.up(args.robot, sim=True, run_dir=run_dir / cfg.name, endpoint=endpoint,
-                        log=lambda m: print(f"  {m}", flush=True))
-    except (ConfigError, deploy.DeployError) as e:
-        print(f"omnirt demo: {e}", file=sys.stderr)
-        return 1
-    with dep:
-        ep = dep.endpoint
-        recorder = None
-        with zenoh.open(client_config(ep)) as session:
-            if args.save:
-                from .monitor import Monitor
-                recorder = Monitor(cfg, endpoint=ep, session=session)
-                recorder.start_save(args.save)
-            clock: TimeSource = SimTime(session, cfg.key("clock")) if cfg.sim.clock == "lockstep" else MonotonicTime()
-            print(f"omnirt demo: driving a {path.name} ({path.duration:.1f} s of robot time)", flush=True)
-            try:
-                summary = follow(session, cfg, path, clock, stop)
-            except TimeoutError as e:
-                print(f"omnirt demo: {e}", file=sys.stderr)
-                return 1
-            finally:
-                if recorder is not None:
-                    recorder.stop()
+    with stop_on_signals() as stop:
+        run_dir = Path(args.run_dir) if args.run_dir else Path(tempfile.mkdtemp(prefix="omnirt-demo-"))
+        print(f"omnirt demo: starting {cfg.name} in the simulator (sim + {len(cfg.wheels)} C slaves + master); "
+              f"logs in {run_dir / 'logs'}", flush=True)
+        try:
+            dep = deploy.up(args.robot, sim=True, run_dir=run_dir / cfg.name, endpoint=endpoint,
+                            log=lambda m: print(f"  {m}", flush=True))
+        except (ConfigError, deploy.DeployError) as e:
+            print(f"omnirt demo: {e}", file=sys.stderr)
+            return 1
+        with dep:
+            ep = dep.endpoint
+            recorder = None
+            with zenoh.open(client_config(ep)) as session:
+                if args.save:
+                    from .monitor import Monitor
+                    recorder = Monitor(cfg, endpoint=ep, session=session)
+                    recorder.start_save(args.save)
+                clock: TimeSource = SimTime(session, cfg.key("clock")) if cfg.sim.clock == "lockstep" else MonotonicTime()
+                print(f"omnirt demo: driving a {path.name} ({path.duration:.1f} s of robot time)", flush=True)
+                try:
+                    summary = follow(session, cfg, path, clock, stop)
+                except TimeoutError as e:
+                    print(f"omnirt demo: {e}", file=sys.stderr)
+                    return 1
+                finally:
+                    if recorder is not None:
+                        recorder.stop()
     print(json.dumps(asdict(summary)) if args.json else summary.table())
     if args.save:
         print(f"recording: {args.save} (open it with: .venv/bin/rerun {args.save})")

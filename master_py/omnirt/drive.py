@@ -12,17 +12,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
 import threading
 import time
 from dataclasses import asdict, dataclass
-from types import FrameType
 
 import zenoh
 
 from . import messages as M
 from .config import ConfigError, RobotConfig, check_endpoint, load_robot
+from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
 from .trajectory import BUILTIN_PATHS, Path, PathError, Reference, Tracker, builtin_path, csv_path
 from .zconf import client_config
@@ -203,26 +202,20 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, PathError) as e:
         print(f"omnirt drive: {e}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
-    try:
-        session = zenoh.open(client_config(endpoint))
-    except zenoh.ZError as e:
-        print(f"omnirt drive: cannot connect to {endpoint}: {e}", file=sys.stderr)
-        return 1
-    with session:
-        clock: TimeSource = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
+    with stop_on_signals() as stop:
+        use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
         try:
-            summary = follow(session, cfg, path, clock, stop)
-        except TimeoutError as e:
-            print(f"omnirt drive: {e}", file=sys.stderr)
+            session = zenoh.open(client_config(endpoint))
+        except zenoh.ZError as e:
+            print(f"omnirt drive: cannot connect to {endpoint}: {e}", file=sys.stderr)
             return 1
+        with session:
+            clock: TimeSource = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
+            try:
+                summary = follow(session, cfg, path, clock, stop)
+            except TimeoutError as e:
+                print(f"omnirt drive: {e}", file=sys.stderr)
+                return 1
     print(json.dumps(asdict(summary)) if args.json else summary.table())
     return 0
 

@@ -14,14 +14,12 @@ import argparse
 import logging
 import math
 import os
-import signal
 import sys
 import threading
 import time
 import zlib
 from dataclasses import replace
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import zenoh
@@ -31,6 +29,7 @@ from .config import ConfigError, RobotConfig, check_endpoint, load_robot
 from .control import ControlCore
 from .odometry import Odometry
 from .supervisor import Supervisor
+from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
 from .zconf import master_config
 
@@ -405,33 +404,27 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"omnirt master: {e}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
-    try:
-        session = zenoh.open(master_config(cfg))
-    except zenoh.ZError as e:
-        print(f"omnirt master: cannot open the Zenoh session ({cfg.zenoh.mode} "
-              f"{list(cfg.zenoh.listen if cfg.zenoh.mode == 'router' else cfg.zenoh.connect)}): {e}",
-              file=sys.stderr)
-        return 1
-    with session:
-        clock: Any = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
-        master = Master(cfg, session, clock)
-        log.info("robot %s: %d wheels, %s %s, %s time, control %d Hz", cfg.name, len(cfg.wheels),
-                 cfg.zenoh.mode, ",".join(cfg.zenoh.listen if cfg.zenoh.mode == "router" else cfg.zenoh.connect),
-                 "sim" if use_sim else "monotonic", cfg.rates.control_hz)
+    with stop_on_signals() as stop:
+        use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
         try:
-            master.run(stop)
-        finally:
-            master.stop_wheels()
-            master.close()
-            log.info("stopped: zero setpoints sent")
+            session = zenoh.open(master_config(cfg))
+        except zenoh.ZError as e:
+            print(f"omnirt master: cannot open the Zenoh session ({cfg.zenoh.mode} "
+                  f"{list(cfg.zenoh.listen if cfg.zenoh.mode == 'router' else cfg.zenoh.connect)}): {e}",
+                  file=sys.stderr)
+            return 1
+        with session:
+            clock: Any = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
+            master = Master(cfg, session, clock)
+            log.info("robot %s: %d wheels, %s %s, %s time, control %d Hz", cfg.name, len(cfg.wheels),
+                     cfg.zenoh.mode, ",".join(cfg.zenoh.listen if cfg.zenoh.mode == "router" else cfg.zenoh.connect),
+                     "sim" if use_sim else "monotonic", cfg.rates.control_hz)
+            try:
+                master.run(stop)
+            finally:
+                master.stop_wheels()
+                master.close()
+                log.info("stopped: zero setpoints sent")
     return 0
 
 

@@ -8,13 +8,11 @@ from __future__ import annotations
 
 import argparse
 import re
-import signal
 import sys
-import threading
-from types import FrameType
 
 import zenoh
 
+from ._signals import stop_on_signals
 from .zconf import router_config
 
 __all__ = ["main"]
@@ -36,13 +34,7 @@ def main(argv: list[str] | None = None) -> int:
         if not _ENDPOINT_RE.match(ep):
             print(f"omnirt router: {ep!r} is not an endpoint like tcp/127.0.0.1:7447", file=sys.stderr)
             return 2
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_on_signals() as stop:
         try:
             session = zenoh.open(router_config(args.listen, args.connect))
         except zenoh.ZError as e:
@@ -53,9 +45,6 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr, flush=True)
             stop.wait()
         print("omnirt router: stopped", file=sys.stderr, flush=True)
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
     return 0
 
 
