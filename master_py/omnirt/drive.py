@@ -194,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--endpoint", help="router to connect to (default: the robot's)")
     ap.add_argument("--clock", choices=("auto", "sim", "monotonic"), default="auto")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
+    ap.add_argument("--save", help="also write a rerun recording (.rrd) of the run")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         cfg = load_robot(args.robot)
@@ -210,12 +211,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"omnirt drive: cannot connect to {endpoint}: {e}", file=sys.stderr)
             return 1
         with session:
+            recorder = None
+            if args.save:
+                from .monitor import Monitor
+                recorder = Monitor(cfg, endpoint=endpoint, session=session)
+                recorder.start_save(args.save)
             clock: TimeSource = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
             try:
                 summary = follow(session, cfg, path, clock, stop)
             except TimeoutError as e:
                 print(f"omnirt drive: {e}", file=sys.stderr)
                 return 1
+            finally:
+                if recorder is not None:
+                    recorder.stop()
     print(json.dumps(asdict(summary)) if args.json else summary.table())
     return 0
 
