@@ -42,10 +42,8 @@ int32_t om_enc_update(om_enc_t *enc, const om_enc_params_t *p, uint32_t raw, flo
     int32_t delta = om_enc_delta(enc->last_raw, raw, p->bits);
     enc->last_raw = raw;
     if (p->invert) {
-        delta = -delta; /* |delta| <= 2^31 - 1 except for the one value -2^31, kept below */
-        if (delta == INT32_MIN) {
-            delta = INT32_MAX;
-        }
+        /* -(-2^31) does not fit: check before negating (UBSan found the old order) */
+        delta = (delta == INT32_MIN) ? INT32_MAX : -delta;
     }
     enc->position += delta;
 
@@ -70,7 +68,7 @@ bool om_enc_stall_check(om_enc_t *enc, const om_enc_params_t *p, float duty, int
         return enc->stalled;
     }
     if (delta == 0 && fabsf(duty) > p->stall_duty && dt_ns > 0) {
-        enc->still_ns += dt_ns;
+        enc->still_ns = dt_ns > INT64_MAX - enc->still_ns ? INT64_MAX : enc->still_ns + dt_ns; /* no wrap */
         if (enc->still_ns >= (int64_t)p->stall_ms * 1000000) {
             enc->stalled = true;
         }

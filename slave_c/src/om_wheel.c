@@ -33,6 +33,18 @@ static void om_wheel_count_rx_error(om_wheel_t *w, om_err_t rc) {
     }
 }
 
+/* a - b, saturated: stamps come off the wire, so a difference of two times must not overflow
+ * (a wrapped age would make an ancient setpoint look fresh and blind the watchdog). */
+static int64_t om_wheel_diff(int64_t a, int64_t b) {
+    if (b < 0 && a > INT64_MAX + b) {
+        return INT64_MAX;
+    }
+    if (b > 0 && a < INT64_MIN + b) {
+        return INT64_MIN;
+    }
+    return a - b;
+}
+
 /* Serial-number order (RFC 1982): a is newer than b within half the 32-bit space. */
 static bool om_wheel_seq_newer(uint32_t a, uint32_t b) {
     const uint32_t d = a - b;
@@ -76,12 +88,12 @@ om_err_t om_wheel_setpoint_apply(om_wheel_t *w, int64_t now_ns, const om_wheel_s
         return OM_ERR_SETPOINT_RANGE;
     }
     const int64_t ramp_ns = (int64_t)w->cfg.ramp_ms * OM_NS_PER_MS;
-    if (w->stamp_check && w->stepped && now_ns - sp->stamp_ns > ramp_ns) {
+    if (w->stamp_check && w->stepped && om_wheel_diff(now_ns, sp->stamp_ns) > ramp_ns) {
         w->rx_stale++;
         return OM_ERR_WHEEL_STALE;
     }
     if (w->seq_known && !om_wheel_seq_newer(sp->seq, w->sp_seq) &&
-        now_ns - w->sp_fresh_ns < ramp_ns) {
+        om_wheel_diff(now_ns, w->sp_fresh_ns) < ramp_ns) {
         w->rx_stale++; /* a replay or duplicate while the stream is alive */
         return OM_ERR_WHEEL_STALE;
     }
@@ -184,7 +196,7 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
         w->now_ns = now_ns;
         w->stepped = true;
     } else if (now_ns > w->now_ns) {
-        dt_ns = now_ns - w->now_ns;
+        dt_ns = om_wheel_diff(now_ns, w->now_ns);
         w->now_ns = now_ns;
     }
     const float dt_s = (float)dt_ns * 1e-9f;
@@ -196,7 +208,7 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
     }
 
     /* Watchdog. */
-    const int64_t age_ns = w->now_ns - w->sp_fresh_ns;
+    const int64_t age_ns = om_wheel_diff(w->now_ns, w->sp_fresh_ns);
     const bool stale = !w->sp_valid || age_ns >= (int64_t)w->cfg.ramp_ms * OM_NS_PER_MS;
     if (w->armed) {
         if (age_ns >= (int64_t)w->cfg.disable_ms * OM_NS_PER_MS) {
@@ -252,10 +264,10 @@ bool om_wheel_report_due(om_wheel_t *w, int64_t now_ns) {
         return false;
     }
     const int64_t period = 1000000000LL / (int64_t)w->cfg.report_hz;
-    if (w->next_report_ns > INT64_MIN && now_ns - w->next_report_ns < period) {
-        w->next_report_ns += period;
+    if (w->next_report_ns > INT64_MIN && om_wheel_diff(now_ns, w->next_report_ns) < period) {
+        w->next_report_ns = w->next_report_ns > INT64_MAX - period ? INT64_MAX : w->next_report_ns + period;
     } else {
-        w->next_report_ns = now_ns + period;
+        w->next_report_ns = now_ns > INT64_MAX - period ? INT64_MAX : now_ns + period;
     }
     return true;
 }

@@ -68,6 +68,15 @@ void test_om_enc_update_Inverted_NegatesPositionAndSpeed(void) {
     TEST_ASSERT_TRUE(enc.omega < 0.0f);
 }
 
+/* Regression (found by fuzz_om_msg): a delta of -2^31 on an inverted encoder was negated
+ * before the overflow check (signed overflow, undefined behaviour). */
+void test_om_enc_update_InvertedMinDelta_SaturatesNoOverflow(void) {
+    p.invert = true;
+    p.bits = 32u;
+    (void)om_enc_update(&enc, &p, 0x80000000u, DT);
+    TEST_ASSERT_EQUAL_INT32(INT32_MAX, om_enc_update(&enc, &p, 0u, DT));
+}
+
 void test_om_enc_update_FilterStep_FirstOrderResponse(void) {
     p.filter_hz = 10.0f; /* tau = 15.9 ms */
     uint32_t raw = 0u;
@@ -120,6 +129,7 @@ int main(void) {
     RUN_TEST(test_om_enc_update_ConstantRate_SpeedInRadPerSecond);
     RUN_TEST(test_om_enc_update_Wrap16Backwards_PositionContinues);
     RUN_TEST(test_om_enc_update_Inverted_NegatesPositionAndSpeed);
+    RUN_TEST(test_om_enc_update_InvertedMinDelta_SaturatesNoOverflow);
     RUN_TEST(test_om_enc_update_FilterStep_FirstOrderResponse);
     RUN_TEST(test_om_enc_update_ZeroDt_CountsCarriedIntoNextSpeed);
     RUN_TEST(test_om_enc_stall_check_DrivenAndStill_LatchesAfterStallMs);

@@ -233,6 +233,20 @@ void test_om_wheel_setpoint_rx_OldStamp_DroppedWithStampCheck(void) {
     TEST_ASSERT_EQUAL_UINT32(1u, state().rx_stale);
 }
 
+/* Regression (found by fuzz_om_msg): now - stamp_ns overflowed for a stamp near INT64_MIN, so an
+ * ancient setpoint passed the stamp check and its age wrapped negative: the watchdog never fired. */
+void test_om_wheel_setpoint_rx_HugeNegativeStamp_DroppedNoWatchdogWrap(void) {
+    om_wheel_set_stamp_check(&w, true);
+    run(1000, NULL, 0.0f, 0u);
+    om_wheel_setpoint_t sp = {.seq = 1u, .stamp_ns = INT64_MIN + 5, .omega = 5.0f, .flags = 1u};
+    TEST_ASSERT_EQUAL_INT(OM_ERR_WHEEL_STALE, om_wheel_setpoint_apply(&w, now, &sp));
+    om_wheel_set_stamp_check(&w, false); /* accepted without the check: the watchdog must still run */
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
+    run(500, NULL, 0.0f, 0u);
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_DISABLED, w.mode);
+    TEST_ASSERT_FALSE(out.enabled);
+}
+
 void test_om_wheel_step_EnableCleared_IdleMotorOff(void) {
     uint32_t seq = 0;
     run(200, &seq, 10.0f, OM_SETPOINT_ENABLE);
@@ -323,6 +337,7 @@ int main(void) {
     RUN_TEST(test_om_wheel_session_lost_Idle_StaysOff);
     RUN_TEST(test_om_wheel_setpoint_rx_BadPayloads_CountedByKind);
     RUN_TEST(test_om_wheel_setpoint_rx_OldStamp_DroppedWithStampCheck);
+    RUN_TEST(test_om_wheel_setpoint_rx_HugeNegativeStamp_DroppedNoWatchdogWrap);
     RUN_TEST(test_om_wheel_step_EnableCleared_IdleMotorOff);
     RUN_TEST(test_om_wheel_step_InvertMotor_DriverSeesNegatedDuty);
     RUN_TEST(test_om_wheel_step_BothInverted_LoopStillTracks);
