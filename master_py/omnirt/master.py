@@ -324,7 +324,8 @@ class Master:
                             wheels_healthy=healthy, wheels_lost=lost, wheels_config_refused=refused,
                             wheels_faulted=faulted, cmd_source=source, cmd_age_ms=self.core.cmd_age_ms(now_ns),
                             loop_period_us=mean, loop_jitter_us=dev, loop_overruns=self.stats.overruns,
-                            rx_rejected=self.rejected, state_rate_hz=self._state_rate)
+                            rx_rejected=self.rejected + getattr(self.clock, "rejected", 0),  # + bad clocks
+                            state_rate_hz=self._state_rate)
 
     def publish_status(self, now_ns: int) -> None:
         self._pub_status.put(self.status(now_ns).encode())

@@ -99,6 +99,7 @@ class SimNode:
         self._remaining = n
         self._gone = [False] * n  # token seen, then vanished: not waited for
         self._parts: dict[str, int] = {}  # lockstep participant -> next tick it acts on
+        self._part_alive: set[str] = set()  # participants whose liveliness token is up
         self._truth_seq = 0
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
         self._enc_pub = [session.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"),
@@ -129,17 +130,23 @@ class SimNode:
             self._cond.notify_all()
 
     def _on_sync_token(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.DELETE:
-            return
         name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind != zenoh.SampleKind.DELETE:
+            with self._cond:
+                self._part_alive.add(name)
+                self._cond.notify_all()
+            return
         with self._cond:
+            self._part_alive.discard(name)
             if self._parts.pop(name, None) is not None:
                 self._cond.notify_all()
         print(f"omnisim: lockstep participant {name} gone", file=self.log, flush=True)
 
     def _pending(self, tick: int) -> list[str]:
-        """Participants that still have to act on ``tick`` (call with the lock held)."""
-        return [name for name, nxt in self._parts.items() if nxt <= tick]
+        """Participants that still have to act on ``tick`` (call with the lock held). Only a
+        participant holding its liveliness token counts: a stray ack on clock/sync/<name> from
+        no live participant must not stall the simulator forever."""
+        return [name for name, nxt in self._parts.items() if nxt <= tick and name in self._part_alive]
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         """A slave's liveliness token appeared or vanished."""

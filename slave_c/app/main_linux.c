@@ -291,7 +291,8 @@ int main(int argc, char **argv) {
         }
     }
 
-    om_hal_log(OM_LOG_INFO, "stopping after %u steps: motor off", (unsigned)app->steps);
+    om_hal_log(OM_LOG_INFO, "stopping after %u steps: motor off; bad SimEncoder payloads %u", (unsigned)app->steps,
+               (unsigned)om_hal_sim_rx_bad());
     if (om_hal_drive(0.0f, false) != OM_OK) {
         om_hal_log(OM_LOG_WARN, "final drive not delivered (no session)");
     }

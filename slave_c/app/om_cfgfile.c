@@ -190,5 +190,11 @@ int om_cfgfile_load(const char *path, uint8_t wheel, om_wheel_config_t *cfg, uin
         }
     }
     (void)fclose(f);
+    if (rc == 0 && wheels_seen > 0u && wheel > wheels_seen) {
+        /* a robot file: the wheel must be one of its [[wheels]], or we would run on defaults */
+        (void)snprintf(err, err_cap, "%s: wheel %u is not in the robot file (%u [[wheels]])", path,
+                       (unsigned)wheel, wheels_seen);
+        rc = -1;
+    }
     return rc;
 }

@@ -41,6 +41,9 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(sys.argv[1:] if argv is None else argv)
+    if args.duration is not None and not args.duration > 0:
+        print(f"omnirt monitor: --duration must be > 0, got {args.duration:g}", file=sys.stderr)
+        return 2
     if args.config:
         try:
             cfg = load_robot(args.config)
