@@ -1,0 +1,293 @@
+"""bench/run: the whole benchmark suite in one run, printed as one Markdown table.
+
+Every comparison is against a baseline measured in the same run, on the same machine:
+  1. echo round trip over a Python router session: C zw-echo vs a zenoh-python echo (18-byte,
+     WheelSetpoint-sized payloads), p50/p99/p99.9, and the real slave's setpoint -> state path
+     (WheelSetpoint put -> first WheelState whose setpoint_seq echoes it; the slave reports at
+     100 Hz, so this includes up to one report period);
+  2. master loop period/jitter at 100 Hz and 1 kHz, realtime (monotonic), telemetry on, four real
+     C slaves on the realtime sim (Status.loop_period_us / loop_jitter_us);
+  3. lockstep real-time factor, sim + four C slaves, without and with the master participant;
+  4. slave firmware flash/RAM (slave_c/firmware/build-firmware) and instructions per control
+     step (bench/slave_step, callgrind);
+  5. CPU use of master, one slave and sim at the default rates (realtime, /proc utime+stime).
+Options: --quick (shorter runs), --skip-firmware, --skip-step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "bench"), str(ROOT / "tests")]
+
+import zenoh  # noqa: E402
+
+import _zenoh_rtt as rtt  # noqa: E402
+from omnirt import deploy  # noqa: E402
+from omnirt import messages as M  # noqa: E402
+from omnirt.zconf import client_config, router_config  # noqa: E402
+
+BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
+SEED = ROOT / "deploy" / "robots" / "seed-sim.toml"
+ROWS: list[tuple[str, str, str]] = []  # (what, figure, vs baseline)
+
+
+def row(what: str, figure: str, ratio: str = "") -> None:
+    ROWS.append((what, figure, ratio))
+    print(f"  {what}: {figure} {ratio}", file=sys.stderr, flush=True)
+
+
+def pcts(xs: list[float]) -> tuple[float, float, float]:
+    return rtt.pct(xs, 0.5), rtt.pct(xs, 0.99), rtt.pct(xs, 0.999)
+
+
+def fmt3(p: tuple[float, float, float]) -> str:
+    return f"{p[0]:.0f} / {p[1]:.0f} / {p[2]:.0f} µs"
+
+
+def robot(tmp: Path, port: int, clock: str = "lockstep", control_hz: int = 100) -> Path:
+    text = (SEED.read_text().replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+            .replace('clock = "lockstep"', f'clock = "{clock}"', 1)
+            .replace("control_hz = 100", f"control_hz = {control_hz}", 1))
+    p = tmp / f"seed-{clock}-{control_hz}.toml"
+    p.write_text(text)
+    return p
+
+
+# -- 1. latency ------------------------------------------------------------------------------------
+
+def echo_latency(n: int) -> None:
+    port = rtt.free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    s = rtt.router(port)
+    procs = []
+    try:
+        c = rtt.spawn([str(BUILD / "zw-echo"), "-e", ep, "--in", "bench/c/ping", "--out", "bench/c/pong"])
+        p = rtt.spawn([sys.executable, "-c", rtt.PY_ECHO, ep, "bench/py/ping", "bench/py/pong"])
+        procs += [c, p]
+        rc = rtt.ping_pong(s, "bench/c/ping", "bench/c/pong", n, M.WheelSetpoint.SIZE)
+        rp = rtt.ping_pong(s, "bench/py/ping", "bench/py/pong", n, M.WheelSetpoint.SIZE)
+    finally:
+        for pr in procs:
+            rtt.stop(pr)
+        s.close()
+    pc, pp = pcts(rc), pcts(rp)
+    row("echo RTT, Python router session ↔ C zw-echo (p50 / p99 / p99.9)", fmt3(pc),
+        f"× {pc[0] / pp[0]:.2f} / {pc[1] / pp[1]:.2f} / {pc[2] / pp[2]:.2f} of zenoh-python")
+    row("echo RTT, Python router session ↔ zenoh-python client echo (baseline)", fmt3(pp), "1")
+
+
+def slave_setpoint_to_state(seconds: float) -> None:
+    """The real C slave (realtime): WheelSetpoint put -> WheelState echoing its seq."""
+    port = rtt.free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    s = zenoh.open(router_config([ep]))
+    slave = rtt.spawn([str(BUILD / "omnirt-slave"), "--robot", "bench", "--wheel", "1", "--connect", ep,
+                       "--hal", "sim", "--clock", "realtime"])
+    sent: dict[int, float] = {}
+    lat: list[float] = []
+    got = threading.Event()
+    lock = threading.Lock()
+
+    def on_state(smp: Any) -> None:
+        st = M.WheelState.decode(smp.payload.to_bytes())
+        t = time.perf_counter()
+        with lock:
+            t0 = sent.pop(st.setpoint_seq, None)
+            for k in [k for k in sent if k < st.setpoint_seq]:
+                sent.pop(k)
+        if t0 is not None:
+            lat.append((t - t0) * 1e6)
+        got.set()
+
+    try:
+        s.declare_subscriber("omni/bench/wheel/1/state", on_state)
+        enc = s.declare_publisher("omni/bench/sim/wheel/1/encoder")
+        sp = s.declare_publisher("omni/bench/wheel/1/setpoint", express=True)
+        deadline = time.monotonic() + 15
+        while not got.wait(0.05):  # the slave steps (and reports) once it has an encoder count
+            enc.put(M.SimEncoder(1, 0, 0, 0, 0).encode())
+            if time.monotonic() > deadline:
+                raise SystemExit("bench/run: no WheelState from the slave")
+        seq = 0
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            seq += 1
+            with lock:
+                sent[seq] = time.perf_counter()
+            sp.put(M.WheelSetpoint(seq=seq, stamp_ns=time.monotonic_ns(), omega=0.0, flags=0).encode())
+            time.sleep(0.0037)  # not locked to the 10 ms report phase (pacing only)
+    finally:
+        rtt.stop(slave)
+        s.close()
+    p = pcts(lat)
+    row("real slave: WheelSetpoint put → WheelState echoing its seq (100 Hz reports)", fmt3(p),
+        f"(report period 10 000 µs; {len(lat)} samples)")
+
+
+# -- 2/5. realtime deployment: master jitter and CPU ----------------------------------------------
+
+def _cpu_s(pid: int) -> float:
+    raw = Path(f"/proc/{pid}/stat").read_text()
+    f = raw[raw.rindex(")") + 2:].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _tree_cpu(pid: int) -> float:
+    """utime+stime of a process and its threads (the /proc stat of the process covers threads)."""
+    try:
+        return _cpu_s(pid)
+    except (FileNotFoundError, ProcessLookupError):
+        return 0.0
+
+
+def realtime_run(tmp: Path, control_hz: int, seconds: float, cpu: bool) -> None:
+    port = rtt.free_port()
+    cfg = robot(tmp, port, clock="realtime", control_hz=control_hz)
+    run_dir = tmp / f"rt-{control_hz}"
+    with deploy.up(cfg, sim=True, run_dir=run_dir, wait_healthy_s=60) as dep:
+        st = dep.state
+        pids = {p.name: p.pid for p in st.processes}
+        statuses: list[M.Status] = []
+        with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
+            s.declare_subscriber("omni/seed/status", lambda smp: statuses.append(M.Status.decode(smp.payload.to_bytes())))
+            pub = s.declare_publisher("omni/seed/cmd/twist")
+            c0 = {n: _tree_cpu(p) for n, p in pids.items()}
+            t0 = time.monotonic()
+            n0 = len(statuses)
+            while time.monotonic() - t0 < seconds:  # telemetry on, the robot driving
+                pub.put(M.Twist(stamp_ns=time.monotonic_ns(), vx=0.3, omega=0.5).encode())
+                time.sleep(0.05)
+            wall = time.monotonic() - t0
+            c1 = {n: _tree_cpu(p) for n, p in pids.items()}
+        xs = statuses[n0 + 1:]
+    per = [x.loop_period_us for x in xs]
+    jit = [x.loop_jitter_us for x in xs]
+    nominal = 1e6 / control_hz
+    row(f"master loop at {control_hz} Hz, realtime, 4 C slaves + sim, telemetry on: mean period; "
+        "worst jitter per 100 ms (median / max)",
+        f"{statistics.fmean(per):.1f} µs; {statistics.median(jit):.0f} / {max(jit):.0f} µs",
+        f"nominal {nominal:.0f} µs; overruns {xs[-1].loop_overruns if xs else '?'}")
+    if cpu:
+        for name in ("master", "slave-1", "sim"):
+            row(f"CPU use of {name}, realtime defaults (100 Hz control, 1 kHz PID/sim, robot driving)",
+                f"{(c1[name] - c0[name]) / wall * 100:.1f} % of one core",
+                f"over {wall:.0f} s wall")
+
+
+# -- 3. lockstep real-time factor ---------------------------------------------------------------
+
+def lockstep_rtf(tmp: Path, seconds: float) -> None:
+    from rig import Rig, robot_copy
+    results = {}
+    for with_master in (False, True):
+        work = tmp / f"ls-{with_master}"
+        work.mkdir()
+        with Rig(robot_copy(work), work, with_master=with_master) as rig:
+            clock = rig.clock
+            clock.wait_until(100_000_000, timeout=60)
+            t0, s0 = time.monotonic(), clock.now
+            while time.monotonic() - t0 < seconds:
+                time.sleep(0.1)
+            results[with_master] = (clock.now - s0) / 1e9 / (time.monotonic() - t0)
+    row("lockstep real-time factor, sim + 4 C slaves (Python test router, no master)",
+        f"{results[False]:.2f}× real time", "baseline")
+    row("lockstep real-time factor, sim + 4 C slaves + master participant (embedded router)",
+        f"{results[True]:.2f}× real time", f"× {results[True] / results[False]:.2f} of no master")
+
+
+# -- 4. firmware and step cost --------------------------------------------------------------------
+
+def firmware() -> None:
+    bf = ROOT / "slave_c" / "firmware" / "build-firmware"
+    if not shutil.which("arm-none-eabi-gcc"):
+        row("slave firmware (STM32F4)", "arm-none-eabi-gcc not installed", "")
+        return
+    with tempfile.TemporaryDirectory() as out:
+        r = subprocess.run([str(bf), "--robot", "seed", "--wheel", "1", "--endpoint", "tcp/192.168.1.10:7447",
+                            "--out", out], capture_output=True, text=True, cwd=ROOT, check=False)
+        elf = next(Path(out).glob("*.elf"), None)
+        if r.returncode != 0 or elf is None:
+            row("slave firmware (STM32F4)", f"build failed: {r.stderr.strip()[-200:]}", "")
+            return
+        sz = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True).stdout
+    text, data, bss = (int(x) for x in sz.splitlines()[1].split()[:3])
+    row("slave firmware STM32F4 (-Os, newlib-nano, lwIP stub): flash (text+data) / RAM (data+bss, 8 KiB stack incl.)",
+        f"{(text + data) / 1024:.1f} KiB / {(data + bss) / 1024:.1f} KiB", "(goals: zw core ≤ 16 KB flash)")
+
+
+def slave_step() -> None:
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "slave_step")], capture_output=True, text=True,
+                       cwd=ROOT, check=False)
+    for line in r.stdout.splitlines():
+        m = re.match(r"^(step|rx)\s+.*?\s([\d.]+)\s+([\d.]+)\s+(\d+)\s+(\d+)\s*$", line)
+        if m:
+            row(f"slave control step '{m.group(1)}' ({'om_wheel_step' if m.group(1) == 'step' else 'step + setpoint decode + state pack'}), net",
+                f"{m.group(3)} ns, {m.group(5)} instructions", "(goals < 2000 ns, < 1000 instr)")
+    if not any(w.startswith("slave control step") for w, _, _ in ROWS):
+        row("slave control step", f"bench/slave_step failed (exit {r.returncode}): {r.stderr.strip()[-200:]}", "")
+
+
+# -- the table ------------------------------------------------------------------------------------
+
+def machine() -> str:
+    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.startswith("model name")), platform.processor())
+    mem = next(int(ln.split()[1]) for ln in Path("/proc/meminfo").read_text().splitlines() if ln.startswith("MemTotal"))
+    cc = subprocess.run(["cc", "--version"], capture_output=True, text=True, check=False).stdout.splitlines()[:1]
+    return (f"{cpu}, {os.cpu_count()} cores, {mem / 1024 / 1024:.1f} GiB RAM, Linux {platform.release()}, "
+            f"Python {platform.python_version()}, {cc[0] if cc else 'cc ?'}, eclipse-zenoh {zenoh.__version__ if hasattr(zenoh, '__version__') else rtt._zenoh_version()}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(prog="bench/run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test of the suite)")
+    ap.add_argument("--skip-firmware", action="store_true")
+    ap.add_argument("--skip-step", action="store_true")
+    args = ap.parse_args()
+    q = args.quick
+    t0 = time.monotonic()
+    steps: list[tuple[str, Callable[[], None]]] = []
+    with tempfile.TemporaryDirectory(prefix="omnirt-bench-") as d:
+        tmp = Path(d)
+        steps = [
+            ("echo latency", lambda: echo_latency(500 if q else 5000)),
+            ("slave setpoint->state", lambda: slave_setpoint_to_state(2 if q else 10)),
+            ("master 100 Hz + CPU", lambda: realtime_run(tmp, 100, 3 if q else 15, cpu=True)),
+            ("master 1 kHz", lambda: realtime_run(tmp, 1000, 3 if q else 10, cpu=False)),
+            ("lockstep RTF", lambda: lockstep_rtf(tmp, 2 if q else 8)),
+        ]
+        if not args.skip_firmware:
+            steps.append(("firmware", firmware))
+        if not args.skip_step:
+            steps.append(("slave step", slave_step))
+        for name, fn in steps:
+            print(f"bench/run: {name}...", file=sys.stderr, flush=True)
+            fn()
+    print(f"Measured {time.strftime('%Y-%m-%d')} on: {machine()}.")
+    print(f"Regenerate: `bench/run` (from the repo root, after ./setup.sh; {time.monotonic() - t0:.0f} s here).")
+    print()
+    print("| what | measured | vs baseline (same run) |")
+    print("|---|---|---|")
+    for what, fig, ratio in ROWS:
+        print(f"| {what} | {fig} | {ratio} |")
+    return 0
+
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""Fault campaign (issue 10): the master with its embedded router killed and restarted while the
+robot drives, in lockstep. Every session drops with it; the slaves forget their setpoints (no
+replay), reconnect within 2 s of the router listening again, and run only on the new master's
+setpoints (whose sequence restarts at 1)."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+from omnirt import messages as M
+from rig import MS
+from test_faults_kit import UP_TIMEOUT_S, Commander, FaultRig, Report, master_log_events, slave_log_events, wait_wall
+
+
+def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSetpoint(tmp_path: Path) -> None:
+    with FaultRig(tmp_path, client=False) as rig:
+        cfg = rig.cfg
+        with Commander(rig, vx=0.5):
+            rig.clock.wait_until(rig.clock.now + 600 * MS)
+            before = [rig.states[j].last for j in range(len(cfg.wheels))]
+            assert all(b is not None and b.mode == M.MODE_RUNNING for b in before)  # type: ignore[attr-defined]
+            opens_before = [len(slave_log_events(rig.log(f"slave-{w.number}"), "session open")) for w in cfg.wheels]
+            up_before = len(master_log_events(rig.log("master"), " is up"))
+            rig.kill("master", signal.SIGKILL)
+            wait_wall(lambda: all(slave_log_events(rig.log(f"slave-{w.number}"), "session lost")
+                                  for w in cfg.wheels), 30, "every slave to see the link go")
+            # The router is gone: nothing flows until it is back, so what came before is "before".
+            seq_before = [max(x.setpoint_seq for x in st.snapshot()) for st in rig.states]  # type: ignore[attr-defined]
+            n_states = [len(st.snapshot()) for st in rig.states]
+            rig.dep.restart("master", wait_healthy_s=0)  # type: ignore[union-attr]
+            t_back, t_back_unix = time.monotonic(), time.time()
+            n_status = len(rig.status.snapshot())
+            wait_wall(lambda: len(master_log_events(rig.log("master"), " is up")) >= up_before + len(cfg.wheels), 30,
+                      "the new master to see every wheel")
+            rig.status.wait(lambda xs: len(xs) > n_status and xs[-1].wheels_healthy == 0xF, UP_TIMEOUT_S,
+                            "all healthy")  # type: ignore[attr-defined]
+            rig.clock.wait_until(rig.clock.now + 300 * MS)
+        reconnect = []
+        for w, k in zip(cfg.wheels, opens_before):
+            opens = slave_log_events(rig.log(f"slave-{w.number}"), "session open")[k:]
+            assert opens, f"slave {w.number} did not reconnect"
+            reconnect.append(max(0.0, opens[0] - t_back))
+        seen = [t - t_back_unix for t in master_log_events(rig.log("master"), " is up")[up_before:]]
+        assert max(reconnect) <= 2.0 and max(seen) <= 2.0, (reconnect, seen)
+        for j, w in enumerate(cfg.wheels):
+            after = rig.states[j].snapshot()[n_states[j]:]
+            assert after, f"wheel {w.number}: no state after the restart"
+            bad = [x for x in after if x.mode == M.MODE_RUNNING and x.setpoint_seq == seq_before[j]]  # type: ignore[attr-defined]
+            assert not bad, f"wheel {w.number} drove from the old master's setpoint {seq_before[j]}: {bad[0]}"
+            running = [x for x in after if x.mode == M.MODE_RUNNING]  # type: ignore[attr-defined]
+            assert running and running[0].setpoint_seq < seq_before[j], (running[:1], seq_before[j])  # type: ignore[attr-defined]
+        Report([]).add(f"master (embedded router) SIGKILL + restart: slaves reconnected "
+                       f"{min(reconnect):.2f}-{max(reconnect):.2f} s (wall, from the port listening again); "
+                       f"the new master saw every wheel after {min(seen):.2f}-{max(seen):.2f} s; "
+                       "wheels ran again only on the new master's setpoints (seq restarted)")

@@ -1,0 +1,230 @@
+"""Shared pieces of the fault campaign (tests/test_faults_*.py); holds no tests itself.
+
+A ``FaultRig`` is the whole robot started through ``omnirt.deploy.up`` (master, four C slaves,
+lockstep sim, and in client mode an ``omnirt router``) plus this process's own Zenoh client
+session recording every key it needs. Every time is sim time unless a name says wall.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import statistics
+import threading
+import time
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Callable, Sequence
+
+import zenoh
+
+from omnirt import deploy
+from omnirt import messages as M
+from omnirt.config import RobotConfig, load_robot
+from omnirt.zconf import client_config
+from rig import MS, Series, SimClock, free_port, robot_copy
+
+UP_TIMEOUT_S = 120.0  # a loaded machine runs the lockstep sim slowly, never differently
+
+
+def client_mode(port: int) -> Callable[[str], str]:
+    """Edit for ``robot_copy``: the master becomes a client of an external router on ``port``."""
+    ep = f"tcp/127.0.0.1:{port}"
+
+    def edit(text: str) -> str:
+        out = (text.replace('mode = "router"', 'mode = "client"', 1)
+               .replace(f'listen = ["{ep}"]', "listen = []", 1)
+               .replace("connect = []", f'connect = ["{ep}"]', 1))
+        assert 'mode = "client"' in out and f'connect = ["{ep}"]' in out
+        return out
+    return edit
+
+
+class FaultRig:
+    """Deployment + recording session; a context manager that always brings everything down."""
+
+    def __init__(self, work: Path, *, client: bool) -> None:
+        self.work = work
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.cfg_path = robot_copy(work, port=self.port, edit=client_mode(self.port) if client else None)
+        self.cfg: RobotConfig = load_robot(self.cfg_path)
+        self.dep: deploy.Deployment | None = None
+        self.session: zenoh.Session | None = None
+
+    def __enter__(self) -> "FaultRig":
+        try:
+            self.dep = deploy.up(self.cfg_path, sim=True, run_dir=self.work / "run",
+                                 wait_healthy_s=UP_TIMEOUT_S)
+            self.open_session()
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def open_session(self) -> None:
+        s = self.session = zenoh.open(client_config(self.endpoint))
+        k = self.cfg.key
+        n = len(self.cfg.wheels)
+        self.clock = SimClock(s, k("clock"))
+        self.truth = Series(s, k("sim", "truth"), M.Odometry.decode)
+        self.status = Series(s, k("status"), M.Status.decode)
+        self.setpoints = [Series(s, k("wheel", i, "setpoint"), M.WheelSetpoint.decode) for i in range(1, n + 1)]
+        self.states = [Series(s, k("wheel", i, "state"), M.WheelState.decode) for i in range(1, n + 1)]
+        self._twist = s.declare_publisher(k("cmd", "twist"))
+        self._cmd_seq = 0
+
+    def __exit__(self, *exc: object) -> None:
+        if self.session is not None:
+            try:
+                self.session.close()  # type: ignore[no-untyped-call]
+            except Exception:  # noqa: BLE001 - closing a session to a dead router
+                pass
+            self.session = None
+        if self.dep is not None:
+            try:
+                self.dep.down(grace_s=3.0)
+            except Exception:  # noqa: BLE001 - kill the leftovers below whatever went wrong
+                pass
+            kill_leftovers(self.work / "run")
+            self.dep = None
+
+    # -- processes -------------------------------------------------------------------------------
+
+    def proc(self, name: str) -> deploy.ProcRecord:  # type: ignore[name-defined]
+        assert self.dep is not None
+        p = self.dep.state.proc(name)
+        assert p is not None, name
+        return p
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        os.kill(self.proc(name).pid, sig)
+
+    def log(self, name: str) -> str:
+        return (self.work / "run" / "logs" / f"{name}.log").read_text(errors="replace")
+
+    # -- commands --------------------------------------------------------------------------------
+
+    def command(self, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> None:
+        self._cmd_seq += 1
+        self._twist.put(M.Twist(seq=self._cmd_seq, stamp_ns=self.clock.now, vx=vx, vy=vy, omega=omega).encode())
+
+    def hold(self, duration_s: float, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> int:
+        """A body twist every 50 ms of sim time for ``duration_s``; returns the end time."""
+        t = self.clock.wait_until(0)
+        end = t + int(duration_s * 1e9)
+        while t < end:
+            self.command(vx, vy, omega)
+            t = self.clock.wait_until(t + 50 * MS)
+        return t
+
+
+class Commander:
+    """Publishes a twist every 50 ms of sim time from a thread until stopped (keeps the command
+    watchdog fed while the test waits on something else)."""
+
+    def __init__(self, rig: FaultRig, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> None:
+        self.rig, self.twist = rig, (vx, vy, omega)
+        self.stop = threading.Event()
+        self.sent: list[int] = []  # sim time of every command
+        self._t = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        clock = self.rig.clock
+        t = clock.now
+        while not self.stop.is_set():
+            try:
+                self.rig.command(*self.twist)
+            except Exception:  # noqa: BLE001 - the session may be reconnecting
+                pass
+            self.sent.append(clock.now)
+            with clock._cond:  # noqa: SLF001 - wait on sim time, or on stop
+                clock._cond.wait_for(lambda: clock.now >= t + 50 * MS or self.stop.is_set(), timeout=0.5)
+                t = clock.now
+
+    def __enter__(self) -> "Commander":
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        with self.rig.clock._cond:  # noqa: SLF001
+            self.rig.clock._cond.notify_all()
+        self._t.join(5)
+
+
+def kill_leftovers(run_dir: Path) -> None:
+    """SIGKILL whatever of a deployment still runs (after ``down`` failed or was skipped)."""
+    try:
+        st = deploy.Deployment(run_dir).state
+    except Exception:  # noqa: BLE001 - no state file: nothing left
+        return
+    for p in st.processes:
+        for kill in (lambda: os.killpg(p.pgid, signal.SIGKILL), lambda: os.kill(p.pid, signal.SIGKILL)):
+            try:
+                kill()
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
+def first(xs: Sequence[object], pred: Callable[[object], bool]) -> object | None:
+    return next((x for x in xs if pred(x)), None)
+
+
+def stats(xs: Sequence[float]) -> tuple[float, float, float]:
+    """(min, median, max)."""
+    return min(xs), statistics.median(xs), max(xs)
+
+
+_SLAVE_LINE = re.compile(r"^omnirt-slave\[\d+\] \w (\d+)\.(\d{6}) (.*)$")
+
+
+def slave_log_events(text: str, what: str) -> list[float]:
+    """CLOCK_MONOTONIC times (s) of the slave log lines containing ``what``."""
+    out = []
+    for line in text.splitlines():
+        m = _SLAVE_LINE.match(line)
+        if m and what in m.group(3):
+            out.append(int(m.group(1)) + int(m.group(2)) / 1e6)
+    return out
+
+
+_MASTER_LINE = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}) master \w+ (.*)$")
+
+
+def master_log_events(text: str, what: str) -> list[float]:
+    """Unix times (s) of the master log lines containing ``what`` (logging's asctime, ms)."""
+    out = []
+    for line in text.splitlines():
+        m = _MASTER_LINE.match(line)
+        if m and what in m.group(2):
+            out.append(datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S,%f").timestamp())
+    return out
+
+
+def wait_wall(pred: Callable[[], bool], timeout: float, what: str) -> float:
+    """Poll ``pred`` (10 ms) until true; returns the wall time it took; fails naming ``what``."""
+    t0 = time.monotonic()
+    while not pred():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(0.01)
+    return time.monotonic() - t0
+
+
+@dataclass
+class Report:
+    """Figures a test measured, printed in its output (pytest -s, or on failure) and appended
+    to $OMNIRT_FAULT_REPORT when set (docs/reliability.md quotes them)."""
+
+    lines: list[str]
+
+    def add(self, line: str) -> None:
+        self.lines.append(line)
+        print(line)
+        path = os.environ.get("OMNIRT_FAULT_REPORT")
+        if path:
+            with open(path, "a") as fh:
+                fh.write(line + "\n")

@@ -1,0 +1,188 @@
+"""Fault campaign (issue 10): a network cut between one slave and the master, in a network
+namespace this test creates.
+
+Slave 2 runs inside its own namespace and reaches the master's router over a veth pair
+(10.200.<n>.1 on the host side, .2 inside); everything else uses the host-side address, so all
+traffic stays on this machine. The cut is 100 % loss in both directions: this kernel has no
+``sch_netem``, so the test uses a ``pfifo limit 0`` qdisc on both veth ends, which drops every
+packet at enqueue (TCP sees loss, not a reset, exactly as with netem ``loss 100%``).
+
+Realtime clocks (the lockstep sim would wait for the cut-off slave instead of running on). In
+this setup the sim HAL's motor output crosses the same cut link, so the simulated motor keeps
+its last delivered duty (a latched PWM, docs/sim.md); the slave's watchdog is observed in its
+own log (mode transitions, CLOCK_MONOTONIC) and in the latched fault it reports afterwards.
+
+If the namespace or the qdisc cannot be set up here the test fails; it never skips.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+import zenoh
+
+from conftest import Procs
+from omnirt import messages as M
+from omnirt.config import load_robot
+from omnirt.master import wheel_config_message
+from omnirt.zconf import client_config
+from rig import BUILD, SEED_SIM, Series, free_port
+from test_faults_kit import Report, slave_log_events, wait_wall
+
+VICTIM = 2
+
+
+def _sh(*argv: str) -> None:
+    r = subprocess.run(list(argv), capture_output=True, text=True, check=False)
+    if r.returncode != 0:
+        raise AssertionError(f"{' '.join(argv)} failed ({r.returncode}): {r.stderr.strip()}")
+
+
+class Netns:
+    """A namespace with one veth pair to the host; ``cut()``/``mend()`` drop all packets on both ends."""
+
+    def __init__(self) -> None:
+        tag = os.getpid() % 100000
+        self.ns, self.host_if, self.ns_if = f"omf{tag}", f"ofh{tag}", f"ofn{tag}"
+        sub = 10 + tag % 240
+        self.host_ip, self.ns_ip = f"10.200.{sub}.1", f"10.200.{sub}.2"
+
+    def __enter__(self) -> "Netns":
+        try:
+            _sh("ip", "netns", "add", self.ns)
+            _sh("ip", "link", "add", self.host_if, "type", "veth", "peer", "name", self.ns_if)
+            _sh("ip", "link", "set", self.ns_if, "netns", self.ns)
+            _sh("ip", "addr", "add", f"{self.host_ip}/30", "dev", self.host_if)
+            _sh("ip", "link", "set", self.host_if, "up")
+            for cmd in (("ip", "addr", "add", f"{self.ns_ip}/30", "dev", self.ns_if),
+                        ("ip", "link", "set", self.ns_if, "up"), ("ip", "link", "set", "lo", "up")):
+                _sh("ip", "netns", "exec", self.ns, *cmd)
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def cut(self) -> None:
+        _sh("tc", "qdisc", "add", "dev", self.host_if, "root", "pfifo", "limit", "0")
+        _sh("ip", "netns", "exec", self.ns, "tc", "qdisc", "add", "dev", self.ns_if, "root", "pfifo", "limit", "0")
+
+    def mend(self) -> None:
+        _sh("tc", "qdisc", "del", "dev", self.host_if, "root")
+        _sh("ip", "netns", "exec", self.ns, "tc", "qdisc", "del", "dev", self.ns_if, "root")
+
+    def __exit__(self, *exc: object) -> None:
+        subprocess.run(["ip", "netns", "del", self.ns], capture_output=True, check=False)
+        subprocess.run(["ip", "link", "del", self.host_if], capture_output=True, check=False)
+
+
+@pytest.fixture
+def netns() -> Iterator[Netns]:
+    with Netns() as n:
+        yield n
+    r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=False)
+    assert n.ns not in r.stdout, "namespace left behind"
+
+
+def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshCommand(
+        netns: Netns, procs: Procs, tmp_path: Path) -> None:
+    port = free_port()
+    ep = f"tcp/{netns.host_ip}:{port}"
+    text = SEED_SIM.read_text().replace("tcp/127.0.0.1:7447", ep).replace('clock = "lockstep"', 'clock = "realtime"', 1)
+    cfg_path = tmp_path / "seed-rt.toml"
+    cfg_path.write_text(text)
+    cfg = load_robot(cfg_path)
+    slave = str(BUILD / "omnirt-slave")
+    procs.start("master", [sys.executable,
+                           "-m", "omnirt.cli", "master", "--robot", str(cfg_path)])
+    for w in cfg.wheels:
+        argv = [slave, "--robot", cfg.name, "--wheel", str(w.number), "--connect", ep, "--hal", "sim",
+                "--config", str(cfg_path)]
+        if w.number == VICTIM:
+            argv = ["ip", "netns", "exec", netns.ns, *argv]
+        procs.start(f"slave-{w.number}", argv)
+    procs.start("sim", [sys.executable, "-m", "omnisim", "--robot", str(cfg_path), "--endpoint", ep])
+    k = cfg.key
+    bit = 1 << (VICTIM - 1)
+    rep = Report([])
+    with zenoh.open(client_config(ep, 30.0)) as s:
+        status = Series(s, k("status"), M.Status.decode)
+        state = Series(s, k("wheel", VICTIM, "state"), M.WheelState.decode)
+        sp1 = Series(s, k("wheel", 1, "setpoint"), M.WheelSetpoint.decode)
+        status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
+        stop = threading.Event()
+        pub = s.declare_publisher(k("cmd", "twist"))
+
+        def commander() -> None:  # a teleop-like 20 Hz command stream (pacing, not an event wait)
+            seq = 0
+            while not stop.is_set():
+                seq += 1
+                pub.put(M.Twist(seq=seq, stamp_ns=time.monotonic_ns(), vx=0.3).encode())
+                stop.wait(0.05)
+
+        th = threading.Thread(target=commander, daemon=True)
+        th.start()
+        try:
+            state.wait(lambda xs: bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1, 30,  # type: ignore[attr-defined]
+                       "wheel 2 running")
+            n_status = len(status.snapshot())
+            netns.cut()
+            t_cut = time.monotonic()
+            lost_s = wait_wall(lambda: any(x.wheels_lost & bit for x in status.snapshot()[n_status:]), 10,  # type: ignore[attr-defined]
+                               "the master to mark wheel 2 lost")
+            sp1.wait(lambda xs: bool(xs) and xs[-1].omega == 0.0, 10, "the other wheels stopped")  # type: ignore[attr-defined]
+            log_name = f"slave-{VICTIM}"
+            wait_wall(lambda: any(t > t_cut for t in slave_log_events(procs.log(log_name), "-> disabled")), 10,
+                      "slave 2's watchdog to disable its motor")
+            ramp = min(t for t in slave_log_events(procs.log(log_name), "-> ramping") if t > t_cut) - t_cut
+            off = min(t for t in slave_log_events(procs.log(log_name), "-> disabled") if t > t_cut) - t_cut
+            ramp_s, dis_s = cfg.timeouts.setpoint_ramp_ms / 1e3, cfg.timeouts.setpoint_disable_ms / 1e3
+            # The clock starts at the last setpoint that got through, a few ms before the cut
+            # (10 ms control period plus scheduling); the two stages are exactly disable - ramp apart.
+            assert ramp_s - 0.06 <= ramp <= ramp_s + 0.05, ramp
+            assert abs((off - ramp) - (dis_s - ramp_s)) <= 0.005, (ramp, off)
+            report_s = 1 / cfg.rates.report_hz
+            assert lost_s <= 3 * report_s + 1 / cfg.rates.status_hz + 0.25, lost_s
+            assert "wheel 2 (front_left) lost" in procs.log("master")
+            # Keep the cut until the slave's Zenoh lease (10 s) expires and it drops the link: a
+            # shorter cut can leave the router's data path to the slave stalled on the kept TCP
+            # connection (docs/reliability.md, "known issue"), so recovery is tested through the
+            # reconnect path that always works.
+            wait_wall(lambda: any(t > t_cut for t in slave_log_events(procs.log(log_name), "session lost")), 20,
+                      "slave 2 to drop the link")
+            # ... and until the router has dropped the old session too (its lease: the token goes),
+            # so the mended link carries only the new session.
+            wait_wall(lambda: "wheel 2 (front_left) slave gone" in procs.log("sim"), 30, "the router to drop slave 2")
+            cut_s = time.monotonic() - t_cut
+            n_states = len(state.snapshot())
+            netns.mend()
+            t_mend = time.monotonic()
+            n_status = len(status.snapshot())
+            back_s = wait_wall(lambda: any(x.wheels_healthy == 0xF for x in status.snapshot()[n_status:]), 30,  # type: ignore[attr-defined]
+                               "wheel 2 back and healthy")
+            resumed = state.wait(lambda xs: len(xs) > n_states and xs[-1].mode == M.MODE_RUNNING  # type: ignore[attr-defined]
+                                 and abs(xs[-1].omega_target) > 1, 30, "wheel 2 driving again")  # type: ignore[attr-defined]
+            run_s = time.monotonic() - t_mend
+        finally:
+            stop.set()
+            th.join(5)
+        after = resumed[n_states:]
+        slog = procs.log(f"slave-{VICTIM}")
+        # Latched until the master's CLEAR_FAULTS: the motor stayed off from the cut to the
+        # reconnect, and came back only through disabled -> running.
+        assert slog.count("-> disabled") == 1 and "mode disabled -> running" in slog, slog[-2000:]
+        assert slave_log_events(slog, "session open")[-1] > t_mend
+        assert after[-1].config_id == wheel_config_message(cfg, VICTIM).config_id  # type: ignore[attr-defined]
+        assert "wheel 2 (front_left) is back" in procs.log("master")
+    for name, _ in procs.procs:
+        p = dict(procs.procs)[name]
+        assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
+    rep.add(f"slave 2 cut off for {cut_s:.1f} s (100 % loss both ways, netns + veth): master marked it lost after {lost_s * 1e3:.0f} ms; "
+            f"slave watchdog ramp at {ramp * 1e3:.0f} ms, disabled at {off * 1e3:.0f} ms (wall, from the cut); "
+            f"link restored: healthy again after {back_s:.2f} s, driving on the fresh commands after {run_s:.2f} s")
