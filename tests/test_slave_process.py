@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import signal
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
@@ -286,3 +287,48 @@ def test_slave_bad_arguments_exit_2(procs: Procs, endpoint: str) -> None:
                                "--config", str(cfg)])
     assert p.wait(DEADLINE) == 2
     assert "encoder_bits" in procs.log("badcfg")
+
+
+def _token_events(router: zenoh.Session) -> tuple[list[zenoh.SampleKind], threading.Condition, object]:
+    events: list[zenoh.SampleKind] = []
+    cond = threading.Condition()
+
+    def on_alive(sample: zenoh.Sample) -> None:
+        with cond:
+            events.append(sample.kind)
+            cond.notify_all()
+
+    sub = router.liveliness().declare_subscriber(key("wheel", WHEEL, "alive"), on_alive, history=True)
+    return events, cond, sub
+
+
+def _start(procs: Procs, endpoint: str, *extra: str) -> object:
+    return procs.start("slave", [str(SLAVE), "--robot", ROBOT, "--wheel", str(WHEEL), "--connect", endpoint,
+                                 "--hal", "sim", "--prefix", PREFIX, "--clock", "lockstep", *extra])
+
+
+def test_slave_connectedButSilent_opensFreshSession(procs: Procs, router: zenoh.Session, endpoint: str) -> None:
+    """A link that stays up but carries no data any more (a router's transmission to one client
+    can stall: docs/reliability.md) is replaced by a fresh session, token and all."""
+    events, cond, _sub = _token_events(router)
+    p = _start(procs, endpoint, "--silence-ms", "300")
+    put, delete = zenoh.SampleKind.PUT, zenoh.SampleKind.DELETE
+    with cond:
+        assert cond.wait_for(lambda: events[:3] == [put, delete, put], timeout=DEADLINE), events
+    wait_for(lambda: "opening a fresh session" in procs.log("slave"), DEADLINE, "the slave to say why")
+    procs.stop(p, signal.SIGKILL, timeout=5)  # type: ignore[arg-type]
+
+
+def test_slave_dataFlowing_keepsItsSession(procs: Procs, router: zenoh.Session, endpoint: str) -> None:
+    events, cond, _sub = _token_events(router)
+    peer = Peer(router)
+    p = _start(procs, endpoint, "--silence-ms", "300")
+    assert peer.alive.wait(DEADLINE)
+    # Keep the encoder stream going for three silence periods of wall time.
+    t_end = time.monotonic() + 0.9
+    while time.monotonic() < t_end:
+        peer.run(10, omega=5.0)
+    with cond:
+        assert events == [zenoh.SampleKind.PUT], events
+    assert "fresh session" not in procs.log("slave")
+    procs.stop(p, signal.SIGKILL, timeout=5)  # type: ignore[arg-type]

@@ -2,7 +2,7 @@
  *
  *   omnirt-slave --robot NAME --wheel N --connect tcp/HOST:PORT [--hal sim] [--prefix omni]
  *                [--config FILE] [--clock auto|lockstep|realtime] [--pid-hz HZ]
- *                [--stamp-check auto|on|off] [--log-level error|warn|info|debug]
+ *                [--stamp-check auto|on|off] [--silence-ms MS] [--log-level error|warn|info|debug]
  *
  * lockstep: one control step per SimEncoder, timed by its stamp, answered at once from inside
  * zw_poll (no sleeps on that path). realtime: steps at pid_hz on CLOCK_MONOTONIC with the latest
@@ -33,6 +33,7 @@ typedef struct {
     app_clock_t clock;
     int stamp_check; /* -1 auto, 0 off, 1 on */
     uint32_t pid_hz;
+    uint32_t silence_ms;
     uint8_t wheel;
     om_log_level_t log_level;
 } app_args_t;
@@ -57,7 +58,7 @@ static void usage(FILE *f) {
     (void)fprintf(f,
                   "usage: omnirt-slave --robot NAME --wheel N --connect tcp/HOST:PORT [--hal sim]\n"
                   "                    [--prefix omni] [--config FILE] [--clock auto|lockstep|realtime]\n"
-                  "                    [--pid-hz HZ] [--stamp-check auto|on|off]\n"
+                  "                    [--pid-hz HZ] [--stamp-check auto|on|off] [--silence-ms MS]\n"
                   "                    [--log-level error|warn|info|debug]\n");
 }
 
@@ -74,7 +75,8 @@ static int parse_uint(const char *s, unsigned long lo, unsigned long hi, unsigne
 
 static int parse_args(int argc, char **argv, app_args_t *a) {
     *a = (app_args_t){.prefix = "omni", .clock = APP_CLOCK_AUTO, .stamp_check = -1, .pid_hz = 0u,
-                      .log_level = OM_LOG_INFO};
+                     .silence_ms = OM_SLAVE_SILENCE_MS_DEFAULT,
+                     .log_level = OM_LOG_INFO};
     for (int i = 1; i < argc; i++) {
         const char *opt = argv[i];
         if (strcmp(opt, "--help") == 0 || strcmp(opt, "-h") == 0) {
@@ -123,6 +125,12 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
                 return -1;
             }
             a->pid_hz = (uint32_t)n;
+        } else if (strcmp(opt, "--silence-ms") == 0) {
+            if (parse_uint(v, 0, 600000, &n) != 0) {
+                (void)fprintf(stderr, "omnirt-slave: --silence-ms must be 0..600000, got %s\n", v);
+                return -1;
+            }
+            a->silence_ms = (uint32_t)n;
         } else if (strcmp(opt, "--stamp-check") == 0) {
             a->stamp_check = strcmp(v, "on") == 0 ? 1 : (strcmp(v, "off") == 0 ? 0 : -1);
             if (a->stamp_check < 0 && strcmp(v, "auto") != 0) {
@@ -227,7 +235,7 @@ int main(int argc, char **argv) {
     const om_slave_params_t params = {
         .prefix = app->args.prefix, .robot = app->args.robot, .locator = app->args.connect,
         .config = &app->cfg, .wheel = app->args.wheel, .stamp_check = stamp_check,
-        .live_clock = app->args.clock == APP_CLOCK_REALTIME};
+        .live_clock = app->args.clock == APP_CLOCK_REALTIME, .silence_ms = app->args.silence_ms};
     int zrc = 0;
     const om_err_t orc = om_slave_open(&g_slave, &params, zw_plat_now_ms(), &zrc);
     if (orc != OM_OK) {

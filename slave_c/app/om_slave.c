@@ -105,6 +105,8 @@ om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, uint64_t now_m
     OM_RETURN_IF_ERR(om_wheel_init(&s->wheel, p->wheel, p->config));
     om_wheel_set_stamp_check(&s->wheel, p->stamp_check);
     s->live_clock = p->live_clock;
+    s->silence_ms = p->silence_ms;
+    s->last_sample_ms = now_ms;
     s->lock = p->lock;
     s->unlock = p->unlock;
     s->last_mode = OM_MODE_IDLE;
@@ -159,8 +161,20 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
     }
     if (up && !s->connected) {
         om_hal_log(OM_LOG_INFO, "session open");
+        s->last_sample_ms = now_ms;
     }
     s->connected = up;
+    const uint32_t samples = zw_counters(&s->zs)->rx_samples;
+    if (samples != s->rx_samples_seen) {
+        s->rx_samples_seen = samples;
+        s->last_sample_ms = now_ms;
+    } else if (up && s->silence_ms != 0u && now_ms - s->last_sample_ms >= s->silence_ms) {
+        om_hal_log(OM_LOG_WARN, "connected but no data for %u ms: opening a fresh session",
+                   (unsigned)(now_ms - s->last_sample_ms));
+        zw_restart(&s->zs);
+        s->silent_restarts++;
+        s->last_sample_ms = now_ms;
+    }
     return rc;
 }
 

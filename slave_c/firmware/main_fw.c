@@ -55,7 +55,7 @@ int main(void) {
     const om_slave_params_t params = {
         .prefix = OM_FW_PREFIX, .robot = OM_FW_ROBOT, .locator = OM_FW_ENDPOINT, .config = &cfg,
         .wheel = (uint8_t)OM_FW_WHEEL, .stamp_check = false, .live_clock = true,
-        .lock = om_board_lock, .unlock = om_board_unlock};
+        .lock = om_board_lock, .unlock = om_board_unlock, .silence_ms = OM_SLAVE_SILENCE_MS_DEFAULT};
     int zrc = 0;
     if (om_slave_open(&g_slave, &params, om_board_now_ms(), &zrc) != OM_OK ||
         om_slave_declare_alive(&g_slave) != OM_OK) {

@@ -365,6 +365,19 @@ zw_result_t zw_open(zw_session_t *s, const char *locator, const zw_options_t *op
     return rc;
 }
 
+void zw_restart(zw_session_t *s) {
+    if (s->state == ZW_STATE_CONNECTED) {
+        s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */
+        s->tx_buf[3] = 0u;                             /* GENERIC */
+        s->tx_buf[0] = 2u;
+        s->tx_buf[1] = 0u;
+        zw_result_t rc = zw_plat_send(&s->sock, s->tx_buf, 4u, 10u);
+        (void)rc; /* the link is being dropped anyway */
+    }
+    link_drop(s);
+    s->next_connect_ms = s->now_ms; /* reconnect at the next poll */
+}
+
 void zw_close(zw_session_t *s) {
     if (s->state == ZW_STATE_CONNECTED) {
         s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */

@@ -35,7 +35,14 @@ typedef struct {
                                            control step runs in a timer interrupt, receive callbacks
                                            and reports touch the wheel core only inside it */
     void (*unlock)(void);             /**< leave it */
+    uint32_t silence_ms;              /**< connected but no sample (setpoint, config, encoder) for
+                                           this long: open a fresh session (0 = never). A router's
+                                           transmission to one client can stall while the link
+                                           stays up; a new session gets a new transport. */
 } om_slave_params_t;
+
+/** Default om_slave_params_t.silence_ms: ten times the watchdog's disable time. */
+#define OM_SLAVE_SILENCE_MS_DEFAULT 5000u
 
 /** One slave. Large (holds the zw session buffers): give it static storage. */
 typedef struct {
@@ -47,6 +54,10 @@ typedef struct {
     uint32_t sub_config;
     uint32_t token; /* 0 = not declared */
     uint32_t sessions_lost;
+    uint32_t silence_ms;
+    uint32_t rx_samples_seen;
+    uint64_t last_sample_ms; /* when rx_samples last moved, or the session came up */
+    uint32_t silent_restarts;
     char alive_key[ZW_MAX_KEY_LEN + 1];
     uint16_t state_kid;
     void (*lock)(void);

@@ -250,6 +250,14 @@ ZW_MUST_CHECK zw_result_t zw_open(zw_session_t *s, const char *locator, const zw
  */
 ZW_MUST_CHECK zw_result_t zw_poll(zw_session_t *s, uint64_t now_ms, uint32_t timeout_ms);
 
+/**
+ * Drop the current link now (a CLOSE is sent first, best effort) and, with opts.reconnect, open
+ * a fresh session (new zid, every declaration re-sent) at the next zw_poll. For a link that is
+ * up but no longer carries data: only the caller knows what data it expects, so it decides.
+ * @param s a session opened with zw_open
+ */
+void zw_restart(zw_session_t *s);
+
 /** Send CLOSE, close the socket; the session goes IDLE. Safe to call twice. */
 void zw_close(zw_session_t *s);
 
