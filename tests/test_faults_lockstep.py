@@ -84,7 +84,8 @@ def test_masterKilled_slaveWatchdogRampsAtRampMsAndDisablesAtDisableMs(rig: Faul
             # target is 0 after |ω|/accel_limit more; disabled at disable_ms (one tick earlier
             # when the stamp is ahead of the slave's clock, the normal lockstep order).
             assert ramp_ms - tick_ms <= r_ms <= ramp_ms + report_ms, (trial, w.number, r_ms)
-            assert z_ms <= ramp_ms + report_ms + omega / accel * 1000 + tick_ms, (trial, w.number, z_ms)
+            # Zero one ramp time (|ω|/accel_limit) after the ramp began, seen by the next report.
+            assert z_ms <= r_ms + omega / accel * 1000 + report_ms, (trial, w.number, r_ms, z_ms)
             assert disable_ms - tick_ms <= off_ms <= disable_ms + tick_ms, (trial, w.number, off_ms)
             rows["ramp"].append(r_ms)
             rows["zero"].append(z_ms)
