@@ -7,8 +7,7 @@ A slave whose liveliness token (``wheel/<n>/alive``) was seen and then vanished 
 for: its motor driver is treated as off (the motor coasts), as on hardware when a motor
 controller dies, and the world goes on, so the master sees that wheel's states stop in sim time.
 When its token is back, the sim waits for it again from the next tick.
-``clock`` goes out every ``truth_every`` ticks (the report rate) and on every tick a
-participant acts on. Other lockstep participants (the master, a path follower) join the barrier through
+Other lockstep participants (the master, a path follower) join the barrier through
 ``<prefix>/<robot>/clock/sync/<name>``: each publishes a Clock whose ``tick`` is the next tick it
 must act on, after finishing its work for the current one, and holds a liveliness token on the
 same key. The sim does not step past a tick a live participant still has to act on, so their
@@ -319,12 +318,7 @@ class SimNode:
                 self._wait_tick = tick
                 self._answered = list(self._gone)
                 self._remaining = n - sum(self._gone)
-                due = bool(self._pending(tick))
-            # The clock goes out at the report rate and on every tick a participant acts on:
-            # that is all anyone waits for, and it spares a publish (and every subscriber a
-            # wake-up) on the other ticks.
-            if due or tick % every == 0:
-                self._clock_pub.put(Clock(tick, w.time_ns, dt_ns).encode())
+            self._clock_pub.put(Clock(tick, w.time_ns, dt_ns).encode())
             self._publish_encoders()
             if not self._wait_all(tick):
                 return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
