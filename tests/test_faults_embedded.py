@@ -29,6 +29,7 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             # The router is gone: nothing flows until it is back, so what came before is "before".
             seq_before = [max(x.setpoint_seq for x in st.snapshot()) for st in rig.states]  # type: ignore[attr-defined]
             n_states = [len(st.snapshot()) for st in rig.states]
+            n_sps = [len(sp.snapshot()) for sp in rig.setpoints]
             rig.dep.restart("master", wait_healthy_s=0)  # type: ignore[union-attr]
             t_back, t_back_unix = time.monotonic(), time.time()
             n_status = len(rig.status.snapshot())
@@ -47,7 +48,15 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
         for j, w in enumerate(cfg.wheels):
             after = rig.states[j].snapshot()[n_states[j]:]
             assert after, f"wheel {w.number}: no state after the restart"
-            bad = [x for x in after if x.mode == M.MODE_RUNNING and x.setpoint_seq == seq_before[j]]  # type: ignore[attr-defined]
+            # The new master counts its setpoints from 1 again, one per control period, so its
+            # own seq reaches the old one after (seq_before - 1) periods: only a state from before
+            # then can show the old master's setpoint.
+            new_sps = rig.setpoints[j].snapshot()[n_sps[j]:]
+            assert new_sps, f"wheel {w.number}: no setpoint from the new master"
+            first = min(new_sps, key=lambda x: x.seq)  # type: ignore[attr-defined]
+            horizon = first.stamp_ns + (seq_before[j] - first.seq) * (1_000_000_000 // cfg.rates.control_hz)  # type: ignore[attr-defined]
+            bad = [x for x in after if x.mode == M.MODE_RUNNING and x.setpoint_seq == seq_before[j]  # type: ignore[attr-defined]
+                   and x.stamp_ns < horizon]  # type: ignore[attr-defined]
             assert not bad, f"wheel {w.number} drove from the old master's setpoint {seq_before[j]}: {bad[0]}"
             running = [x for x in after if x.mode == M.MODE_RUNNING]  # type: ignore[attr-defined]
             assert running and running[0].setpoint_seq < seq_before[j], (running[:1], seq_before[j])  # type: ignore[attr-defined]

@@ -58,7 +58,14 @@ def test_masterKilled_slaveWatchdogRampsAtRampMsAndDisablesAtDisableMs(rig: Faul
         rig.clock.wait_until(t_end)
         for i, w in enumerate(cfg.wheels):
             last: M.WheelSetpoint = max(rig.setpoints[i].snapshot(), key=lambda x: x.stamp_ns)  # type: ignore[arg-type, return-value]
-            t0 = last.stamp_ns
+            # The watchdog runs from the last setpoint the *slave* applied. The test's own copy of
+            # the setpoint stream may miss the very last one (the router drops data to a slow
+            # subscriber); the slave's states name the seq it applied, one per control period.
+            applied = max((x.setpoint_seq for x in rig.states[i].snapshot()  # type: ignore[attr-defined]
+                           if x.stamp_ns >= last.stamp_ns), default=last.seq)  # this master's, not a past trial's
+            period_ns = 1_000_000_000 // cfg.rates.control_hz
+            ahead = ((applied - last.seq + 2**31) % 2**32) - 2**31  # signed seq difference
+            t0 = last.stamp_ns + max(0, ahead) * period_ns
             omega = abs(last.omega)
             assert omega > 0.99 * cruise, f"trial {trial}: wheel {w.number} was not driving at speed ({last})"
             after = [x for x in rig.states[i].snapshot() if x.stamp_ns > t0]  # type: ignore[attr-defined]
