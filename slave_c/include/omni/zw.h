@@ -6,7 +6,7 @@
  * happens inside zw_open()/zw_poll()/zw_put()... called from one thread.
  * Sample callbacks run inside zw_poll() and may call zw_put()/zw_delete().
  *
- * Wire reference: docs/zenoh-client.md and /work/shared/zenoh-wire.md.
+ * Wire reference: docs/zenoh-client.md and ../shared/zenoh-wire.md (beside the repository).
  */
 #ifndef OMNI_ZW_H
 #define OMNI_ZW_H
