@@ -19,9 +19,8 @@ from pathlib import Path
 import zenoh
 
 from .config import ConfigError, check_endpoint, load_robot
-from .drive import follow, load_path
+from .drive import load_path, run_path
 from ._signals import stop_on_signals
-from .timesource import MonotonicTime, SimTime, TimeSource
 from .trajectory import BUILTIN_PATHS, PathError
 from .zconf import client_config
 
@@ -62,22 +61,13 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         with dep:
             ep = dep.endpoint
-            recorder = None
             with zenoh.open(client_config(ep)) as session:
-                if args.save:
-                    from .monitor import Monitor
-                    recorder = Monitor(cfg, endpoint=ep, session=session)
-                    recorder.start_save(args.save)
-                clock: TimeSource = SimTime(session, cfg.key("clock")) if cfg.sim.clock == "lockstep" else MonotonicTime()
                 print(f"omnirt demo: driving a {path.name} ({path.duration:.1f} s of robot time)", flush=True)
                 try:
-                    summary = follow(session, cfg, path, clock, stop)
+                    summary = run_path(session, cfg, ep, path, cfg.sim.clock == "lockstep", stop, args.save)
                 except TimeoutError as e:
                     print(f"omnirt demo: {e}", file=sys.stderr)
                     return 1
-                finally:
-                    if recorder is not None:
-                        recorder.stop()
     print(json.dumps(asdict(summary)) if args.json else summary.table())
     if args.save:
         print(f"recording: {args.save} (open it with: .venv/bin/rerun {args.save})")

@@ -26,7 +26,7 @@ from .timesource import MonotonicTime, SimTime, TimeSource
 from .trajectory import BUILTIN_PATHS, Path, PathError, Reference, Tracker, builtin_path, csv_path
 from .zconf import client_config
 
-__all__ = ["Summary", "follow", "main"]
+__all__ = ["Summary", "follow", "run_path", "main"]
 
 
 @dataclass
@@ -181,6 +181,26 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
         truth.close()
 
 
+def run_path(session: zenoh.Session, cfg: RobotConfig, endpoint: str, path: Path, use_sim: bool,
+             stop: threading.Event, save: str | None = None) -> Summary:
+    """``follow`` on the robot's clock (sim time when ``use_sim``), optionally recording the run
+    in rerun (``save``: an .rrd file). Raises TimeoutError as ``follow`` does."""
+    recorder = None
+    if save:
+        from .monitor import Monitor
+        recorder = Monitor(cfg, endpoint=endpoint, session=session)
+        recorder.start_save(save)
+    sim = SimTime(session, cfg.key("clock")) if use_sim else None
+    clock: TimeSource = sim if sim is not None else MonotonicTime()
+    try:
+        return follow(session, cfg, path, clock, stop)
+    finally:
+        if sim is not None:
+            sim.close()
+        if recorder is not None:
+            recorder.stop()
+
+
 def load_path(spec: str, speed: float, size: float) -> Path:
     return builtin_path(spec, speed, size) if spec in BUILTIN_PATHS else csv_path(spec)
 
@@ -211,20 +231,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"omnirt drive: cannot connect to {endpoint}: {e}", file=sys.stderr)
             return 1
         with session:
-            recorder = None
-            if args.save:
-                from .monitor import Monitor
-                recorder = Monitor(cfg, endpoint=endpoint, session=session)
-                recorder.start_save(args.save)
-            clock: TimeSource = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
             try:
-                summary = follow(session, cfg, path, clock, stop)
+                summary = run_path(session, cfg, endpoint, path, use_sim, stop, args.save)
             except TimeoutError as e:
                 print(f"omnirt drive: {e}", file=sys.stderr)
                 return 1
-            finally:
-                if recorder is not None:
-                    recorder.stop()
     print(json.dumps(asdict(summary)) if args.json else summary.table())
     return 0
 
