@@ -807,6 +807,16 @@ static void announce(zw_session_t *s, uint8_t decl, uint32_t id, const char *key
     }
 }
 
+/* Fill a free key-expression or token slot (key: n bytes + NUL, checked) and declare it. */
+static void take_key_slot(zw_session_t *s, zw_key_slot_t *slot, uint8_t decl, uint16_t id, const char *key,
+                          size_t n) {
+    slot->used = true;
+    slot->id = id;
+    slot->key_len = (uint8_t)n;
+    memcpy(slot->key, key, n + 1u);
+    announce(s, decl, id, slot->key, n);
+}
+
 zw_result_t zw_declare_subscriber(zw_session_t *s, const char *key, zw_sample_cb_t cb, void *ctx,
                                   uint32_t *id) {
     size_t n;
@@ -849,14 +859,9 @@ zw_result_t zw_declare_keyexpr(zw_session_t *s, const char *key, uint16_t *id) {
         return ZW_ERR_ARG;
     }
     for (size_t i = 0; i < ZW_MAX_KEYEXPRS; i++) {
-        zw_key_slot_t *k = &s->keys[i];
-        if (!k->used) {
-            k->used = true;
-            k->id = (uint16_t)(i + 1u);
-            k->key_len = (uint8_t)n;
-            memcpy(k->key, key, n + 1u);
-            *id = k->id;
-            announce(s, ZW_D_KEYEXPR, k->id, k->key, n);
+        if (!s->keys[i].used) {
+            *id = (uint16_t)(i + 1u); /* the wire id is the slot number */
+            take_key_slot(s, &s->keys[i], ZW_D_KEYEXPR, *id, key, n);
             return ZW_OK;
         }
     }
@@ -879,14 +884,10 @@ zw_result_t zw_declare_token(zw_session_t *s, const char *key, uint32_t *id) {
         return ZW_ERR_ARG;
     }
     for (size_t i = 0; i < ZW_MAX_TOKENS; i++) {
-        zw_key_slot_t *t = &s->tokens[i];
-        if (!t->used) {
-            t->used = true;
-            t->id = (uint16_t)(s->next_token_id++ & 0xFFFFu);
-            t->key_len = (uint8_t)n;
-            memcpy(t->key, key, n + 1u);
-            *id = t->id;
-            announce(s, ZW_D_TOKEN, t->id, t->key, n);
+        if (!s->tokens[i].used) {
+            const uint16_t tid = (uint16_t)(s->next_token_id++ & 0xFFFFu);
+            *id = tid;
+            take_key_slot(s, &s->tokens[i], ZW_D_TOKEN, tid, key, n);
             return ZW_OK;
         }
     }
