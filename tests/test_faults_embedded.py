@@ -19,6 +19,8 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
         cfg = rig.cfg
         with Commander(rig, vx=0.5):
             rig.clock.wait_until(rig.clock.now + 600 * MS)
+            for st in rig.states:  # a wheel that has just (re)joined may need a few more periods
+                st.wait(lambda xs: bool(xs) and xs[-1].mode == M.MODE_RUNNING, UP_TIMEOUT_S, "every wheel running")  # type: ignore[attr-defined]
             before = [rig.states[j].last for j in range(len(cfg.wheels))]
             assert all(b is not None and b.mode == M.MODE_RUNNING for b in before)  # type: ignore[attr-defined]
             opens_before = [len(slave_log_events(rig.log(f"slave-{w.number}"), "session open")) for w in cfg.wheels]
@@ -59,7 +61,11 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
                    and x.stamp_ns < horizon]  # type: ignore[attr-defined]
             assert not bad, f"wheel {w.number} drove from the old master's setpoint {seq_before[j]}: {bad[0]}"
             running = [x for x in after if x.mode == M.MODE_RUNNING]  # type: ignore[attr-defined]
-            assert running and running[0].setpoint_seq < seq_before[j], (running[:1], seq_before[j])  # type: ignore[attr-defined]
+            # It runs again on a setpoint the new master sent (seq ranges of the two masters
+            # overlap, so the stamp tells: not before the new master's first setpoint).
+            top = max(x.seq for x in new_sps)  # type: ignore[attr-defined]
+            assert running and running[0].stamp_ns >= first.stamp_ns and first.seq <= running[0].setpoint_seq <= top, (  # type: ignore[attr-defined]
+                running[:1], first)
         Report([]).add(f"master (embedded router) SIGKILL + restart: slaves reconnected "
                        f"{min(reconnect):.2f}-{max(reconnect):.2f} s (wall, from the port listening again); "
                        f"the new master saw every wheel after {min(seen):.2f}-{max(seen):.2f} s; "

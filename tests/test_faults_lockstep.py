@@ -176,6 +176,8 @@ def test_routerRestarted_slavesBackWithinTwoSeconds_noStaleSetpointDrives(rig: F
     rep = Report([])
     with Commander(rig, vx=0.5):
         rig.clock.wait_until(rig.clock.now + 600 * MS)
+        for st in rig.states:  # a wheel that has just (re)joined may need a few more periods
+            st.wait(lambda xs: bool(xs) and xs[-1].mode == M.MODE_RUNNING, UP_TIMEOUT_S, "every wheel running")  # type: ignore[attr-defined]
         before = [rig.states[j].last for j in range(len(cfg.wheels))]
         assert all(b.mode == M.MODE_RUNNING for b in before)  # type: ignore[attr-defined]
         rig.kill("router")
