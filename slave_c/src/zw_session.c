@@ -62,6 +62,7 @@ static void link_drop(zw_session_t *s) {
     }
     s->link_bad = true;
     s->rx_fill = 0;
+    s->tx_held = 0;
     frag_reset(s);
 }
 
@@ -78,6 +79,13 @@ static zw_result_t send_batch(zw_session_t *s, size_t n) {
     s->counters.tx_batches++;
     s->last_tx_ms = s->now_ms;
     return ZW_OK;
+}
+
+/* Send the held batch, if any (the hold itself stays as it is). */
+static zw_result_t flush_held(zw_session_t *s) {
+    const size_t n = s->tx_held;
+    s->tx_held = 0;
+    return n > 0u ? send_batch(s, n) : ZW_OK;
 }
 
 static size_t tx_limit(const zw_session_t *s) {
@@ -111,10 +119,19 @@ static zw_result_t send_netmsg(zw_session_t *s, unsigned ch, const seg_t *segs, 
         total += segs[i].n;
     }
     const size_t limit = tx_limit(s);
-    const uint8_t rflag = ch == CH_REL ? (uint8_t)ZW_F5 : 0u;
-    uint32_t sn = s->tx_sn[ch];
+    const bool hold = s->tx_hold && ch == CH_REL;
     size_t idx = 0;
     size_t off = 0;
+    if (s->tx_held > 0u) {
+        if (hold && s->tx_held + total <= limit) { /* one more message in the held FRAME */
+            seg_copy(s->tx_buf + s->tx_held, segs, nseg, &idx, &off, total);
+            s->tx_held += total;
+            return ZW_OK;
+        }
+        ZW_RETURN_IF_ERR(flush_held(s));
+    }
+    const uint8_t rflag = ch == CH_REL ? (uint8_t)ZW_F5 : 0u;
+    uint32_t sn = s->tx_sn[ch];
     zw_writer_t w = zw_writer(s->tx_buf + 2, limit - 2u);
 
     if (2u + 1u + zw_zint_len(sn) + total <= limit) {
@@ -122,6 +139,10 @@ static zw_result_t send_netmsg(zw_session_t *s, unsigned ch, const seg_t *segs, 
         ZW_RETURN_IF_ERR(zw_w_zint(&w, sn));
         seg_copy(s->tx_buf + 2 + w.len, segs, nseg, &idx, &off, total);
         s->tx_sn[ch] = (sn + 1u) & s->sn_mask;
+        if (hold) {
+            s->tx_held = 2u + w.len + total;
+            return ZW_OK;
+        }
         return send_batch(s, 2u + w.len + total);
     }
     bool first = true;
@@ -366,6 +387,7 @@ zw_result_t zw_open(zw_session_t *s, const char *locator, const zw_options_t *op
 }
 
 void zw_restart(zw_session_t *s) {
+    s->tx_held = 0; /* the link is being dropped: so is what it held */
     if (s->state == ZW_STATE_CONNECTED) {
         s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */
         s->tx_buf[3] = 0u;                             /* GENERIC */
@@ -379,6 +401,11 @@ void zw_restart(zw_session_t *s) {
 }
 
 void zw_close(zw_session_t *s) {
+    s->tx_hold = false;
+    if (s->state == ZW_STATE_CONNECTED) {
+        const zw_result_t frc = flush_held(s); /* puts made before close are delivered */
+        (void)frc;                             /* a failed flush dropped the link: no CLOSE */
+    }
     if (s->state == ZW_STATE_CONNECTED) {
         s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */
         s->tx_buf[3] = 0u;                             /* GENERIC */
@@ -759,6 +786,14 @@ zw_result_t zw_poll(zw_session_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         }
     }
     s->link_bad = false;
+    s->tx_hold = false;
+    if (s->tx_held > 0u) {
+        zw_result_t rc = flush_held(s);
+        if (rc < 0) {
+            schedule_retry(s);
+            return rc;
+        }
+    }
     const uint32_t ka = s->opts.lease_ms / 4u;
     if (now_ms - s->last_rx_ms > s->peer_lease_ms) {
         link_drop(s);
@@ -921,6 +956,13 @@ static zw_result_t push_head(const zw_session_t *s, zw_writer_t *w, zw_key_t key
         return ZW_ERR_ARG;
     }
     return zw_enc_push_head(w, key.id, key.suffix, n);
+}
+
+void zw_hold(zw_session_t *s) { s->tx_hold = true; }
+
+zw_result_t zw_flush(zw_session_t *s) {
+    s->tx_hold = false;
+    return s->state == ZW_STATE_CONNECTED ? flush_held(s) : ZW_OK;
 }
 
 zw_result_t zw_put(zw_session_t *s, zw_key_t key, const uint8_t *payload, size_t len,

@@ -631,6 +631,139 @@ void test_close_SendsCloseSession_Idle(void) {
     TEST_ASSERT_EQUAL_size_t(4, g_mock.tx_len);
 }
 
+/* Check the batch at off: a reliable FRAME with SN sn holding `pushes` PUSHes of put_numbered()
+ * payloads first, first+1, ... on key0. Returns the offset after it. */
+static size_t expect_frame_of_pushes(size_t off, uint32_t sn, unsigned first, unsigned pushes,
+                                     const char *key0) {
+    size_t n = (size_t)g_mock.tx[off] | ((size_t)g_mock.tx[off + 1] << 8);
+    TEST_ASSERT_TRUE(off + 2u + n <= g_mock.tx_len);
+    zw_reader_t r = zw_reader(g_mock.tx + off + 2, n);
+    uint8_t h = 0;
+    uint64_t got_sn = 0;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_r_u8(&r, &h));
+    TEST_ASSERT_EQUAL_HEX8(0x25, h); /* FRAME, reliable */
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_r_zint(&r, UINT32_MAX, &got_sn));
+    TEST_ASSERT_EQUAL_UINT32(sn, (uint32_t)got_sn);
+    for (unsigned i = 0; i < pushes; i++) {
+        zw_push_t push;
+        TEST_ASSERT_EQUAL_INT(ZW_OK, zw_r_u8(&r, &h));
+        TEST_ASSERT_EQUAL_INT(ZW_OK, zw_dec_push(&r, h, &push));
+        if (i == 0u && key0 != NULL) {
+            TEST_ASSERT_EQUAL_size_t(strlen(key0), push.suffix_len);
+            TEST_ASSERT_EQUAL_MEMORY(key0, push.suffix, strlen(key0));
+        }
+        TEST_ASSERT_EQUAL_size_t(2, push.sample.payload_len);
+        TEST_ASSERT_EQUAL_UINT8('0' + (first + i) % 10u, push.sample.payload[1]);
+    }
+    TEST_ASSERT_EQUAL_size_t(0, zw_r_left(&r));
+    return off + 2u + n;
+}
+
+static void put_numbered(const char *key, unsigned i) {
+    const uint8_t p[2] = {'p', (uint8_t)('0' + i)};
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_put(&S, zw_key_str(key), p, 2, NULL));
+}
+
+void test_hold_ThreePuts_OneBatchOneFrameOneSn(void) {
+    attach();
+    S.tx_sn[1] = 40;
+    zw_hold(&S);
+    for (unsigned i = 0; i < 3u; i++) {
+        put_numbered("a/b", i);
+    }
+    TEST_ASSERT_EQUAL_UINT(0, g_mock.tx_calls); /* nothing on the wire yet */
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_flush(&S));
+    TEST_ASSERT_EQUAL_UINT(1, g_mock.tx_calls);
+    TEST_ASSERT_EQUAL_UINT32(1, zw_counters(&S)->tx_batches);
+    TEST_ASSERT_EQUAL_size_t(g_mock.tx_len, expect_frame_of_pushes(0, 40, 0, 3, "a/b"));
+    TEST_ASSERT_EQUAL_UINT32(41, S.tx_sn[1]);
+    /* no longer holding: the next put goes out at once */
+    put_numbered("a/b", 0);
+    TEST_ASSERT_EQUAL_UINT(2, g_mock.tx_calls);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_flush(&S)); /* nothing held: nothing sent */
+    TEST_ASSERT_EQUAL_UINT(2, g_mock.tx_calls);
+}
+
+void test_hold_BatchFull_SentAndNextStarted(void) {
+    attach();
+    S.tx_sn[1] = 7;
+    zw_hold(&S);
+    char key[ZW_MAX_KEY_LEN + 1];
+    memset(key, 'k', ZW_MAX_KEY_LEN);
+    key[ZW_MAX_KEY_LEN] = '\0';
+    unsigned i = 0;
+    while (g_mock.tx_calls == 0u) { /* ~70 bytes each: the 2048-byte batch fills after ~29 */
+        put_numbered(key, i % 10u);
+        i++;
+        TEST_ASSERT_TRUE(i < 64u);
+    }
+    TEST_ASSERT_TRUE(i > 20u);
+    TEST_ASSERT_EQUAL_size_t(g_mock.tx_len, expect_frame_of_pushes(0, 7, 0, i - 1u, key));
+    TEST_ASSERT_TRUE(g_mock.tx_len <= 2048u);
+    const size_t first_len = g_mock.tx_len;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_flush(&S)); /* the put that did not fit, in a frame of its own */
+    TEST_ASSERT_EQUAL_UINT(2, g_mock.tx_calls);
+    TEST_ASSERT_EQUAL_size_t(g_mock.tx_len, expect_frame_of_pushes(first_len, 8, (i - 1u) % 10u, 1, key));
+    TEST_ASSERT_EQUAL_UINT32(9, S.tx_sn[1]);
+}
+
+void test_hold_BestEffortPut_HeldBatchGoesFirst(void) {
+    attach();
+    S.tx_sn[1] = 3;
+    zw_hold(&S);
+    put_numbered("r/1", 0);
+    zw_put_options_t po;
+    zw_put_options_default(&po);
+    po.best_effort = true;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_put(&S, zw_key_str("b/1"), (const uint8_t *)"be", 2, &po));
+    TEST_ASSERT_EQUAL_UINT(2, g_mock.tx_calls);
+    size_t off = expect_frame_of_pushes(0, 3, 0, 1, "r/1");
+    TEST_ASSERT_EQUAL_HEX8(0x05, g_mock.tx[off + 2]); /* then the best-effort FRAME */
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_flush(&S));
+    TEST_ASSERT_EQUAL_UINT(2, g_mock.tx_calls);
+}
+
+void test_hold_PollFlushesAndStopsHolding(void) {
+    attach();
+    S.tx_sn[1] = 11;
+    zw_hold(&S);
+    put_numbered("a/b", 0);
+    put_numbered("a/b", 1);
+    TEST_ASSERT_EQUAL_UINT(0, g_mock.tx_calls);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_poll(&S, g_mock.now_ms, 0));
+    TEST_ASSERT_EQUAL_UINT(1, g_mock.tx_calls);
+    TEST_ASSERT_EQUAL_size_t(g_mock.tx_len, expect_frame_of_pushes(0, 11, 0, 2, "a/b"));
+    put_numbered("a/b", 0);
+    TEST_ASSERT_EQUAL_UINT(2, g_mock.tx_calls);
+}
+
+void test_hold_CloseDeliversHeldThenCloses(void) {
+    attach();
+    S.tx_sn[1] = 20;
+    S.state = ZW_STATE_CONNECTED;
+    zw_hold(&S);
+    put_numbered("a/b", 0);
+    g_mock.rx_eof = true; /* the router closes after our CLOSE */
+    zw_close(&S);
+    size_t off = expect_frame_of_pushes(0, 20, 0, 1, "a/b");
+    const uint8_t e[] = {0x02, 0x00, 0x23, 0x00};
+    TEST_ASSERT_EQUAL_size_t(off + 4u, g_mock.tx_len);
+    TEST_ASSERT_EQUAL_HEX8_ARRAY(e, g_mock.tx + off, 4);
+}
+
+void test_hold_LinkDropped_HeldDiscardedNotResent(void) {
+    attach();
+    S.opts.reconnect = false;
+    zw_hold(&S);
+    put_numbered("a/b", 0);
+    g_mock.send_rc = ZW_ERR_IO;
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_IO, zw_flush(&S));
+    TEST_ASSERT_EQUAL_INT(ZW_STATE_DISCONNECTED, zw_state(&S));
+    g_mock.send_rc = ZW_OK;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_flush(&S)); /* nothing left to send */
+    TEST_ASSERT_EQUAL_size_t(0, g_mock.tx_len);
+}
+
 int main(void) {
     UNITY_BEGIN();
     RUN_TEST(test_open_Golden161Handshake_Connected);
@@ -663,5 +796,11 @@ int main(void) {
     RUN_TEST(test_poll_RouterClose_Disconnected);
     RUN_TEST(test_poll_Eof_Disconnected);
     RUN_TEST(test_close_SendsCloseSession_Idle);
+    RUN_TEST(test_hold_ThreePuts_OneBatchOneFrameOneSn);
+    RUN_TEST(test_hold_BatchFull_SentAndNextStarted);
+    RUN_TEST(test_hold_BestEffortPut_HeldBatchGoesFirst);
+    RUN_TEST(test_hold_PollFlushesAndStopsHolding);
+    RUN_TEST(test_hold_CloseDeliversHeldThenCloses);
+    RUN_TEST(test_hold_LinkDropped_HeldDiscardedNotResent);
     return UNITY_END();
 }

@@ -197,6 +197,8 @@ typedef struct {
     uint32_t next_token_id;
     bool was_connected;
     bool link_bad; /* set during rx/tx when the link must be dropped */
+    bool tx_hold;    /* zw_hold(): reliable messages gather in tx_buf until zw_flush() */
+    size_t tx_held;  /* bytes of the held batch in tx_buf, length prefix included; 0 = none */
 
     /* tables */
     zw_sub_slot_t subs[ZW_MAX_SUBSCRIBERS];
@@ -298,6 +300,20 @@ ZW_MUST_CHECK zw_result_t zw_undeclare_keyexpr(zw_session_t *s, uint16_t id);
  */
 ZW_MUST_CHECK zw_result_t zw_put(zw_session_t *s, zw_key_t key, const uint8_t *payload, size_t len,
                                  const zw_put_options_t *opts);
+
+/**
+ * Hold reliable messages (puts, deletes, declarations) in one transmit batch instead of sending
+ * each at once, until zw_flush(); a message that no longer fits sends the batch and starts the
+ * next. For a burst of small messages: one write for us, one batch for the router to read.
+ * Best-effort puts and everything zw_poll() sends go out at once, after the held batch.
+ */
+void zw_hold(zw_session_t *s);
+
+/**
+ * Send the held batch, if any, and stop holding. Returns ZW_OK, or the send error (the link was
+ * dropped and the held messages with it, as for any put on a dead link).
+ */
+ZW_MUST_CHECK zw_result_t zw_flush(zw_session_t *s);
 
 /** Publish a DELETE on key, with an optional attachment (NULL/0 for none). */
 ZW_MUST_CHECK zw_result_t zw_delete(zw_session_t *s, zw_key_t key, const uint8_t *attachment,
