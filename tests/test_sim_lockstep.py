@@ -1,5 +1,7 @@
 """omnisim over real Zenoh in lockstep: a router-mode session stands in for the master, scripted
-Python stand-ins for the slaves (omnisim.standin), the sim as a real process."""
+Python stand-ins for the slaves (omnisim.standin), the sim as a real process. Every lockstep test
+runs twice: with the sim's encoders and drives on its C lane (build/libomsimlane.so, the default)
+and on its eclipse-zenoh path (OMNISIM_LANE=off, the fallback when the library is not built)."""
 
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import zenoh
 
 from omnirt.config import load_robot
 from omnirt.messages import Odometry
+from omnisim._lane import find_library
 from omnisim._zenoh import router_config
 from omnisim.standin import StandInSlave
 
@@ -25,12 +28,18 @@ ROOT = Path(__file__).resolve().parents[1]
 SEED_TOML = str(ROOT / "deploy/robots/seed-sim.toml")
 CFG = load_robot(SEED_TOML)
 DEADLINE = 60.0  # s: generous bound on any wait; a healthy run takes well under a second
+LANES = ("zw", "zenoh-python")  # as the sim's summary line names them
 
 
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+@pytest.fixture(params=LANES)
+def lane(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
 
 
 @pytest.fixture
@@ -43,12 +52,16 @@ def router() -> Iterator[tuple[zenoh.Session, str]]:
 class Sim:
     """The sim process, with its stderr collected line by line."""
 
-    def __init__(self, ep: str, *args: str) -> None:
+    def __init__(self, ep: str, *args: str, lane: str = "zw") -> None:
         self.lines: list[str] = []
+        self.lane = lane
         self._changed = threading.Condition()
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        if lane != "zw":
+            env["OMNISIM_LANE"] = "off"
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "omnisim", "--robot", SEED_TOML, "--endpoint", ep, "--clock", "lockstep",
-             *args], stderr=subprocess.PIPE, text=True, cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+             *args], stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
@@ -70,6 +83,8 @@ class Sim:
     def wait(self, timeout: float = DEADLINE) -> int:
         rc = self.proc.wait(timeout)
         self._reader.join(timeout)
+        if any("ticks," in x for x in self.lines):  # the summary: it ran on the lane asked for
+            self.wait_line(rf"; lane {self.lane}$")
         return rc
 
     def kill(self) -> None:
@@ -99,11 +114,11 @@ def slaves(ep: str, wheels: tuple[int, ...] = (1, 2, 3, 4)) -> list[StandInSlave
     return [StandInSlave(CFG, n, ep) for n in wheels]
 
 
-def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5) -> list[bytes]:
+def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5, lane: str = "zw") -> list[bytes]:
     session, ep = router
     truths = Truths(session)
     standins = slaves(ep)
-    sim = Sim(ep, "--duration", str(duration))
+    sim = Sim(ep, "--duration", str(duration), lane=lane)
     try:
         assert sim.wait() == 0, sim.lines
     finally:
@@ -117,9 +132,15 @@ def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5) -> list[by
     return got
 
 
-def test_lockstep_sameInputs_sameTrajectory(router: tuple[zenoh.Session, str]) -> None:
-    a = one_run(router)
-    b = one_run(router)
+def test_lane_builtBySetup_found() -> None:
+    """The C lane is part of the build: a checkout set up by setup.sh must not fall back."""
+    lib = find_library()
+    assert lib is not None and lib.name == "libomsimlane.so"
+
+
+def test_lockstep_sameInputs_sameTrajectory(router: tuple[zenoh.Session, str], lane: str) -> None:
+    a = one_run(router, lane=lane)
+    b = one_run(router, lane=lane)
     assert a == b
     last = Odometry.decode(a[-1])
     assert last.stamp_ns == 500_000_000 and last.seq == len(a) - 1
@@ -128,10 +149,15 @@ def test_lockstep_sameInputs_sameTrajectory(router: tuple[zenoh.Session, str]) -
     assert seqs == list(range(len(a)))
 
 
-def test_lockstep_slaveStartsLate_simWaitsForIt(router: tuple[zenoh.Session, str]) -> None:
+def test_lockstep_cLaneAndPythonLane_sameTrajectory(router: tuple[zenoh.Session, str]) -> None:
+    """The C lane decodes, checks and applies drives exactly as the Python path does."""
+    assert one_run(router, lane="zw") == one_run(router, lane="zenoh-python")
+
+
+def test_lockstep_slaveStartsLate_simWaitsForIt(router: tuple[zenoh.Session, str], lane: str) -> None:
     session, ep = router
     truths = Truths(session)
-    sim = Sim(ep, "--duration", "0.2")
+    sim = Sim(ep, "--duration", "0.2", lane=lane)
     standins: list[StandInSlave] = []
     try:
         standins = slaves(ep)
@@ -143,10 +169,10 @@ def test_lockstep_slaveStartsLate_simWaitsForIt(router: tuple[zenoh.Session, str
     assert len(truths.wait_count(21)) == 21
 
 
-def test_lockstep_missingSlave_exitFlag_reportsWheelByNameAndExits(router: tuple[zenoh.Session, str]) -> None:
+def test_lockstep_missingSlave_exitFlag_reportsWheelByNameAndExits(router: tuple[zenoh.Session, str], lane: str) -> None:
     _, ep = router
     standins = slaves(ep, (1, 2, 3))
-    sim = Sim(ep, "--duration", "5", "--on-missing", "exit", "--lockstep-timeout-ms", "300")
+    sim = Sim(ep, "--duration", "5", "--on-missing", "exit", "--lockstep-timeout-ms", "300", lane=lane)
     try:
         assert sim.wait() == 3
     finally:
@@ -157,11 +183,11 @@ def test_lockstep_missingSlave_exitFlag_reportsWheelByNameAndExits(router: tuple
     assert "wheel 1" not in line and "exiting" in line
 
 
-def test_lockstep_missingSlave_waitFlag_keepsWaitingThenResumes(router: tuple[zenoh.Session, str]) -> None:
+def test_lockstep_missingSlave_waitFlag_keepsWaitingThenResumes(router: tuple[zenoh.Session, str], lane: str) -> None:
     session, ep = router
     truths = Truths(session)
     standins = slaves(ep, (1, 3, 4))
-    sim = Sim(ep, "--duration", "0.3", "--lockstep-timeout-ms", "200")
+    sim = Sim(ep, "--duration", "0.3", "--lockstep-timeout-ms", "200", lane=lane)
     try:
         sim.wait_line(r"wheel 2 \(front_left\).*still waiting", count=2)
         assert sim.proc.poll() is None  # still running, not hung in a way we cannot stop
@@ -174,30 +200,37 @@ def test_lockstep_missingSlave_waitFlag_keepsWaitingThenResumes(router: tuple[ze
     assert len(truths.wait_count(31)) == 31
 
 
-def test_lockstep_badPayloads_droppedAndCounted(router: tuple[zenoh.Session, str]) -> None:
+def test_lockstep_badPayloads_droppedAndCounted(router: tuple[zenoh.Session, str], lane: str) -> None:
     session, ep = router
-    standins = slaves(ep)
-    sim = Sim(ep, "--duration", "0.3")
+    standins = slaves(ep, (1, 3, 4))  # wheel 2 comes after the junk: the sim waits at tick 0 till then
+    sim = Sim(ep, "--duration", "0.3", lane=lane)
     try:
-        for s in standins:
-            s.ticks_seen.wait(DEADLINE)
+        # A stand-in saw tick 0's encoders: the router has the sim's drive subscription (the sim
+        # declares it before it publishes, on the same link).
+        standins[0].ticks_seen.wait(DEADLINE)
         key = CFG.key("sim", "wheel", 2, "drive")
         for junk in (b"", b"\x01\x02", b"\x07" + bytes(10), b"\x01\x03" + bytes(9),
                      b"\x01\x02\x00\x00\x00\x00\x00\x00\xc0\x7f\x01"):  # short, short, version 7, wrong wheel, NaN duty
             session.put(key, junk)
+        good = b"\x01\x01" + bytes(9)  # a well-formed drive of wheel 1 ...
+        session.put(CFG.key("sim", "wheel", 9, "drive"), good)  # ... for a wheel the robot lacks
+        session.put(CFG.key("sim", "wheel", "01", "drive"), good)  # ... on a key no wheel has
+        # Wheel 2's first drive reaches the sim on the same link as the junk, behind it: by the
+        # time tick 0 completes, every bad payload has been seen.
+        standins += slaves(ep, (2,))
         assert sim.wait() == 0
     finally:
         sim.kill()
         for s in standins:
             s.close()
     (line,) = sim.wait_line(r"bad payloads")
-    assert re.search(r"bad payloads 5 \(length 2, version 1, value 2\)", line), line
+    assert re.search(r"bad payloads 7 \(length 2, version 1, value 4\)", line), line
 
 
-def test_lockstep_sigterm_cleanExit(router: tuple[zenoh.Session, str]) -> None:
+def test_lockstep_sigterm_cleanExit(router: tuple[zenoh.Session, str], lane: str) -> None:
     _, ep = router
     standins = slaves(ep, (1, 2))  # two missing: the sim is blocked waiting when the signal comes
-    sim = Sim(ep, "--lockstep-timeout-ms", "100")
+    sim = Sim(ep, "--lockstep-timeout-ms", "100", lane=lane)
     try:
         sim.wait_line(r"not present")
         sim.proc.send_signal(signal.SIGTERM)
@@ -213,7 +246,7 @@ def test_realtime_pacedByWallClock_usesLatestDrives(router: tuple[zenoh.Session,
     session, ep = router
     truths = Truths(session)
     standins = slaves(ep)
-    sim = Sim(ep, "--duration", "0.5", "--clock", "realtime")
+    sim = Sim(ep, "--duration", "0.5", "--clock", "realtime", lane="zenoh-python")  # realtime: no lane
     try:
         assert sim.wait() == 0
     finally:

@@ -7,13 +7,31 @@ configured endpoints only, so two robots on one network never join by accident.
 from __future__ import annotations
 
 import json
+import os
 from typing import Any, Sequence
 
 import zenoh
 
 from .config import RobotConfig
 
-__all__ = ["router_config", "client_config", "master_config", "peer_config"]
+__all__ = ["router_config", "client_config", "master_config", "peer_config", "use_lean_runtime",
+           "LEAN_RUNTIME"]
+
+# Zenoh's runtime (its tokio thread pools) as one worker thread that every pool hands over to.
+# Zenoh reads ZENOH_RUNTIME once, when the first session of the process opens. On a 2-core board
+# the default pools (a dozen and more threads) cost more in wake-ups and migrations than they give
+# a client that moves a few small messages per tick (the simulator: bench/sim measures it). Not for
+# a router that also runs Python callbacks (the master): its one thread would route only while no
+# callback waits for the GIL, and samples to slow subscribers get dropped.
+LEAN_RUNTIME = ("(app: (worker_threads: 1), tx: (handover: app), rx: (handover: app), "
+                "acc: (handover: app), net: (handover: app))")
+
+
+def use_lean_runtime() -> None:
+    """Ask for ``LEAN_RUNTIME`` unless the environment already sets ZENOH_RUNTIME (a user's own
+    choice wins). Only takes effect before the process opens its first Zenoh session."""
+    if not os.environ.get("ZENOH_RUNTIME"):
+        os.environ["ZENOH_RUNTIME"] = LEAN_RUNTIME
 
 _NO_SCOUTING: dict[str, Any] = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
 

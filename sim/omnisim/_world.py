@@ -206,6 +206,10 @@ class World:
         """The u32 hardware register slave ``wheel`` reads (wraps)."""
         return self._enc[self._wiring[self._check(wheel)]].raw
 
+    def encoder_raws(self) -> list[int]:
+        """``encoder_raw`` of every wheel, in wheel order."""
+        return [self._enc[j].raw for j in self._wiring]
+
     def wheel_speed(self, wheel: int) -> float:
         """True speed of physical wheel ``wheel``, rad/s (positive drives along its drive direction)."""
         return self._omega[self._check(wheel)]

@@ -9,9 +9,11 @@ from types import FrameType
 
 import zenoh
 
+from omnirt import zconf
 from omnirt.config import ConfigError, load_robot
 
 from ._faults import FAULT_KINDS, FaultError, parse_faults
+from ._lane import Lane, LaneError, find_library
 from ._world import World
 from ._zenoh import client_config
 from .node import SimNode
@@ -67,16 +69,35 @@ def main(argv: list[str] | None = None) -> int:
     except zenoh.ZError as e:
         print(f"omnisim: bad endpoint {endpoint!r}: {e}", file=sys.stderr)
         return EXIT_USAGE
+    zconf.use_lean_runtime()  # the sim's tick is a few small messages: one Zenoh thread (zconf)
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as e:
         print(f"omnisim: cannot connect to {endpoint}: {e}", file=sys.stderr)
         return EXIT_ZENOH
     with session:
-        node = SimNode(world, session, clock=args.clock or cfg.sim.clock, on_missing=args.on_missing,
-                       lockstep_timeout_s=(None if args.lockstep_timeout_ms is None
-                                           else args.lockstep_timeout_ms / 1000.0),
-                       duration=args.duration)
+        clock = args.clock or cfg.sim.clock
+        lane = None
+        lib = find_library() if clock == "lockstep" else None
+        if lib is not None:
+            try:
+                lane = Lane(lib, endpoint, cfg.key("sim", "wheel"), len(cfg.wheels), args.connect_timeout)
+            except OSError as e:  # there but not loadable (another build's leftover): go without
+                print(f"omnisim: cannot load {lib} ({e}); encoders and drives go through zenoh-python",
+                      file=sys.stderr)
+            except LaneError as e:
+                print(f"omnisim: {e}", file=sys.stderr)
+                return EXIT_ZENOH
+        try:
+            node = SimNode(world, session, clock=clock, on_missing=args.on_missing,
+                           lockstep_timeout_s=(None if args.lockstep_timeout_ms is None
+                                               else args.lockstep_timeout_ms / 1000.0),
+                           duration=args.duration, lane=lane)
+        except LaneError as e:
+            print(f"omnisim: {e}", file=sys.stderr)
+            if lane is not None:
+                lane.close()
+            return EXIT_ZENOH
 
         def stop(signum: int, frame: FrameType | None) -> None:
             node.request_stop()

@@ -1,7 +1,10 @@
 """The simulator on Zenoh: drives in, encoders, clock and ground truth out (DESIGN.md key space).
 
-Lockstep: publish ``clock`` and every wheel's ``SimEncoder`` for tick k, wait (on a condition the
-subscriber callbacks signal) until every slave's ``SimDrive`` for tick k is in, then step. Tick 0's
+Lockstep: publish ``clock`` and every wheel's ``SimEncoder`` for tick k, wait until every slave's
+``SimDrive`` for tick k is in, then step. The drives queue on one subscriber's ring channel that the
+main thread reads itself (no hop from a Zenoh thread to a condition per drive: that hop was most
+of a tick's cost); liveliness, sync acks, a stop request and a 50 ms watchdog wake it with a
+session-local empty "doorbell" sample on the same channel. Tick 0's
 encoders are re-published until every slave has answered, so slaves may start after the sim.
 A slave whose liveliness token (``wheel/<n>/alive``) was seen and then vanished is not waited
 for: its motor driver is treated as off (the motor coasts), as on hardware when a motor
@@ -21,12 +24,13 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable, TextIO
+from typing import Any, Callable, TextIO
 
 import zenoh
 
 from omnirt.messages import BadLength, BadVersion, Clock, DecodeError, Odometry, SimDrive, SimEncoder
 
+from ._lane import Lane
 from ._world import World
 
 __all__ = ["SimNode", "NodeStats", "EXIT_OK", "EXIT_MISSING_SLAVE"]
@@ -36,6 +40,8 @@ EXIT_MISSING_SLAVE = 3
 _TICK_MASK = 0xFFFFFFFF
 _REPUBLISH_S = 0.05  # how often a stalled tick's encoders are re-sent (slaves joining or restarting)
 _REALTIME_MAX_LAG_S = 0.1  # behind by more than this: skip ahead instead of racing to catch up
+_DRIVE_QUEUE = 4096  # lockstep drive ring: a flood of junk drops its oldest samples, never blocks Zenoh
+_DOORBELL = "0"  # wheel number of the session-local wake-up sample (no real wheel is 0)
 
 
 @dataclass
@@ -65,13 +71,15 @@ class SimNode:
     clock: "lockstep" or "realtime". on_missing: in lockstep, what to do when a slave has not
     answered within ``lockstep_timeout_s``: "wait" (report on ``log`` and keep waiting) or
     "exit" (report and return ``EXIT_MISSING_SLAVE``). duration: sim seconds to run (None: until
-    ``request_stop``). truth_every: publish ``sim/truth`` every this many ticks.
+    ``request_stop``). truth_every: publish ``sim/truth`` every this many ticks. lane: in lockstep,
+    carry encoders and drives on this C lane (``omnisim._lane``, the node closes it) instead of
+    ``session``.
     """
 
     def __init__(self, world: World, session: zenoh.Session, *, clock: str = "lockstep",
                  on_missing: str = "wait", lockstep_timeout_s: float | None = None,
                  duration: float | None = None, truth_every: int | None = None,
-                 log: TextIO | None = None) -> None:
+                 log: TextIO | None = None, lane: Lane | None = None) -> None:
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"clock must be lockstep or realtime, got {clock!r}")
         if on_missing not in ("wait", "exit"):
@@ -98,18 +106,37 @@ class SimNode:
         self._answered = [False] * n
         self._remaining = n
         self._gone = [False] * n  # token seen, then vanished: not waited for
+        self._gone_bits = 0  # the same as a mask, bit i = wheel i+1
         self._parts: dict[str, int] = {}  # lockstep participant -> next tick it acts on
         self._part_alive: set[str] = set()  # participants whose liveliness token is up
         self._truth_seq = 0
+        self._lane = lane if self.lockstep else None
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
-        self._enc_pub = [session.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"),
-                                                   express=False, congestion_control=cc)
-                         for i in range(n)]
+        self._enc_pub = [] if self._lane else [
+            session.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"), express=False,
+                                      congestion_control=cc)
+            for i in range(n)]
         self._clock_pub = session.declare_publisher(cfg.key("clock"), express=False, congestion_control=cc)
         self._truth_pub = session.declare_publisher(cfg.key("sim", "truth"), express=True,
                                                     congestion_control=cc)
-        self._subs = [session.declare_subscriber(cfg.key("sim", "wheel", i + 1, "drive"), self._callback(i))
-                      for i in range(n)]
+        if self._lane is not None:
+            self._clock_key = self._lane.declare(cfg.key("clock"))
+            self._truth_key = self._lane.declare(cfg.key("sim", "truth"))
+        self._drive_keys = {cfg.key("sim", "wheel", i + 1, "drive"): i for i in range(n)}
+        self._doorbell_key = cfg.key("sim", "wheel", _DOORBELL, "drive")
+        self._progress = 0  # ticks stepped, for the watchdog
+        self._watchdog: threading.Thread | None = None
+        self._watch_stop = threading.Event()
+        self._subs: list[zenoh.Subscriber[Any]] = []
+        if self._lane is not None:
+            pass  # drives arrive on the lane
+        elif self.lockstep:
+            self._drives = session.declare_subscriber(cfg.key("sim", "wheel", "*", "drive"),
+                                                      zenoh.handlers.RingChannel(_DRIVE_QUEUE))
+            self._subs = [self._drives]
+        else:
+            self._subs = [session.declare_subscriber(key, self._callback(i))
+                          for key, i in self._drive_keys.items()]
         self._tokens = session.liveliness().declare_subscriber(cfg.key("wheel", "*", "alive"), self._on_token,
                                                                history=True)
         self._sync_sub = session.declare_subscriber(cfg.key("clock", "sync", "*"), self._on_sync)
@@ -128,6 +155,7 @@ class SimNode:
         with self._cond:
             self._parts[name] = ack.tick
             self._cond.notify_all()
+        self._ring()
 
     def _on_sync_token(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -135,11 +163,13 @@ class SimNode:
             with self._cond:
                 self._part_alive.add(name)
                 self._cond.notify_all()
+            self._ring()
             return
         with self._cond:
             self._part_alive.discard(name)
             if self._parts.pop(name, None) is not None:
                 self._cond.notify_all()
+        self._ring()
         print(f"omnisim: lockstep participant {name} gone", file=self.log, flush=True)
 
     def _pending(self, tick: int) -> list[str]:
@@ -161,6 +191,7 @@ class SimNode:
             if gone == self._gone[i]:
                 return
             self._gone[i] = gone
+            self._gone_bits = self._gone_bits | 1 << i if gone else self._gone_bits & ~(1 << i)
             if gone:
                 self._enabled[i] = False
                 self._duty[i] = 0.0
@@ -169,6 +200,7 @@ class SimNode:
                     self._remaining -= 1
                     if self._remaining == 0:
                         self._cond.notify_all()
+        self._ring()
         print(f"omnisim: wheel {i + 1} ({self._names[i]}) slave {'gone: its motor coasts' if gone else 'back'}",
               file=self.log, flush=True)
 
@@ -219,6 +251,16 @@ class SimNode:
         self._stop.set()
         with self._cond:
             self._cond.notify_all()
+        self._ring()
+
+    def _ring(self) -> None:
+        """Wake the lockstep loop blocked on the drive channel: an empty sample on a key no wheel
+        uses, delivered inside this session only."""
+        if self.lockstep:
+            try:
+                self.session.put(self._doorbell_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+            except zenoh.ZError:
+                pass  # session closing: the loop is ending anyway
 
     def _stamp(self) -> int:
         return self.world.time_ns if self.lockstep else time.monotonic_ns()
@@ -229,6 +271,10 @@ class SimNode:
         tick = w.tick & _TICK_MASK
         stamp = self._stamp()
         ls = 1 if self.lockstep else 0
+        if self._lane is not None:
+            mask = self._lane.full if only is None else sum(1 << i for i in only)
+            self._lane.publish(tick, stamp, w.encoder_raws(), True, mask)
+            return
         for i, pub in enumerate(self._enc_pub):
             if only is not None and i not in only:
                 continue
@@ -236,8 +282,12 @@ class SimNode:
 
     def _publish_truth(self) -> None:
         t = self.world.truth()
-        self._truth_pub.put(Odometry(self._truth_seq & _TICK_MASK, self._stamp(), t.x, t.y, t.theta,
-                                     t.vx, t.vy, t.omega, t.distance).encode())
+        msg = Odometry(self._truth_seq & _TICK_MASK, self._stamp(), t.x, t.y, t.theta, t.vx, t.vy, t.omega,
+                       t.distance).encode()
+        if self._lane is not None:
+            self._lane.put(self._truth_key, msg)  # goes out with the next tick's batch
+        else:
+            self._truth_pub.put(msg)
         self._truth_seq += 1
 
     def _apply_drives(self) -> None:
@@ -261,6 +311,13 @@ class SimNode:
             self._publish_truth()
             code = self._run_lockstep() if self.lockstep else self._run_realtime()
         finally:
+            if self._lane is not None:
+                c = self._lane.counters()
+                st = self.stats
+                st.drives, st.stale = c["drives"], c["stale"]
+                st.bad_length += c["bad_length"]
+                st.bad_version += c["bad_version"]
+                st.bad_value += c["bad_value"]
             self.stats.wall_s = time.monotonic() - t0
             self.stats.cpu_s = time.process_time() - c0
             self.stats.ticks = self.world.tick
@@ -268,33 +325,62 @@ class SimNode:
 
     # ---- lockstep -----------------------------------------------------------------------------
 
-    def _wait_all(self, tick: int) -> bool:
+    def _take(self, sample: zenoh.Sample) -> None:
+        """One sample from the lockstep drive channel: a drive, or the doorbell (ignored)."""
+        i = self._drive_keys.get(str(sample.key_expr))
+        payload = sample.payload.to_bytes()
+        if i is None:
+            if payload:  # a drive for a wheel this robot does not have (empty: the doorbell)
+                with self._cond:
+                    self.stats.bad_value += 1
+            return
+        self._on_drive(i, payload)
+
+    def _wait_all(self, tick: int, clock: bytes) -> bool:
         """Block until every slave answered ``tick`` and every participant is past it.
         False when stopping or giving up."""
         cond = self._cond
         timeout = self.timeout_s
-        deadline = time.monotonic() + timeout
-        with cond:
-            while (self._remaining or self._pending(tick)) and not self._stop.is_set():
-                wait = min(deadline - time.monotonic(), _REPUBLISH_S)
-                if wait > 0 and cond.wait(wait):
-                    continue
+        now = time.monotonic()
+        deadline = now + timeout
+        republish = now + _REPUBLISH_S
+        drives = self._drives
+        while True:
+            with cond:
                 if (self._remaining == 0 and not self._pending(tick)) or self._stop.is_set():
                     break
-                if time.monotonic() >= deadline:
-                    missing = [i for i, a in enumerate(self._answered) if not a]
-                    self._report_missing(tick, missing, self._pending(tick))
-                    if self.on_missing == "exit":
-                        return False
-                    deadline = time.monotonic() + timeout
-                if self._remaining:
-                    waiting = [i for i, a in enumerate(self._answered) if not a]
-                    cond.release()
-                    try:
-                        self._publish_encoders(waiting)
-                    finally:
-                        cond.acquire()
+            self._take(drives.recv())
+            while (more := drives.try_recv()) is not None:
+                self._take(more)
+            now = time.monotonic()
+            if now < republish:
+                continue
+            republish = now + _REPUBLISH_S
+            with cond:
+                if (self._remaining == 0 and not self._pending(tick)) or self._stop.is_set():
+                    break
+                waiting = [i for i, a in enumerate(self._answered) if not a]
+                pending = self._pending(tick)
+            if now >= deadline:
+                self._report_missing(tick, waiting, pending)
+                if self.on_missing == "exit":
+                    return False
+                deadline = now + timeout
+            if pending:  # a participant that joined after this tick's clock went out needs it
+                self._clock_pub.put(clock)
+            if waiting:
+                self._publish_encoders(waiting)
         return not self._stop.is_set()
+
+    def _watch(self) -> None:
+        """Ring the doorbell while the lockstep loop makes no progress, so it re-sends a stalled
+        tick, reports a missing slave and sees a stop request (a signal handler only runs once
+        the main thread is back from the channel)."""
+        seen = -1
+        while not self._watch_stop.wait(_REPUBLISH_S):
+            if self._progress == seen:
+                self._ring()
+            seen = self._progress
 
     def _report_missing(self, tick: int, missing: list[int], parts: list[str] | None = None) -> None:
         self.stats.missing_reports += 1
@@ -312,23 +398,125 @@ class SimNode:
         dt_ns = w.dt_ns
         every = self.truth_every
         n = w.wheel_count
+        if self._lane is not None:
+            return self._lane_loop(end, dt_ns, every, n)
+        self._watch_stop = threading.Event()
+        self._watchdog = threading.Thread(target=self._watch, name="omnisim-watchdog", daemon=True)
+        self._watchdog.start()
+        try:
+            return self._lockstep_loop(end, dt_ns, every, n)
+        finally:
+            self._watch_stop.set()
+            self._watchdog.join()
+
+    def _lockstep_loop(self, end: int | None, dt_ns: int, every: int, n: int) -> int:
+        w = self.world
         while not self._stop.is_set() and (end is None or w.tick < end):
             tick = w.tick & _TICK_MASK
             with self._cond:
                 self._wait_tick = tick
                 self._answered = list(self._gone)
                 self._remaining = n - sum(self._gone)
-            self._clock_pub.put(Clock(tick, w.time_ns, dt_ns).encode())
+            clock = Clock(tick, w.time_ns, dt_ns).encode()
+            self._clock_pub.put(clock)
             self._publish_encoders()
-            if not self._wait_all(tick):
+            if not self._wait_all(tick, clock):
                 return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
             self._apply_drives()
             w.step()
+            self._progress += 1
             if w.tick % every == 0:
                 self._publish_truth()
         with self._cond:
             self._wait_tick = -1
         return EXIT_OK
+
+    def _lane_loop(self, end: int | None, dt_ns: int, every: int, n: int) -> int:
+        """The lockstep loop with encoders and drives on the C lane; same ticks, same order of
+        events, same results as ``_lockstep_loop``."""
+        w = self.world
+        lane = self._lane
+        assert lane is not None
+        try:
+            while not self._stop.is_set() and (end is None or w.tick < end):
+                tick = w.tick & _TICK_MASK
+                with self._cond:
+                    gone = self._gone_bits
+                    self._wait_tick = tick
+                lane.begin(tick, gone)
+                clock = Clock(tick, w.time_ns, dt_ns).encode()
+                lane.put(self._clock_key, clock)
+                lane.publish(tick, w.time_ns, w.encoder_raws(), True, lane.full & ~gone)
+                if not self._wait_lane(tick, gone, clock):
+                    return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
+                gone = self._gone_bits
+                duty, enabled = lane.drives()
+                for i in range(n):
+                    if gone >> i & 1:
+                        w.set_duty(i + 1, 0.0, False)  # gone during the tick: its driver is off
+                    else:
+                        w.set_duty(i + 1, duty[i], enabled[i] == 1)
+                w.step()
+                if w.tick % every == 0:
+                    self._publish_truth()
+        finally:
+            lane.flush()  # the last truth
+            lane.end()
+            with self._cond:
+                self._wait_tick = -1
+        return EXIT_OK
+
+    def _wait_lane(self, tick: int, gone: int, clock: bytes) -> bool:
+        """``_wait_all`` on the lane: block until every live slave answered ``tick`` and every
+        participant is past it, re-sending every 50 ms the encoders of the silent slaves and, to
+        pending participants, the clock. False when stopping or giving up."""
+        lane = self._lane
+        assert lane is not None
+        cond = self._cond
+        slice_ms = int(_REPUBLISH_S * 1000)
+        need = lane.full & ~gone
+        if need == 0:
+            lane.poll(0)  # no slave to wait for: still read the link (keep-alives, reconnects)
+        answered = lane.wait(need, slice_ms)  # nearly always: every drive is in
+        if answered & need == need:
+            with cond:
+                if not self._parts and self._gone_bits == gone and not self._stop.is_set():
+                    return True  # no participant to wait for and no slave gone meanwhile
+        now = time.monotonic()
+        deadline = now + self.timeout_s
+        republish = now + _REPUBLISH_S
+        while True:
+            with cond:
+                need = lane.full & ~self._gone_bits
+                pending = self._pending(tick)
+                if self._stop.is_set():
+                    return False
+            drives_in = answered & need == need
+            if drives_in and not pending:
+                return True
+            now = time.monotonic()
+            if now >= republish:
+                republish = now + _REPUBLISH_S
+                waiting = [i for i in range(lane.n) if (need & ~answered) >> i & 1]
+                if now >= deadline:
+                    self._report_missing(tick, waiting, pending)
+                    if self.on_missing == "exit":
+                        return False
+                    deadline = now + self.timeout_s
+                if pending:  # a participant that joined after this tick's clock went out needs it
+                    lane.put(self._clock_key, clock)
+                    lane.flush()
+                if waiting:
+                    self._publish_encoders(waiting)
+            left = max(republish - now, 0.001)
+            if drives_in:
+                with cond:  # a participant's ack (a Zenoh callback) notifies
+                    if self._pending(tick) and not self._stop.is_set():
+                        cond.wait(left)
+                lane.poll(0)  # keep-alives while the lane's socket is not otherwise read
+                answered = lane.wait(need, 0)
+            else:
+                answered = lane.wait(need, max(1, int(left * 1000)))
 
     # ---- realtime -----------------------------------------------------------------------------
 
@@ -357,6 +545,8 @@ class SimNode:
         """Undeclare publishers and subscribers (the session stays open)."""
         for s in self._subs:
             s.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks annotations
+        if self._lane is not None:
+            self._lane.close()
         for p in [*self._enc_pub, self._clock_pub, self._truth_pub]:
             p.undeclare()  # type: ignore[no-untyped-call]
 
@@ -369,4 +559,5 @@ class SimNode:
                 f"({rtf:.2f}x real time, {s.ticks / s.wall_s if s.wall_s > 0 else 0.0:.0f} ticks/s, "
                 f"cpu {s.cpu_s:.3f} s); "
                 f"drives {s.drives}; bad payloads {s.bad} (length {s.bad_length}, version "
-                f"{s.bad_version}, value {s.bad_value}); stale {s.stale}; overruns {s.overruns}")
+                f"{s.bad_version}, value {s.bad_value}); stale {s.stale}; overruns {s.overruns}; "
+                f"lane {'zw' if self._lane is not None else 'zenoh-python'}")

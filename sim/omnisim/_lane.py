@@ -1,0 +1,143 @@
+"""The lockstep hot path in C (``sim/lane/om_simlane.c``, built as ``build/libomsimlane.so``).
+
+Encoders out and drives in, on a session of the project's own Zenoh client: per message a few
+microseconds of C instead of the Python binding's interpreter and runtime work, which on a 2-core
+machine was most of a lockstep tick (bench/sim). ``SimNode`` uses it in lockstep when the library
+is there and falls back to its eclipse-zenoh path otherwise.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import struct
+from pathlib import Path
+
+__all__ = ["Lane", "LaneError", "find_library"]
+
+_ROOT = Path(__file__).resolve().parents[2]
+_ENV = "OMNISIM_LANE"  # path of the library; "off" = use the eclipse-zenoh path
+
+
+class LaneError(RuntimeError):
+    """The lane could not be opened (bad arguments or the router unreachable)."""
+
+
+def find_library() -> Path | None:
+    """The library to load: $OMNISIM_LANE, else build/libomsimlane.so of this checkout; None when
+    switched off or not built."""
+    env = os.environ.get(_ENV, "")
+    if env == "off":
+        return None
+    path = Path(env) if env else _ROOT / "build" / "libomsimlane.so"
+    return path if path.is_file() else None
+
+
+def _load(path: Path) -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(path))
+    vp, u32 = ctypes.c_void_p, ctypes.c_uint32
+    sig: dict[str, tuple[object, list[object]]] = {
+        "om_simlane_size": (ctypes.c_size_t, []),
+        "om_simlane_max_wheels": (ctypes.c_uint, []),
+        "om_simlane_open": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint, u32]),
+        "om_simlane_begin": (None, [vp, u32, u32]),
+        "om_simlane_end": (None, [vp]),
+        "om_simlane_publish": (ctypes.c_int, [vp, u32, ctypes.c_int64, ctypes.c_char_p, ctypes.c_uint8, u32]),
+        "om_simlane_declare": (ctypes.c_int, [vp, ctypes.c_char_p]),
+        "om_simlane_put": (ctypes.c_int, [vp, ctypes.c_uint16, ctypes.c_char_p, ctypes.c_size_t]),
+        "om_simlane_flush": (ctypes.c_int, [vp]),
+        "om_simlane_wait": (u32, [vp, u32, u32]),
+        "om_simlane_poll": (None, [vp, u32]),
+        "om_simlane_drives": (None, [vp, ctypes.c_char_p]),
+        "om_simlane_counters": (None, [vp, ctypes.POINTER(u32)]),
+        "om_simlane_close": (None, [vp]),
+    }
+    for name, (res, args) in sig.items():
+        fn = getattr(lib, name)
+        fn.restype = res
+        fn.argtypes = args
+    return lib
+
+
+class Lane:
+    """One zw session carrying a robot's SimEncoder puts and SimDrive samples.
+
+    base: ``<prefix>/<robot>/sim/wheel``; wheels are numbered 1..n. Not thread-safe: the lockstep
+    loop's thread alone uses it.
+    """
+
+    COUNTERS = ("drives", "stale", "bad_length", "bad_version", "bad_value", "link")
+
+    def __init__(self, path: Path, endpoint: str, base: str, n: int, connect_timeout_s: float) -> None:
+        lib = _load(path)
+        if not 1 <= n <= lib.om_simlane_max_wheels():
+            raise LaneError(f"{n} wheels: the lane serves 1..{lib.om_simlane_max_wheels()}")
+        self._lib = lib
+        self._buf = ctypes.create_string_buffer(lib.om_simlane_size())
+        self._l = ctypes.cast(self._buf, ctypes.c_void_p)
+        self.n = n
+        self.full = (1 << n) - 1
+        self._counts = struct.Struct(f"={n}I")
+        self._drv = struct.Struct(f"={n}f{n}B")
+        self._drv_buf = ctypes.create_string_buffer(self._drv.size)
+        self._ctr = (ctypes.c_uint32 * len(self.COUNTERS))()
+        rc = lib.om_simlane_open(self._l, endpoint.encode(), base.encode(), n, int(connect_timeout_s * 1000))
+        if rc != 0:
+            raise LaneError(f"cannot open the lane to {endpoint} (zw error {rc})")
+        self._open = True
+        # Bound methods and C functions looked up once: the loop calls these every tick.
+        self._begin = lib.om_simlane_begin
+        self._publish = lib.om_simlane_publish
+        self._put = lib.om_simlane_put
+        self._wait = lib.om_simlane_wait
+
+    def begin(self, tick: int, answered: int) -> None:
+        """Take drives for ``tick`` from now on; ``answered``: wheel bits not to wait for."""
+        self._begin(self._l, tick, answered)
+
+    def end(self) -> None:
+        self._lib.om_simlane_end(self._l)
+
+    def declare(self, key: str) -> int:
+        """Declare ``key`` (a full key) for ``put``; its id."""
+        rc = int(self._lib.om_simlane_declare(self._l, key.encode()))
+        if rc <= 0:
+            raise LaneError(f"cannot declare {key} on the lane (zw error {rc})")
+        return rc
+
+    def put(self, key_id: int, payload: bytes) -> None:
+        """Gather ``payload`` on the key declared as ``key_id`` for the next ``publish``/``flush``."""
+        self._put(self._l, key_id, payload, len(payload))
+
+    def flush(self) -> None:
+        """Send what ``put`` gathered."""
+        self._lib.om_simlane_flush(self._l)
+
+    def publish(self, tick: int, stamp_ns: int, counts: list[int], lockstep: bool, mask: int) -> int:
+        """SimEncoder for the wheels in ``mask`` (bit i = wheel i+1), sent in one batch after what
+        ``put`` gathered; ``counts``: every wheel's u32 register. Returns how many went out."""
+        return int(self._publish(self._l, tick, stamp_ns, self._counts.pack(*counts), 1 if lockstep else 0,
+                                 mask))
+
+    def wait(self, need: int, timeout_ms: int) -> int:
+        """Receive until every wheel in ``need`` answered or ``timeout_ms``; the answered mask."""
+        return int(self._wait(self._l, need, timeout_ms))
+
+    def poll(self, timeout_ms: int = 0) -> None:
+        """One receive pass: keeps the session alive while the loop waits for something else."""
+        self._lib.om_simlane_poll(self._l, timeout_ms)
+
+    def drives(self) -> tuple[tuple[float, ...], tuple[int, ...]]:
+        """(duty per wheel, enabled per wheel) for the open tick."""
+        self._lib.om_simlane_drives(self._l, self._drv_buf)
+        v = self._drv.unpack(self._drv_buf.raw)
+        return v[:self.n], v[self.n:]
+
+    def counters(self) -> dict[str, int]:
+        self._lib.om_simlane_counters(self._l, self._ctr)
+        return dict(zip(self.COUNTERS, (int(v) for v in self._ctr)))
+
+    def close(self) -> None:
+        if self._open:
+            self._lib.om_simlane_close(self._l)
+            self._open = False
