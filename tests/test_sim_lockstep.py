@@ -19,7 +19,7 @@ import pytest
 import zenoh
 
 from omnirt.config import load_robot
-from omnirt.messages import Odometry
+from omnirt.messages import Clock, Odometry
 from omnisim._lane import find_library
 from omnisim._zenoh import router_config
 from omnisim.standin import StandInSlave
@@ -225,6 +225,40 @@ def test_lockstep_badPayloads_droppedAndCounted(router: tuple[zenoh.Session, str
             s.close()
     (line,) = sim.wait_line(r"bad payloads")
     assert re.search(r"bad payloads 7 \(length 2, version 1, value 4\)", line), line
+
+
+def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zenoh.Session, str], lane: str) -> None:
+    """A participant that names a tick whose clock went out before it listened (a restarted
+    master whose predecessor's ack is still on record) gets that clock again: no deadlock."""
+    session, ep = router
+    standins = slaves(ep, (1, 3, 4))  # the sim stalls at tick 0 for wheel 2
+    sim = Sim(ep, "--duration", "0.05", "--on-missing", "exit", "--lockstep-timeout-ms", "2000", lane=lane)
+    key = CFG.key("clock", "sync", "late")
+    seen: list[int] = []
+    got_clock = threading.Event()
+    ack = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def on_clock(sample: zenoh.Sample) -> None:  # acts on every tick: acks the next one
+        c = Clock.decode(sample.payload.to_bytes())
+        seen.append(c.tick)
+        ack.put(Clock(c.tick + 1, c.stamp_ns + c.dt_ns, c.dt_ns).encode())
+        got_clock.set()
+
+    try:
+        standins[0].ticks_seen.wait(DEADLINE)  # tick 0's clock has gone out
+        sub = session.declare_subscriber(CFG.key("clock"), on_clock)
+        token = session.liveliness().declare_token(key)
+        ack.put(Clock(0, 0, 1_000_000).encode())  # "I act on tick 0", before any clock reached us
+        assert got_clock.wait(DEADLINE), "the stalled tick's clock never came again"
+        standins += slaves(ep, (2,))
+        assert sim.wait() == 0, sim.lines
+        token.undeclare()
+        sub.undeclare()
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    assert seen[0] == 0 and set(range(50)) <= set(seen)
 
 
 def test_lockstep_sigterm_cleanExit(router: tuple[zenoh.Session, str], lane: str) -> None:
