@@ -191,23 +191,41 @@ def realtime_run(tmp: Path, control_hz: int, seconds: float, cpu: bool) -> None:
 
 # -- 3. lockstep real-time factor ---------------------------------------------------------------
 
+def _set_affinity(cpus: set[int]) -> None:
+    """Every thread of this process on ``cpus`` (Zenoh's too); the processes it starts inherit it."""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except OSError:
+            pass  # a thread that just ended
+
+
 def lockstep_rtf(tmp: Path, seconds: float) -> None:
     from rig import Rig, robot_copy
     results = {}
-    for with_master in (False, True):
-        work = tmp / f"ls-{with_master}"
+    cpus = os.sched_getaffinity(0)
+    for with_master, one_cpu in ((False, False), (True, False), (True, True)):
+        work = tmp / f"ls-{with_master}-{one_cpu}"
         work.mkdir()
-        with Rig(robot_copy(work), work, with_master=with_master) as rig:
-            clock = rig.clock
-            clock.wait_until(100_000_000, timeout=60)
-            t0, s0 = time.monotonic(), clock.now
-            while time.monotonic() - t0 < seconds:
-                time.sleep(0.1)
-            results[with_master] = (clock.now - s0) / 1e9 / (time.monotonic() - t0)
+        if one_cpu:
+            _set_affinity({max(cpus)})
+        try:
+            with Rig(robot_copy(work), work, with_master=with_master) as rig:
+                clock = rig.clock
+                clock.wait_until(100_000_000, timeout=60)
+                t0, s0 = time.monotonic(), clock.now
+                while time.monotonic() - t0 < seconds:
+                    time.sleep(0.1)
+                results[with_master, one_cpu] = (clock.now - s0) / 1e9 / (time.monotonic() - t0)
+        finally:
+            _set_affinity(cpus)
+    base = results[False, False]
     row("lockstep real-time factor, sim + 4 C slaves (Python test router, no master)",
-        f"{results[False]:.2f}× real time", "baseline")
+        f"{base:.2f}× real time", "baseline")
     row("lockstep real-time factor, sim + 4 C slaves + master participant (embedded router)",
-        f"{results[True]:.2f}× real time", f"× {results[True] / results[False]:.2f} of no master")
+        f"{results[True, False]:.2f}× real time", f"× {results[True, False] / base:.2f} of no master")
+    row("lockstep real-time factor, the same, every process on one CPU",
+        f"{results[True, True]:.2f}× real time", f"× {results[True, True] / base:.2f} of no master")
 
 
 # -- 4. firmware and step cost --------------------------------------------------------------------
