@@ -108,6 +108,7 @@ def _cases(tmp: Path) -> list[tuple[str, list[str], str]]:
         ("deploy/endpoint", [*OMNIRT, "deploy", "up", good, "--sim", "--endpoint", "nonsense", "--run-dir", run_dir],
          "--endpoint"),
         ("router/listen", [*OMNIRT, "router", "--listen", "nonsense"], "nonsense"),
+        ("demo/cpu", [*OMNIRT, "demo", "--robot", good, "--cpu", "999", "--run-dir", run_dir], "--cpu '999'"),
         ("omnirt/command", [*OMNIRT, "nosuch"], "unknown command"),
         ("slave/none", [SLAVE], "--robot, --wheel and --connect are required"),
         ("slave/wheel0", [SLAVE, "--robot", "seed", "--wheel", "0", "--connect", ep], "--wheel"),

@@ -4,13 +4,17 @@ its embedded router, in lockstep) drives a figure-eight, headless, and prints a 
     omnirt demo [--robot deploy/robots/seed-sim.toml] [--path figure8] [--save demo.rrd]
 
 The processes are started and stopped through the deploy code (``omnirt.deploy.up``), exactly
-as ``deploy/omnirt-deploy up --sim`` does.
+as ``deploy/omnirt-deploy up --sim`` does. In lockstep the whole set (this process and every one
+it starts) runs on one CPU by default: a lockstep tick is a serial chain of hops between the
+processes, and on one core none of them pays a cross-CPU wake-up (bench/sim: about twice as fast
+on two cores).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 from dataclasses import asdict
@@ -24,9 +28,21 @@ from ._signals import stop_on_signals
 from .trajectory import BUILTIN_PATHS, PathError
 from .zconf import client_config
 
-__all__ = ["main"]
+__all__ = ["main", "choose_cpus"]
 
 DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "deploy" / "robots" / "seed-sim.toml"
+
+
+def choose_cpus(arg: str, lockstep: bool, allowed: set[int]) -> set[int]:
+    """The CPUs for the demo's processes from ``--cpu``: "auto" (the last allowed CPU in
+    lockstep, all of them in realtime), "all", or one allowed CPU number. ValueError otherwise."""
+    if arg == "auto":
+        return {max(allowed)} if lockstep else set(allowed)
+    if arg == "all":
+        return set(allowed)
+    if arg.isdigit() and int(arg) in allowed:
+        return {int(arg)}
+    raise ValueError(f"--cpu {arg!r}: give auto, all or one of the CPUs {sorted(allowed)}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--endpoint", help="router endpoint (default: the config's)")
     ap.add_argument("--save", help="also write a rerun recording (.rrd) of the run")
     ap.add_argument("--run-dir", help="where the processes' logs go (default: a temporary folder)")
+    ap.add_argument("--cpu", default="auto", metavar="N|all",
+                    help="CPU for the whole set (auto: one CPU in lockstep, all in realtime)")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     from . import deploy  # the launcher pulls in more; only the demo needs it
@@ -49,10 +67,18 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, PathError) as e:
         print(f"omnirt demo: {e}", file=sys.stderr)
         return 2
+    try:
+        cpus = choose_cpus(args.cpu, cfg.sim.clock == "lockstep", os.sched_getaffinity(0))
+    except ValueError as e:
+        print(f"omnirt demo: {e}", file=sys.stderr)
+        return 2
+    # Before any thread or process exists: Zenoh's threads and every process started inherit it.
+    os.sched_setaffinity(0, cpus)
     with stop_on_signals() as stop:
         run_dir = Path(args.run_dir) if args.run_dir else Path(tempfile.mkdtemp(prefix="omnirt-demo-"))
-        print(f"omnirt demo: starting {cfg.name} in the simulator (sim + {len(cfg.wheels)} C slaves + master); "
-              f"logs in {run_dir / 'logs'}", flush=True)
+        where = f"CPU {min(cpus)}" if len(cpus) == 1 else f"{len(cpus)} CPUs"
+        print(f"omnirt demo: starting {cfg.name} in the simulator (sim + {len(cfg.wheels)} C slaves + master, "
+              f"on {where}); logs in {run_dir / 'logs'}", flush=True)
         try:
             dep = deploy.up(args.robot, sim=True, run_dir=run_dir / cfg.name, endpoint=endpoint,
                             log=lambda m: print(f"  {m}", flush=True))
