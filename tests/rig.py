@@ -23,6 +23,7 @@ import zenoh
 from omnirt import messages as M
 from omnirt.config import RobotConfig, load_robot
 from omnirt.master import wheel_config_message
+from omnirt.timesource import SimTime
 from omnirt.zconf import client_config, router_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -104,6 +105,39 @@ class SimClock:
             if not self._cond.wait_for(lambda: self.now >= t_ns, timeout=timeout):
                 raise AssertionError(f"sim time stuck at {self.now / 1e9:.3f} s waiting for {t_ns / 1e9:.3f} s")
             return self.now
+
+
+class Pacer:
+    """This test as a lockstep participant (``clock/sync/<name>``, as the master and ``omnirt drive``
+    are): after ``advance(t)`` the simulator does not step past ``t`` until ``advance`` is called
+    again. A test that commands the robot every period so cannot fall behind sim time, and trip a
+    watchdog, however slow the machine or fast the simulator."""
+
+    def __init__(self, session: zenoh.Session, cfg: RobotConfig, name: str) -> None:
+        self._time = SimTime(session, cfg.key("clock"))
+        self._name = name
+        self._stop = threading.Event()
+
+    def start(self, clock: SimClock) -> int:
+        """Wait for the simulator's first tick and join the barrier; the sim time now."""
+        t = clock.wait_until(0)
+        self._time.join(self._name)
+        return t
+
+    def advance(self, t_ns: int, timeout: float = 60.0) -> int:
+        """Done for now; act next at ``t_ns``: block until sim time reaches it; the sim time then."""
+        deadline = time.monotonic() + timeout
+        self._time.ack(t_ns)
+        while not self._time.wait_until(t_ns, self._stop, 0.5):
+            if time.monotonic() > deadline:
+                raise AssertionError(f"sim time stuck at {self._time.now_ns() / 1e9:.3f} s waiting for "
+                                     f"{t_ns / 1e9:.3f} s")
+            self._time.ack(t_ns)  # re-announce: the simulator may have missed the ack
+        return self._time.now_ns()
+
+    def close(self) -> None:
+        """Leave the barrier."""
+        self._time.close()
 
 
 @dataclass
@@ -267,15 +301,21 @@ MS = 1_000_000
 
 def hold(rig: Rig, clock: SimClock, duration_s: float, vx: float = 0.0, vy: float = 0.0,
          omega: float = 0.0) -> int:
-    """Publish a body-frame twist every 50 ms of sim time for ``duration_s``; returns the end time."""
+    """Publish a body-frame twist every 50 ms of sim time for ``duration_s``, in step with the
+    simulator (``Pacer``); returns the end time."""
     assert rig.session is not None
-    t = clock.wait_until(0)
-    end = t + int(duration_s * 1e9)
-    seq = 0
-    while t < end:
-        seq += 1
-        rig.session.put(rig.cfg.key("cmd", "twist"), M.Twist(seq=seq, stamp_ns=t, vx=vx, vy=vy, omega=omega).encode())
-        t = clock.wait_until(t + 50 * MS)
+    pacer = Pacer(rig.session, rig.cfg, "test-hold")
+    try:
+        t = pacer.start(clock)
+        end = t + int(duration_s * 1e9)
+        seq = 0
+        while t < end:
+            seq += 1
+            rig.session.put(rig.cfg.key("cmd", "twist"),
+                            M.Twist(seq=seq, stamp_ns=t, vx=vx, vy=vy, omega=omega).encode())
+            t = pacer.advance(t + 50 * MS)
+    finally:
+        pacer.close()
     return t
 
 
@@ -324,16 +364,20 @@ def measure_wheel_step(rig: Rig, target: float = 10.0, pattern: Sequence[int] = 
     rig.push_configs()
     clock = rig.clock
     states = [Series(s, cfg.key("wheel", w.number, "state"), M.WheelState.decode) for w in cfg.wheels]
-    t = t0 = clock.wait_until(0)
-    t_step = t0 + 100 * MS
-    seq = 0
-    while t < t0 + 700 * MS:
-        t = clock.wait_until(t + 10 * MS)
-        seq += 1
-        for w, sign in zip(cfg.wheels, pattern):
-            omega = sign * target if t >= t_step else 0.0
-            s.put(cfg.key("wheel", w.number, "setpoint"),
-                  M.WheelSetpoint(seq=seq, stamp_ns=t, omega=omega, flags=M.SETPOINT_ENABLE).encode())
+    pacer = Pacer(s, cfg, "test-step")  # the setpoints keep pace with sim time: no watchdog trips
+    try:
+        t = t0 = pacer.start(clock)
+        t_step = t0 + 100 * MS
+        seq = 0
+        while t < t0 + 700 * MS:
+            t = pacer.advance(t + 10 * MS)
+            seq += 1
+            for w, sign in zip(cfg.wheels, pattern):
+                omega = sign * target if t >= t_step else 0.0
+                s.put(cfg.key("wheel", w.number, "setpoint"),
+                      M.WheelSetpoint(seq=seq, stamp_ns=t, omega=omega, flags=M.SETPOINT_ENABLE).encode())
+    finally:
+        pacer.close()
     out = []
     for sign, st in zip(pattern, states):
         xs: list[M.WheelState] = st.snapshot()  # type: ignore[assignment]

@@ -24,7 +24,7 @@ from omnirt import deploy
 from omnirt import messages as M
 from omnirt.config import RobotConfig, load_robot
 from omnirt.zconf import client_config
-from rig import MS, Series, SimClock, free_port, robot_copy
+from rig import MS, Pacer, Series, SimClock, free_port, robot_copy
 
 UP_TIMEOUT_S = 120.0  # a loaded machine runs the lockstep sim slowly, never differently
 
@@ -113,11 +113,16 @@ class FaultRig:
 
     def hold(self, duration_s: float, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> int:
         """A body twist every 50 ms of sim time for ``duration_s``; returns the end time."""
-        t = self.clock.wait_until(0)
-        end = t + int(duration_s * 1e9)
-        while t < end:
-            self.command(vx, vy, omega)
-            t = self.clock.wait_until(t + 50 * MS)
+        assert self.session is not None
+        pacer = Pacer(self.session, self.cfg, "test-hold")  # commands keep pace with sim time
+        try:
+            t = pacer.start(self.clock)
+            end = t + int(duration_s * 1e9)
+            while t < end:
+                self.command(vx, vy, omega)
+                t = pacer.advance(t + 50 * MS)
+        finally:
+            pacer.close()
         return t
 
 
