@@ -28,7 +28,7 @@ from typing import Callable
 import zenoh
 
 from omnirt import messages as M
-from rig import MS, nearest
+from rig import MS, Pacer, nearest
 from test_faults_kit import FaultRig, Report
 
 RATE_X = 10  # times the normal rate
@@ -155,9 +155,14 @@ def test_garbageOnEveryKey_countedNothingCrashesRobotStillDrives(tmp_path: Path)
         # A stray but well-formed ack from no live participant: it must not stall the sim.
         s.put(k("clock", "sync", "stray"), M.Clock(tick=0, stamp_ns=0, dt_ns=1_000_000).encode())
         t = t0
-        while not done.is_set() or t < t0 + 2000 * MS:
-            rig.command(vx=SPEED)
-            t = rig.clock.wait_until(t + 50 * MS, timeout=120)
+        pacer = Pacer(s, rig.cfg, "test-garbage")  # the good commands keep pace with sim time
+        try:
+            pacer.start(rig.clock)
+            while not done.is_set() or t < t0 + 2000 * MS:
+                rig.command(vx=SPEED)
+                t = pacer.advance(t + 50 * MS, timeout=120)
+        finally:
+            pacer.close()
         th.join(10)
         end = t
         rig.clock.wait_until(end + 300 * MS)

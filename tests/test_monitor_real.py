@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from omnirt import messages as M
-from rig import BUILD, Rig, SimClock, robot_copy
+from rig import BUILD, Pacer, Rig, SimClock, robot_copy
 from test_monitor import MonitorProc, read_rrd, rows, texts, wait_for
 
 pytestmark = pytest.mark.skipif(not (BUILD / "omnirt-slave").exists(), reason=f"needs {BUILD}/omnirt-slave (the C build)")
@@ -29,12 +29,16 @@ def test_monitor_records_the_real_system(tmp_path: Path) -> None:
         try:
             wait_for(lambda: bool(getattr(path_pub.matching_status, "matching", False)), 60.0, "the monitor to subscribe")
             path_pub.put(json.dumps({"name": "line", "points": [[0, 0], [1, 0]]}).encode())
-            t0 = clock.wait_until(0)
-            t, seq = t0, 0
-            while t < t0 + 2000 * MS:  # 2 s of sim time forward at 0.3 m/s
-                seq += 1
-                rig.session.put(cfg.key("cmd", "twist"), M.Twist(seq=seq, stamp_ns=t, vx=0.3).encode())
-                t = clock.wait_until(t + 50 * MS)
+            pacer = Pacer(rig.session, cfg, "test-monitor")  # commands keep pace with sim time
+            try:
+                t0 = pacer.start(clock)
+                t, seq = t0, 0
+                while t < t0 + 2000 * MS:  # 2 s of sim time forward at 0.3 m/s
+                    seq += 1
+                    rig.session.put(cfg.key("cmd", "twist"), M.Twist(seq=seq, stamp_ns=t, vx=0.3).encode())
+                    t = pacer.advance(t + 50 * MS)
+            finally:
+                pacer.close()
             t_end = t
             assert mon.stop() == 0, mon.err
         finally:
