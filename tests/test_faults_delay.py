@@ -14,7 +14,6 @@ transitions, CLOCK_MONOTONIC).
 from __future__ import annotations
 
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -23,10 +22,9 @@ import zenoh
 from conftest import Procs
 from delayproxy import DelayProxy
 from omnirt import messages as M
-from omnirt.config import load_robot
 from omnirt.zconf import client_config
-from rig import BUILD, SEED_SIM, Series, free_port
-from test_faults_kit import Report, slave_log_events, wait_wall
+from rig import BUILD, Series, free_port
+from test_faults_kit import Report, TeleopStream, realtime_robot, slave_log_events, wait_wall
 
 VICTIM = 2
 SHORT_S = 0.05  # well inside the 200 ms ramp time: nothing may change
@@ -37,10 +35,7 @@ def test_slaveBehindDelayedLink_shortDelayNoWatchdog_longDelayStaleSetpointsStop
         procs: Procs, tmp_path: Path) -> None:
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    text = SEED_SIM.read_text().replace("tcp/127.0.0.1:7447", ep).replace('clock = "lockstep"', 'clock = "realtime"', 1)
-    cfg_path = tmp_path / "seed-rt.toml"
-    cfg_path.write_text(text)
-    cfg = load_robot(cfg_path)
+    cfg_path, cfg = realtime_robot(tmp_path, ep)
     ramp_s = cfg.timeouts.setpoint_ramp_ms / 1e3
     assert SHORT_S < ramp_s < LONG_S
     slave = str(BUILD / "omnirt-slave")
@@ -58,19 +53,7 @@ def test_slaveBehindDelayedLink_shortDelayNoWatchdog_longDelayStaleSetpointsStop
             status = Series(s, k("status"), M.Status.decode)
             state = Series(s, k("wheel", VICTIM, "state"), M.WheelState.decode)
             status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
-            stop = threading.Event()
-            pub = s.declare_publisher(k("cmd", "twist"))
-
-            def commander() -> None:  # a teleop-like 20 Hz command stream (pacing, not an event wait)
-                seq = 0
-                while not stop.is_set():
-                    seq += 1
-                    pub.put(M.Twist(seq=seq, stamp_ns=time.monotonic_ns(), vx=0.3).encode())
-                    stop.wait(0.05)
-
-            th = threading.Thread(target=commander, daemon=True)
-            th.start()
-            try:
+            with TeleopStream(s, cfg, vx=0.3):
                 def driving(xs: list[object]) -> bool:
                     return bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1  # type: ignore[attr-defined]
 
@@ -111,9 +94,6 @@ def test_slaveBehindDelayedLink_shortDelayNoWatchdog_longDelayStaleSetpointsStop
                                    "every wheel healthy again")
                 state.wait(lambda xs: len(xs) > n1 and driving(xs), 30, "wheel 2 driving again")
                 run_s = time.monotonic() - t_mend
-            finally:
-                stop.set()
-                th.join(5)
     slog = procs.log(log_name)
     # The watchdog runs from the stamp of the last setpoint accepted: one sent just before the
     # change, that arrived up to SHORT_S old (plus a control period and scheduling).

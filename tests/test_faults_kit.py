@@ -24,7 +24,7 @@ from omnirt import deploy
 from omnirt import messages as M
 from omnirt.config import RobotConfig, load_robot
 from omnirt.zconf import client_config
-from rig import MS, Pacer, Series, SimClock, free_port, robot_copy
+from rig import MS, SEED_SIM, Pacer, Series, SimClock, free_port, robot_copy
 
 UP_TIMEOUT_S = 120.0  # a loaded machine runs the lockstep sim slowly, never differently
 
@@ -124,6 +124,43 @@ class FaultRig:
         finally:
             pacer.close()
         return t
+
+
+def realtime_robot(tmp: Path, endpoint: str) -> tuple[Path, RobotConfig]:
+    """The seed sim robot on ``endpoint`` with realtime clocks (tests whose slave must keep its own
+    time while its link is faulty), written to ``tmp``."""
+    text = SEED_SIM.read_text().replace("tcp/127.0.0.1:7447", endpoint).replace('clock = "lockstep"', 'clock = "realtime"', 1)
+    path = tmp / "seed-rt.toml"
+    path.write_text(text)
+    return path, load_robot(path)
+
+
+class TeleopStream:
+    """A teleop-like command stream for realtime tests: a body twist every 50 ms of wall time from
+    a thread (pacing, not an event wait), for as long as the context lasts."""
+
+    def __init__(self, session: zenoh.Session, cfg: RobotConfig, vx: float = 0.0, vy: float = 0.0,
+                 omega: float = 0.0) -> None:
+        self._pub = session.declare_publisher(cfg.key("cmd", "twist"))
+        self._twist = (vx, vy, omega)
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        seq = 0
+        vx, vy, omega = self._twist
+        while not self._stop.is_set():
+            seq += 1
+            self._pub.put(M.Twist(seq=seq, stamp_ns=time.monotonic_ns(), vx=vx, vy=vy, omega=omega).encode())
+            self._stop.wait(0.05)
+
+    def __enter__(self) -> "TeleopStream":
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._t.join(5)
 
 
 class Commander:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Iterator
@@ -30,11 +29,10 @@ import zenoh
 
 from conftest import Procs
 from omnirt import messages as M
-from omnirt.config import load_robot
 from omnirt.master import wheel_config_message
 from omnirt.zconf import client_config
-from rig import BUILD, SEED_SIM, Series, free_port
-from test_faults_kit import Report, slave_log_events, wait_wall
+from rig import BUILD, Series, free_port
+from test_faults_kit import Report, TeleopStream, realtime_robot, slave_log_events, wait_wall
 
 VICTIM = 2
 
@@ -94,10 +92,7 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
         netns: Netns, procs: Procs, tmp_path: Path) -> None:
     port = free_port()
     ep = f"tcp/{netns.host_ip}:{port}"
-    text = SEED_SIM.read_text().replace("tcp/127.0.0.1:7447", ep).replace('clock = "lockstep"', 'clock = "realtime"', 1)
-    cfg_path = tmp_path / "seed-rt.toml"
-    cfg_path.write_text(text)
-    cfg = load_robot(cfg_path)
+    cfg_path, cfg = realtime_robot(tmp_path, ep)
     slave = str(BUILD / "omnirt-slave")
     procs.start("master", [sys.executable,
                            "-m", "omnirt.cli", "master", "--robot", str(cfg_path)])
@@ -116,19 +111,7 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
         state = Series(s, k("wheel", VICTIM, "state"), M.WheelState.decode)
         sp1 = Series(s, k("wheel", 1, "setpoint"), M.WheelSetpoint.decode)
         status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
-        stop = threading.Event()
-        pub = s.declare_publisher(k("cmd", "twist"))
-
-        def commander() -> None:  # a teleop-like 20 Hz command stream (pacing, not an event wait)
-            seq = 0
-            while not stop.is_set():
-                seq += 1
-                pub.put(M.Twist(seq=seq, stamp_ns=time.monotonic_ns(), vx=0.3).encode())
-                stop.wait(0.05)
-
-        th = threading.Thread(target=commander, daemon=True)
-        th.start()
-        try:
+        with TeleopStream(s, cfg, vx=0.3):
             state.wait(lambda xs: bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1, 30,  # type: ignore[attr-defined]
                        "wheel 2 running")
             n_status = len(status.snapshot())
@@ -169,9 +152,6 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
             resumed = state.wait(lambda xs: len(xs) > n_states and xs[-1].mode == M.MODE_RUNNING  # type: ignore[attr-defined]
                                  and abs(xs[-1].omega_target) > 1, 30, "wheel 2 driving again")  # type: ignore[attr-defined]
             run_s = time.monotonic() - t_mend
-        finally:
-            stop.set()
-            th.join(5)
         after = resumed[n_states:]
         slog = procs.log(f"slave-{VICTIM}")
         # Latched until the master's CLEAR_FAULTS: the motor stayed off from the cut to the
