@@ -95,7 +95,10 @@ class SimClock:
         self._sub = session.declare_subscriber(key, self._on)
 
     def _on(self, sample: zenoh.Sample) -> None:
-        c = M.Clock.decode(sample.payload.to_bytes())
+        try:
+            c = M.Clock.decode(sample.payload.to_bytes())
+        except M.DecodeError:
+            return  # garbage on the clock key (the garbage test sends some): not time
         with self._cond:
             self.now = c.stamp_ns
             self._cond.notify_all()

@@ -148,7 +148,8 @@ def test_garbageOnEveryKey_countedNothingCrashesRobotStillDrives(tmp_path: Path)
             done.set()
 
         base: M.Status = rig.status.wait(lambda xs: bool(xs), 30, "a status")[-1]  # type: ignore[assignment]
-        base_states = [st.last for st in rig.states]
+        base_states = [st.wait(lambda xs: bool(xs), 30, f"a state of wheel {i + 1}")[-1]
+                       for i, st in enumerate(rig.states)]  # every wheel's counters before the flood
         t0 = rig.clock.wait_until(0)
         th = threading.Thread(target=flood, daemon=True)
         th.start()
