@@ -1,11 +1,13 @@
 """The simulator on Zenoh: drives in, encoders, clock and ground truth out (DESIGN.md key space).
 
 Lockstep: publish ``clock`` and every wheel's ``SimEncoder`` for tick k, wait until every slave's
-``SimDrive`` for tick k is in, then step. The drives queue on one subscriber's ring channel that the
-main thread reads itself (no hop from a Zenoh thread to a condition per drive: that hop was most
-of a tick's cost); liveliness, sync acks, a stop request and a 50 ms watchdog wake it with a
-session-local empty "doorbell" sample on the same channel. Tick 0's
-encoders are re-published until every slave has answered, so slaves may start after the sim.
+``SimDrive`` for tick k is in, then step. With a ``Lane`` (``omnisim._lane``, the C library) the
+clock, truth, encoders and drives go over the lane's own Zenoh session; without one the drives
+queue on one subscriber's ring channel that the main thread reads itself (no hop from a Zenoh
+thread to a condition per drive), and liveliness, sync acks, a stop request and a 50 ms watchdog
+wake it with a session-local empty "doorbell" sample on the same channel. A waited-for tick's
+encoders are re-published every 50 ms until every slave has answered, so slaves may start after
+the sim.
 A slave whose liveliness token (``wheel/<n>/alive``) was seen and then vanished is not waited
 for: its motor driver is treated as off (the motor coasts), as on hardware when a motor
 controller dies, and the world goes on, so the master sees that wheel's states stop in sim time.
@@ -127,14 +129,12 @@ class SimNode:
         self._progress = 0  # ticks stepped, for the watchdog
         self._watchdog: threading.Thread | None = None
         self._watch_stop = threading.Event()
-        self._subs: list[zenoh.Subscriber[Any]] = []
-        if self._lane is not None:
-            pass  # drives arrive on the lane
-        elif self.lockstep:
+        self._subs: list[zenoh.Subscriber[Any]] = []  # with a lane the drives arrive on it
+        if self._lane is None and self.lockstep:
             self._drives = session.declare_subscriber(cfg.key("sim", "wheel", "*", "drive"),
                                                       zenoh.handlers.RingChannel(_DRIVE_QUEUE))
             self._subs = [self._drives]
-        else:
+        elif self._lane is None:
             self._subs = [session.declare_subscriber(key, self._callback(i))
                           for key, i in self._drive_keys.items()]
         self._tokens = session.liveliness().declare_subscriber(cfg.key("wheel", "*", "alive"), self._on_token,
@@ -255,8 +255,8 @@ class SimNode:
 
     def _ring(self) -> None:
         """Wake the lockstep loop blocked on the drive channel: an empty sample on a key no wheel
-        uses, delivered inside this session only."""
-        if self.lockstep:
+        uses, delivered inside this session only (the lane's loop polls, it needs no bell)."""
+        if self.lockstep and self._lane is None:
             try:
                 self.session.put(self._doorbell_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
             except zenoh.ZError:
