@@ -107,8 +107,7 @@ class SimNode:
         self._wait_tick = -1
         self._answered = [False] * n
         self._remaining = n
-        self._gone = [False] * n  # token seen, then vanished: not waited for
-        self._gone_bits = 0  # the same as a mask, bit i = wheel i+1
+        self._gone_bits = 0  # bit i: wheel i+1's token was seen, then vanished: not waited for
         self._parts: dict[str, int] = {}  # lockstep participant -> next tick it acts on
         self._part_alive: set[str] = set()  # participants whose liveliness token is up
         self._truth_seq = 0
@@ -184,13 +183,12 @@ class SimNode:
             i = int(str(sample.key_expr).split("/")[-2]) - 1
         except ValueError:
             return
-        if not 0 <= i < len(self._gone):
+        if not 0 <= i < len(self._names):
             return
         gone = sample.kind == zenoh.SampleKind.DELETE
         with self._cond:
-            if gone == self._gone[i]:
+            if gone == bool(self._gone_bits >> i & 1):
                 return
-            self._gone[i] = gone
             self._gone_bits = self._gone_bits | 1 << i if gone else self._gone_bits & ~(1 << i)
             if gone:
                 self._enabled[i] = False
@@ -415,8 +413,9 @@ class SimNode:
             tick = w.tick & _TICK_MASK
             with self._cond:
                 self._wait_tick = tick
-                self._answered = list(self._gone)
-                self._remaining = n - sum(self._gone)
+                gone = self._gone_bits
+                self._answered = [bool(gone >> i & 1) for i in range(n)]
+                self._remaining = n - bin(gone).count("1")
             clock = Clock(tick, w.time_ns, dt_ns).encode()
             self._clock_pub.put(clock)
             self._publish_encoders()
