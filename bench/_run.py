@@ -37,6 +37,7 @@ sys.path[:0] = [str(ROOT / "bench"), str(ROOT / "tests")]
 import zenoh  # noqa: E402
 
 import _zenoh_rtt as rtt  # noqa: E402
+from _cpus import set_affinity  # noqa: E402
 from omnirt import deploy  # noqa: E402
 from omnirt import messages as M  # noqa: E402
 from omnirt.zconf import client_config, router_config  # noqa: E402
@@ -191,15 +192,6 @@ def realtime_run(tmp: Path, control_hz: int, seconds: float, cpu: bool) -> None:
 
 # -- 3. lockstep real-time factor ---------------------------------------------------------------
 
-def _set_affinity(cpus: set[int]) -> None:
-    """Every thread of this process on ``cpus`` (Zenoh's too); the processes it starts inherit it."""
-    for tid in os.listdir("/proc/self/task"):
-        try:
-            os.sched_setaffinity(int(tid), cpus)
-        except OSError:
-            pass  # a thread that just ended
-
-
 def lockstep_rtf(tmp: Path, seconds: float) -> None:
     from rig import Rig, robot_copy
     results = {}
@@ -208,7 +200,7 @@ def lockstep_rtf(tmp: Path, seconds: float) -> None:
         work = tmp / f"ls-{with_master}-{one_cpu}"
         work.mkdir()
         if one_cpu:
-            _set_affinity({max(cpus)})
+            set_affinity({max(cpus)})
         try:
             with Rig(robot_copy(work), work, with_master=with_master) as rig:
                 clock = rig.clock
@@ -218,7 +210,7 @@ def lockstep_rtf(tmp: Path, seconds: float) -> None:
                     time.sleep(0.1)
                 results[with_master, one_cpu] = (clock.now - s0) / 1e9 / (time.monotonic() - t0)
         finally:
-            _set_affinity(cpus)
+            set_affinity(cpus)
     base = results[False, False]
     row("lockstep real-time factor, sim + 4 C slaves (Python test router, no master)",
         f"{base:.2f}× real time", "baseline")
