@@ -62,6 +62,7 @@ BROKEN = [
     ("limits.desaturation", "clip", "limits.desaturation", "must be one of keep_direction, keep_rotation"),
     ("rates.control_hz", 0, "rates.control_hz", "must be >= 1"),
     ("timeouts.setpoint_disable_ms", 100, "timeouts.setpoint_disable_ms", "must be greater than setpoint_ramp_ms"),
+    ("timeouts.setpoint_ramp_pid", "yes", "timeouts.setpoint_ramp_pid", "must be true or false"),
     ("wheels.0.radius", 0.0, "wheels[0].radius", "must be > 0"),
     ("wheels.1.x", True, "wheels[1].x", "must be a number"),
     ("wheels.2.encoder_bits", 24, "wheels[2].encoder_bits", "must be 16 or 32"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -121,7 +122,11 @@ def test_wheelConfigMessage_idIsStableAndContentDependent() -> None:
     assert wheel_config_message(CFG, 2).config_id != a.config_id
     assert a.counts_per_rev == CFG.wheels[0].counts_per_rev
     assert a.ramp_ms == 200 and a.disable_ms == 500
+    assert a.flags & M.CONFIG_WATCHDOG_PID_RAMP == 0  # stage 1 brakes unless the config says ramp
     M.WheelConfig.decode(a.encode())  # valid on the wire
+    pid = replace(CFG, timeouts=replace(CFG.timeouts, setpoint_ramp_pid=True))
+    b = wheel_config_message(pid, 1)
+    assert b.flags & M.CONFIG_WATCHDOG_PID_RAMP and b.config_id != a.config_id
 
 
 def test_supervisor_lostAfterThreeReportPeriods_thenBack() -> None:

@@ -36,15 +36,15 @@ def _drives(rig: FaultRig) -> list:  # type: ignore[type-arg]
     return [Series(s, rig.cfg.key("sim", "wheel", w.number, "drive"), M.SimDrive.decode) for w in rig.cfg.wheels]
 
 
-def test_masterKilled_slaveWatchdogRampsAtRampMsAndDisablesAtDisableMs(rig: FaultRig) -> None:
+def test_masterKilled_dutyZeroAtRampMsWithinOneControlPeriod_disabledAtDisableMs(rig: FaultRig) -> None:
     cfg = rig.cfg
+    assert not cfg.timeouts.setpoint_ramp_pid  # the default: stage 1 brakes
     ramp_ms, disable_ms = cfg.timeouts.setpoint_ramp_ms, cfg.timeouts.setpoint_disable_ms
-    accel = cfg.pid.accel_limit
-    tick_ms = cfg.rates.sim_dt_ms
+    tick_ms = cfg.rates.sim_dt_ms  # the slave's control period in lockstep: one PID step per tick
     report_ms = 1000 / cfg.rates.report_hz
     w0 = cfg.wheels[0]
     cruise = SPEED * 0.7071 / w0.radius  # rad/s at each wheel of the X
-    rows: dict[str, list[float]] = {k: [] for k in ("ramp", "zero", "small", "off", "residual")}
+    rows: dict[str, list[float]] = {k: [] for k in ("zero", "ramp", "off", "omega_off", "travel")}
     for trial in range(TRIALS):
         rig.hold(0.6, vx=SPEED)  # accelerates at 2 m/s² to 0.8 m/s in 0.4 s, then cruises
         for _ in range(60):  # a just restarted master may take a few periods to pick up commands
@@ -53,7 +53,7 @@ def test_masterKilled_slaveWatchdogRampsAtRampMsAndDisablesAtDisableMs(rig: Faul
             rig.hold(0.05, vx=SPEED)
         drives = _drives(rig)
         rig.kill("master")
-        # The master stopped at the kill: its last setpoint stamp is the kill time, per wheel.
+        # The master stopped at the kill: its last setpoint stamp is at or before the kill, per wheel.
         t_end = rig.clock.now + (disable_ms + 200) * MS
         rig.clock.wait_until(t_end)
         for i, w in enumerate(cfg.wheels):
@@ -66,55 +66,57 @@ def test_masterKilled_slaveWatchdogRampsAtRampMsAndDisablesAtDisableMs(rig: Faul
             period_ns = 1_000_000_000 // cfg.rates.control_hz
             ahead = ((applied - last.seq + 2**31) % 2**32) - 2**31  # signed seq difference
             t0 = last.stamp_ns + max(0, ahead) * period_ns
-            omega = abs(last.omega)
-            assert omega > 0.99 * cruise, f"trial {trial}: wheel {w.number} was not driving at speed ({last})"
-            after = [x for x in rig.states[i].snapshot() if x.stamp_ns > t0]  # type: ignore[attr-defined]
-            ramp = first(after, lambda x: x.mode == M.MODE_RAMPING or x.faults & M.FAULT_WATCHDOG_RAMP)  # type: ignore[attr-defined]
-            zero = first(after, lambda x: x.omega_target == 0.0)  # type: ignore[attr-defined]
-            assert ramp is not None and zero is not None, f"trial {trial}: wheel {w.number}: no ramp seen"
-            running_before = [x for x in after if x.stamp_ns < t0 + (ramp_ms - tick_ms) * MS]  # type: ignore[attr-defined]
-            assert all(x.mode == M.MODE_RUNNING for x in running_before), "ramped before ramp_ms"
+            assert abs(last.omega) > 0.99 * cruise, f"trial {trial}: wheel {w.number} was not driving at speed ({last})"
             ds = [d for d in drives[i].snapshot() if d.tick * tick_ms * MS > t0]  # type: ignore[attr-defined]
             off = first(ds, lambda d: not d.enabled)  # type: ignore[attr-defined]
             assert off is not None, f"trial {trial}: wheel {w.number} never disabled"
-            on = [d for d in ds if d.tick < off.tick]  # type: ignore[attr-defined]
-            small = next((on[j].tick for j in range(len(on)) if all(abs(d.duty) <= 0.01 for d in on[j:])),  # type: ignore[attr-defined]
-                         off.tick)  # type: ignore[attr-defined]
             assert all(not d.enabled and d.duty == 0.0 for d in ds if d.tick >= off.tick), "re-enabled"  # type: ignore[attr-defined]
+            # Duty 0 for good: the first drive from which every later one has duty 0.
+            nz = [j for j, d in enumerate(ds) if d.duty != 0.0]  # type: ignore[attr-defined]
+            assert nz, f"trial {trial}: wheel {w.number} was not driving after the last setpoint"
+            zero = ds[nz[-1] + 1] if nz[-1] + 1 < len(ds) else None
+            assert zero is not None, f"trial {trial}: wheel {w.number}: duty never reached 0"
+            z_ms = zero.tick * tick_ms - t0 / MS  # type: ignore[attr-defined]
+            off_ms = off.tick * tick_ms - t0 / MS  # type: ignore[attr-defined]
+            # Driving until the watchdog, then braking: duty 0 with the driver on until disabled.
+            assert all(d.enabled and abs(d.duty) > 0.01 for d in ds[:nz[-1] + 1]), (trial, w.number)  # type: ignore[attr-defined]
+            assert all(d.enabled for d in ds if zero.tick <= d.tick < off.tick), (trial, w.number)  # type: ignore[attr-defined]
+            # The issue: duty 0 within the slave watchdog plus one control period (one tick; the
+            # slave counts from its own clock, which the setpoint stamp is ahead of by up to one tick).
+            assert ramp_ms - tick_ms <= z_ms <= ramp_ms + tick_ms, (trial, w.number, z_ms)
+            assert disable_ms - tick_ms <= off_ms <= disable_ms + tick_ms, (trial, w.number, off_ms)
+            after = [x for x in rig.states[i].snapshot() if x.stamp_ns > t0]  # type: ignore[attr-defined]
+            ramp = first(after, lambda x: x.mode == M.MODE_RAMPING)  # type: ignore[attr-defined]
+            assert ramp is not None and ramp.faults & M.FAULT_WATCHDOG_RAMP, (trial, w.number, ramp)  # type: ignore[attr-defined]
+            assert ramp.omega_target == 0.0 and ramp.duty == 0.0 and ramp.integrator == 0.0, ramp  # type: ignore[attr-defined]
+            running_before = [x for x in after if x.stamp_ns < t0 + (ramp_ms - tick_ms) * MS]  # type: ignore[attr-defined]
+            assert all(x.mode == M.MODE_RUNNING for x in running_before), "stage 1 before ramp_ms"
             dis = first(after, lambda x: x.mode == M.MODE_DISABLED)  # type: ignore[attr-defined]
             assert dis is not None and dis.faults & M.FAULT_WATCHDOG_DISABLE, f"wheel {w.number}: {dis}"  # type: ignore[attr-defined]
-            r_ms = (ramp.stamp_ns - t0) / MS  # type: ignore[attr-defined]
-            z_ms = (zero.stamp_ns - t0) / MS  # type: ignore[attr-defined]
-            off_ms = off.tick * tick_ms - t0 / MS  # type: ignore[attr-defined]
-            small_ms = small * tick_ms - t0 / MS
-            # Design: the ramp begins at ramp_ms (states every report period show it), the
-            # target is 0 after |ω|/accel_limit more; disabled at disable_ms (one tick earlier
-            # when the stamp is ahead of the slave's clock, the normal lockstep order).
-            assert ramp_ms - tick_ms <= r_ms <= ramp_ms + report_ms, (trial, w.number, r_ms)
-            # Zero one ramp time (|ω|/accel_limit) after the ramp began, seen by the next report.
-            assert z_ms <= r_ms + omega / accel * 1000 + report_ms, (trial, w.number, r_ms, z_ms)
-            assert disable_ms - tick_ms <= off_ms <= disable_ms + tick_ms, (trial, w.number, off_ms)
-            rows["ramp"].append(r_ms)
+            # Braked, not coasting: the wheel lost most of its speed before it was let go.
+            assert abs(dis.omega_measured) < 0.5 * cruise, (trial, w.number, dis.omega_measured)  # type: ignore[attr-defined]
             rows["zero"].append(z_ms)
-            rows["small"].append(small_ms)
+            rows["ramp"].append((ramp.stamp_ns - t0) / MS)  # type: ignore[attr-defined]
             rows["off"].append(off_ms)
-            tail = [abs(d.duty) for d in on if d.tick * tick_ms * MS >= zero.stamp_ns + 20 * MS]  # type: ignore[attr-defined]
-            rows["residual"].append(max(tail) if tail else 0.0)
+            rows["omega_off"].append(abs(dis.omega_measured))  # type: ignore[attr-defined]
+        # How far the body ran on from the last setpoint (the earliest of the four) to t_end.
+        t_first = min(sp.stamp_ns for sp in (max(x.snapshot(), key=lambda y: y.stamp_ns) for x in rig.setpoints))  # type: ignore[attr-defined]
+        poses: list[M.Odometry] = [p for p in rig.truth.snapshot() if t_first <= p.stamp_ns <= t_end]  # type: ignore[attr-defined]
+        assert len(poses) >= 2, "no truth samples after the kill"
+        rows["travel"].append((poses[-1].distance - poses[0].distance) * 1000)
         for d in drives:
             d._sub.undeclare()  # noqa: SLF001
         rig.dep.restart("master", wait_healthy_s=UP_TIMEOUT_S)  # type: ignore[union-attr]
     rep = Report([])
-    rep.add(f"master SIGKILL at {SPEED} m/s, {TRIALS} trials x {len(cfg.wheels)} wheels, sim time after the last setpoint "
-            "(min / median / max, ms):")
-    for key, what in (("ramp", "watchdog ramp begins (WheelState, 10 ms reports)"),
-                      ("zero", "target after ramp = 0 (WheelState)"),
-                      ("small", "|duty| <= 0.01 for good (SimDrive, 1 ms)"),
-                      ("off", "duty 0 + driver disabled, FAULT_WATCHDOG_DISABLE (SimDrive)")):
+    rep.add(f"master SIGKILL at {SPEED} m/s ({cruise:.1f} rad/s per wheel), {TRIALS} trials x {len(cfg.wheels)} wheels, "
+            "sim time after the last setpoint (min / median / max):")
+    for key, what in (("zero", f"duty 0 for good, driver on (SimDrive, every {tick_ms} ms), ms"),
+                      ("ramp", f"WheelState shows stage 1 (every {report_ms:.0f} ms), ms"),
+                      ("off", "driver disabled, FAULT_WATCHDOG_DISABLE (SimDrive), ms"),
+                      ("omega_off", "wheel speed when disabled (braked from cruise), rad/s"),
+                      ("travel", f"body travel in the {disable_ms + 200} ms after the last setpoint, mm")):
         lo, med, hi = stats(rows[key])
-        rep.add(f"  {what}: {lo:.0f} / {med:.0f} / {hi:.0f}")
-    lo, med, hi = stats(rows["residual"])
-    rep.add(f"  largest |duty| from 20 ms after the target is 0 until disabled (the PID braking the still-moving body to 0 rad/s): "
-            f"{lo:.3f} / {med:.3f} / {hi:.3f}")
+        rep.add(f"  {what}: {lo:.1f} / {med:.1f} / {hi:.1f}")
 
 
 def test_slaveKilled_lostWithinThreeReports_othersStop_restartReconfiguresAndResumes(rig: FaultRig) -> None:

@@ -220,8 +220,12 @@ def test_slave_watchdog_stops_when_setpoints_go_silent(slave: tuple[Peer, Procs]
     assert 499 <= first_off - last_sp_tick <= 500
     assert first_off - last_sp_tick <= 200 + 500
     assert all(not d.enabled and d.duty == 0.0 for k, d in drives.items() if k >= first_off)
-    # stage 1 from 200 ms: still enabled, the wheel decelerates toward 0
-    assert all(d.enabled for k, d in drives.items() if k < first_off)
+    # stage 1 from 200 ms (the same one tick early): duty 0 at once with the driver still on (the
+    # brake), the wheel decelerating on it toward 0; driving at 10 rad/s until then
+    brake = [k for k, d in drives.items() if d.enabled and d.duty == 0.0]
+    assert brake and 199 <= brake[0] - last_sp_tick <= 200, brake[:3]
+    assert all(d.enabled and d.duty == 0.0 for k, d in drives.items() if brake[0] <= k < first_off)
+    assert all(d.enabled and d.duty > 0.1 for k, d in drives.items() if k < brake[0])
     assert peer.plant.omega == pytest.approx(0.0, abs=0.5)
     st = peer.sync_state()
     assert st.mode == m.MODE_DISABLED
@@ -235,6 +239,26 @@ def test_slave_watchdog_stops_when_setpoints_go_silent(slave: tuple[Peer, Procs]
     peer.run(50, omega=5.0)
     assert peer.tick().enabled
     assert peer.sync_state().mode == m.MODE_RUNNING
+
+
+def test_slave_watchdog_pidRampFlag_rampsUnderThePidInstead(slave: tuple[Peer, Procs]) -> None:
+    peer, _ = slave
+    peer.tick()
+    peer.cfg.put(config(config_id=45, flags=m.CONFIG_WATCHDOG_PID_RAMP).encode())
+    peer.tick_until(lambda st: st.config_id == 45, 1000, "config 45 echoed")
+    peer.run(301, omega=10.0)  # last setpoint at the start of the run's last tick
+    last_sp_tick = peer.tick_no - 1
+    start = peer.tick_no
+    drives = {start + i: d for i, d in enumerate(peer.run(600))}
+    stage1 = {k: d for k, d in drives.items() if 200 <= k - last_sp_tick < 499}
+    # the loop stays closed: the PID brakes the wheel down (duty below the 10 rad/s cruise duty,
+    # negative at first), never the brake's flat duty 0
+    assert all(d.enabled for d in stage1.values())
+    assert any(d.duty < 0.0 for d in stage1.values())
+    assert not all(d.duty == 0.0 for k, d in stage1.items() if k - last_sp_tick < 230)
+    ramping = [s for s in peer.states.items if s.mode == m.MODE_RAMPING]  # type: ignore[attr-defined]
+    assert ramping and ramping[0].omega_target > 0.0  # the target slews to 0 at accel_limit
+    assert not drives[max(drives)].enabled  # still disabled at disable_ms
 
 
 def test_slave_config_applied_and_refused(slave: tuple[Peer, Procs]) -> None:
@@ -287,6 +311,11 @@ def test_slave_bad_arguments_exit_2(procs: Procs, endpoint: str) -> None:
                                "--config", str(cfg)])
     assert p.wait(DEADLINE) == 2
     assert "encoder_bits" in procs.log("badcfg")
+    cfg.write_text("setpoint_ramp_pid = maybe\n")
+    p = procs.start("badflag", [str(SLAVE), "--robot", ROBOT, "--wheel", "1", "--connect", endpoint,
+                                "--config", str(cfg)])
+    assert p.wait(DEADLINE) == 2
+    assert "bad.cfg:1: setpoint_ramp_pid: bad value maybe" in procs.log("badflag")
 
 
 def _token_events(router: zenoh.Session) -> tuple[list[zenoh.SampleKind], threading.Condition, object]:

@@ -106,6 +106,7 @@ class RatesConfig:
 class TimeoutsConfig:
     setpoint_ramp_ms: int
     setpoint_disable_ms: int
+    setpoint_ramp_pid: bool  # watchdog stage 1: False brakes (duty 0, driver on), True ramps under the PID
     cmd_watchdog_ms: int
     wheel_lost_periods: int
     lost_policy: str  # "stop_all" | "continue"
@@ -408,11 +409,12 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     )
 
     t = top.sub("timeouts")
-    t.unknown({"setpoint_ramp_ms", "setpoint_disable_ms", "cmd_watchdog_ms", "wheel_lost_periods",
+    t.unknown({"setpoint_ramp_ms", "setpoint_disable_ms", "setpoint_ramp_pid", "cmd_watchdog_ms", "wheel_lost_periods",
                "lost_policy", "lockstep_timeout_ms"})
     timeouts = TimeoutsConfig(
         setpoint_ramp_ms=t.int_("setpoint_ramp_ms", 200, lo=10, hi=60000),
         setpoint_disable_ms=t.int_("setpoint_disable_ms", 500, lo=10, hi=60000),
+        setpoint_ramp_pid=t.bool_("setpoint_ramp_pid", False),
         cmd_watchdog_ms=t.int_("cmd_watchdog_ms", 300, lo=10, hi=60000),
         wheel_lost_periods=t.int_("wheel_lost_periods", 3, lo=1, hi=100),
         lost_policy=t.str_("lost_policy", "stop_all", choices=("stop_all", "continue")),

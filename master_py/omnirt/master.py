@@ -46,6 +46,8 @@ def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
     w = cfg.wheels[number - 1]
     p = cfg.pid
     flags = (M.CONFIG_INVERT_MOTOR if w.invert_motor else 0) | (M.CONFIG_INVERT_ENCODER if w.invert_encoder else 0)
+    if cfg.timeouts.setpoint_ramp_pid:
+        flags |= M.CONFIG_WATCHDOG_PID_RAMP
     msg = M.WheelConfig(
         config_id=0, kp=p.kp, ki=p.ki, kd=p.kd, kv=p.kv, ks=p.ks, d_filter_hz=p.d_filter_hz,
         i_limit=p.i_limit, duty_limit=p.duty_limit, accel_limit=p.accel_limit, max_speed=w.max_speed,

@@ -43,6 +43,7 @@ __all__ = [
     "SETPOINT_CLEAR_FAULTS",
     "CONFIG_INVERT_MOTOR",
     "CONFIG_INVERT_ENCODER",
+    "CONFIG_WATCHDOG_PID_RAMP",
     "TWIST_FRAME_BODY",
     "TWIST_FRAME_FIELD",
     "STATUS_STARTING",
@@ -53,7 +54,7 @@ __all__ = [
 
 Buffer = Union[bytes, bytearray, memoryview]
 
-FAULT_WATCHDOG_RAMP = 0x1  # setpoint older than ramp_ms: target ramps to zero
+FAULT_WATCHDOG_RAMP = 0x1  # setpoint older than ramp_ms: watchdog stage 1, the wheel is being stopped
 FAULT_WATCHDOG_DISABLE = 0x2  # setpoint older than disable_ms: motor disabled (latched until a fresh setpoint with bit1)
 FAULT_ENCODER_STALL = 0x4  # driven above stall_duty but the encoder did not move for stall_ms (latched)
 FAULT_CONFIG_REFUSED = 0x8  # the last WheelConfig was refused; the previous one still runs
@@ -61,12 +62,13 @@ FAULT_SETPOINT_RANGE = 0x10  # the last setpoint exceeded max_speed and was drop
 FAULT_HAL = 0x20  # the hardware layer reported an error (sim link lost, driver fault)
 MODE_IDLE = 0  # no setpoint yet, or disabled by the master: motor off
 MODE_RUNNING = 1  # closing the loop on a fresh setpoint
-MODE_RAMPING = 2  # watchdog stage 1: target ramping to zero
+MODE_RAMPING = 2  # watchdog stage 1: duty 0 with the driver on (brake), or the target ramping to 0 under the PID
 MODE_DISABLED = 3  # watchdog stage 2 or a latched fault: motor disabled
 SETPOINT_ENABLE = 0x1  # WheelSetpoint.flags: drive the motor
 SETPOINT_CLEAR_FAULTS = 0x2  # WheelSetpoint.flags: clear latched faults
 CONFIG_INVERT_MOTOR = 0x1  # WheelConfig.flags: motor wired backwards
 CONFIG_INVERT_ENCODER = 0x2  # WheelConfig.flags: encoder wired backwards
+CONFIG_WATCHDOG_PID_RAMP = 0x4  # WheelConfig.flags: watchdog stage 1 ramps the target to 0 at accel_limit under the PID instead of braking
 TWIST_FRAME_BODY = 0  # Twist.frame: body frame
 TWIST_FRAME_FIELD = 1  # Twist.frame: field frame
 STATUS_STARTING = 0  # Status.state
@@ -249,13 +251,13 @@ class WheelState:
     stamp_ns: i64, ns. slave's clock at the measurement
     setpoint_seq: u32, 1. sequence number of the last applied setpoint
     omega_setpoint: f32, rad/s. last applied setpoint
-    omega_target: f32, rad/s. target after the slew limit and watchdog ramp
+    omega_target: f32, rad/s. target after the slew limit and the watchdog (0 from stage 1)
     omega_measured: f32, rad/s. estimated wheel speed
     duty: f32, 1. motor command in [-1, 1], after inversion is undone (positive = forward)
     integrator: f32, 1. PID integral term, in duty units
     position: i64, counts. accumulated encoder count (wrap removed, inversion applied)
     faults: u16, bits. FAULT_* bits, see om_msg.h / messages.py
-    mode: u8, enum. 0 idle, 1 running, 2 ramping down (watchdog), 3 disabled
+    mode: u8, enum. 0 idle, 1 running, 2 stopping (watchdog stage 1), 3 disabled
     config_id: u32, 1. id of the running WheelConfig (0 = built-in defaults)
     config_refused_id: u32, 1. id of the last refused WheelConfig (0 = none)
     config_error: i16, code. why it was refused: negative om_err code, 0 = none
@@ -329,10 +331,10 @@ class WheelConfig:
     max_speed: f32, rad/s. setpoints beyond this are refused as out of range
     counts_per_rev: f32, counts/rev. encoder counts per wheel revolution, gearing included
     speed_filter_hz: f32, Hz. speed estimate low-pass cut-off (0 = none)
-    ramp_ms: u16, ms. setpoint age at which the watchdog ramps to zero
+    ramp_ms: u16, ms. setpoint age at which the watchdog stops the wheel (stage 1)
     disable_ms: u16, ms. setpoint age at which the motor is disabled and faulted
     report_hz: u16, Hz. WheelState rate
-    flags: u8, bits. bit0 invert motor, bit1 invert encoder
+    flags: u8, bits. bit0 invert motor, bit1 invert encoder, bit2 watchdog stage 1 ramps under the PID (else brakes)
     encoder_bits: u8, bits. hardware counter width: 16 or 32
     stall_duty: f32, 1. |duty| above which a still encoder is a fault
     stall_ms: u16, ms. how long the encoder may stay still at stall_duty

@@ -33,6 +33,7 @@ static const om_key_t om_keys[] = {
     /* robot-file spellings */
     {"setpoint_ramp_ms", K_U16, offsetof(om_wheel_config_t, ramp_ms), 0},
     {"setpoint_disable_ms", K_U16, offsetof(om_wheel_config_t, disable_ms), 0},
+    {"setpoint_ramp_pid", K_FLAG, 0, OM_CONFIG_WATCHDOG_PID_RAMP},
 };
 
 static const om_key_t *om_find(const char *name) {
@@ -61,7 +62,8 @@ static bool om_table_takes(const char *table, const char *key) {
         return om_find(key) != NULL && strcmp(key, "pid_hz") != 0;
     }
     if (strcmp(table, "timeouts") == 0) {
-        return strcmp(key, "setpoint_ramp_ms") == 0 || strcmp(key, "setpoint_disable_ms") == 0;
+        return strcmp(key, "setpoint_ramp_ms") == 0 || strcmp(key, "setpoint_disable_ms") == 0 ||
+               strcmp(key, "setpoint_ramp_pid") == 0;
     }
     if (strcmp(table, "rates") == 0) {
         return strcmp(key, "report_hz") == 0 || strcmp(key, "pid_hz") == 0;

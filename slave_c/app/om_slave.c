@@ -157,7 +157,7 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         om_slave_unlock(s);
         s->sessions_lost++;
         s->link_lost_seen = lost;
-        om_hal_log(OM_LOG_WARN, "session lost (%d): setpoint forgotten, ramping to 0", rc);
+        om_hal_log(OM_LOG_WARN, "session lost (%d): setpoint forgotten, watchdog stage 1", rc);
     }
     if (up && !s->connected) {
         om_hal_log(OM_LOG_INFO, "session open");

@@ -88,7 +88,7 @@ om_err_t om_cfg_check(const om_wheel_config_t *c, const char **bad_field) {
     if (c->report_hz < 1u || c->report_hz > 1000u) {
         return om_cfg_fail(bad_field, "report_hz", OM_ERR_CFG_RANGE);
     }
-    if ((c->flags & (uint8_t) ~(OM_CONFIG_INVERT_MOTOR | OM_CONFIG_INVERT_ENCODER)) != 0u) {
+    if ((c->flags & (uint8_t) ~(OM_CONFIG_INVERT_MOTOR | OM_CONFIG_INVERT_ENCODER | OM_CONFIG_WATCHDOG_PID_RAMP)) != 0u) {
         return om_cfg_fail(bad_field, "flags", OM_ERR_CFG_RANGE);
     }
     if (c->encoder_bits != 16u && c->encoder_bits != 32u) {

@@ -190,6 +190,12 @@ static bool om_wheel_driving(uint8_t mode) {
     return mode == OM_MODE_RUNNING || mode == OM_MODE_RAMPING;
 }
 
+/* Whether the velocity loop runs in this mode: stage 1 brakes with duty 0 unless configured to ramp. */
+static bool om_wheel_pid_runs(const om_wheel_t *w, uint8_t mode) {
+    return mode == OM_MODE_RUNNING ||
+           (mode == OM_MODE_RAMPING && (w->cfg.flags & OM_CONFIG_WATCHDOG_PID_RAMP) != 0u);
+}
+
 void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *out) {
     int64_t dt_ns = 0;
     if (!w->stepped) {
@@ -235,8 +241,8 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
     }
 
     float duty = 0.0f;
-    if (om_wheel_driving(mode)) {
-        if (!om_wheel_driving(prev)) {
+    if (om_wheel_pid_runs(w, mode)) {
+        if (!om_wheel_pid_runs(w, prev)) {
             /* Bumpless start: from the measured speed, with a clean controller. */
             om_pid_reset(&w->pid);
             const float lim = w->cfg.max_speed;
@@ -247,8 +253,9 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
         w->target = om_pid_slew(w->target, goal, w->cfg.accel_limit, dt_s);
         duty = om_pid_update(&w->pid, &w->pid_p, w->target, w->enc.omega, dt_s);
     } else {
+        /* Off, or stage 1 braking: duty 0 with the driver still on shorts the motor (slow decay). */
         w->target = 0.0f;
-        if (om_wheel_driving(prev)) {
+        if (om_wheel_pid_runs(w, prev)) {
             om_pid_reset(&w->pid);
         }
     }

@@ -91,7 +91,7 @@ void test_om_cfg_check_EachIntegerOutOfRange_Refused(void) {
     expect_bad(OM_ERR_CFG_RANGE, "report_hz");
     c.report_hz = 1001u;
     expect_bad(OM_ERR_CFG_RANGE, "report_hz");
-    c.flags = 0x04u;
+    c.flags = 0x08u;
     expect_bad(OM_ERR_CFG_RANGE, "flags");
     c.encoder_bits = 24u;
     expect_bad(OM_ERR_CFG_RANGE, "encoder_bits");
@@ -115,7 +115,7 @@ void test_om_cfg_check_Boundaries_Accepted(void) {
     c.report_hz = 1000u;
     c.duty_limit = 1.0f;
     c.speed_filter_hz = 0.0f;
-    c.flags = OM_CONFIG_INVERT_MOTOR | OM_CONFIG_INVERT_ENCODER;
+    c.flags = OM_CONFIG_INVERT_MOTOR | OM_CONFIG_INVERT_ENCODER | OM_CONFIG_WATCHDOG_PID_RAMP;
     c.ramp_ms = 10u;
     c.disable_ms = 11u;
     TEST_ASSERT_EQUAL_INT(OM_OK, om_cfg_check(&c, NULL));

@@ -76,20 +76,62 @@ void test_om_wheel_step_FreshSetpoints_TracksSetpoint(void) {
     TEST_ASSERT_TRUE(st.position > 1900 && st.position < 2000); /* ~10 rad/s * 0.6 s */
 }
 
-void test_om_wheel_step_SetpointsStop_RampThenDisableInTimeOrder(void) {
+/* Run at 10 rad/s, stop sending, and step to one tick before the ramp_ms age; returns the time
+ * of the last setpoint. */
+static int64_t run_then_silence_to_ramp(void) {
     uint32_t seq = 0;
     run(500, &seq, 10.0f, OM_SETPOINT_ENABLE);
     const int64_t last = now - 10 * MS; /* the last setpoint was sent at the start of step 490 */
     while (now < last + 199 * MS) {
         tick();
         TEST_ASSERT_EQUAL_UINT8(OM_MODE_RUNNING, w.mode);
+        TEST_ASSERT_TRUE(out.duty > 0.1f);
     }
-    tick(); /* age 200 ms */
+    return last;
+}
+
+static void expect_disabled_at_500(int64_t last) {
+    tick(); /* age 500 ms */
+    const om_wheel_state_t st = state();
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_DISABLED, st.mode);
+    TEST_ASSERT_BITS_HIGH(OM_FAULT_WATCHDOG_DISABLE | OM_FAULT_WATCHDOG_RAMP, st.faults);
+    TEST_ASSERT_FALSE(out.enabled);
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, out.duty);
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, st.integrator);
+    TEST_ASSERT_EQUAL_INT64(last + 500 * MS, now);
+}
+
+void test_om_wheel_step_SetpointsStop_BrakeAtRampThenDisableInTimeOrder(void) {
+    const int64_t last = run_then_silence_to_ramp();
+    tick(); /* age 200 ms: duty 0 in this very step, the driver stays on (brake) */
     TEST_ASSERT_EQUAL_UINT8(OM_MODE_RAMPING, w.mode);
     TEST_ASSERT_BITS_HIGH(OM_FAULT_WATCHDOG_RAMP, w.faults);
     TEST_ASSERT_BITS_LOW(OM_FAULT_WATCHDOG_DISABLE, w.faults);
     TEST_ASSERT_TRUE(out.enabled);
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, out.duty);
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, w.target);
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, state().integrator);
+    while (now < last + 499 * MS) {
+        tick();
+        TEST_ASSERT_EQUAL_UINT8(OM_MODE_RAMPING, w.mode);
+        TEST_ASSERT_TRUE(out.enabled);
+        TEST_ASSERT_EQUAL_FLOAT(0.0f, out.duty);
+    }
+    expect_disabled_at_500(last);
+}
+
+void test_om_wheel_step_PidRampFlag_TargetSlewsToZeroUnderThePid(void) {
+    om_wheel_config_t c = *om_wheel_config(&w);
+    c.config_id = 5u;
+    c.flags = OM_CONFIG_WATCHDOG_PID_RAMP;
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_config_apply(&w, &c, NULL));
+    const int64_t last = run_then_silence_to_ramp();
+    tick(); /* age 200 ms */
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_RAMPING, w.mode);
+    TEST_ASSERT_BITS_HIGH(OM_FAULT_WATCHDOG_RAMP, w.faults);
+    TEST_ASSERT_TRUE(out.enabled);
     TEST_ASSERT_FLOAT_WITHIN(1e-3f, 9.6f, w.target); /* 400 rad/s^2 for 1 ms */
+    TEST_ASSERT_TRUE(out.duty > 0.1f);                /* the loop is still closed */
     for (int i = 0; i < 30; i++) {
         tick();
     }
@@ -99,13 +141,7 @@ void test_om_wheel_step_SetpointsStop_RampThenDisableInTimeOrder(void) {
         TEST_ASSERT_EQUAL_UINT8(OM_MODE_RAMPING, w.mode);
         TEST_ASSERT_TRUE(out.enabled);
     }
-    tick(); /* age 500 ms */
-    const om_wheel_state_t st = state();
-    TEST_ASSERT_EQUAL_UINT8(OM_MODE_DISABLED, st.mode);
-    TEST_ASSERT_BITS_HIGH(OM_FAULT_WATCHDOG_DISABLE | OM_FAULT_WATCHDOG_RAMP, st.faults);
-    TEST_ASSERT_FALSE(out.enabled);
-    TEST_ASSERT_EQUAL_FLOAT(0.0f, out.duty);
-    TEST_ASSERT_EQUAL_FLOAT(0.0f, st.integrator);
+    expect_disabled_at_500(last);
 }
 
 void test_om_wheel_setpoint_rx_AfterDisable_RecoversOnlyWithClearFaults(void) {
@@ -129,9 +165,12 @@ void test_om_wheel_setpoint_rx_FreshSetpointDuringRamp_RunsAgain(void) {
     run(100, &seq, 10.0f, OM_SETPOINT_ENABLE);
     run(300, NULL, 0.0f, 0u);
     TEST_ASSERT_EQUAL_UINT8(OM_MODE_RAMPING, w.mode);
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, out.duty);
     run(20, &seq, 5.0f, OM_SETPOINT_ENABLE);
     TEST_ASSERT_EQUAL_UINT8(OM_MODE_RUNNING, w.mode);
     TEST_ASSERT_BITS_LOW(OM_FAULT_WATCHDOG_RAMP, w.faults);
+    TEST_ASSERT_TRUE(out.duty > 0.0f); /* the loop closes again, from the measured speed */
+    TEST_ASSERT_FLOAT_WITHIN(0.5f, 5.0f, w.target);
 }
 
 void test_om_wheel_setpoint_rx_StaleSeq_DroppedAndCounted(void) {
@@ -327,7 +366,8 @@ int main(void) {
     UNITY_BEGIN();
     RUN_TEST(test_om_wheel_step_NoSetpoint_IdleMotorOff);
     RUN_TEST(test_om_wheel_step_FreshSetpoints_TracksSetpoint);
-    RUN_TEST(test_om_wheel_step_SetpointsStop_RampThenDisableInTimeOrder);
+    RUN_TEST(test_om_wheel_step_SetpointsStop_BrakeAtRampThenDisableInTimeOrder);
+    RUN_TEST(test_om_wheel_step_PidRampFlag_TargetSlewsToZeroUnderThePid);
     RUN_TEST(test_om_wheel_setpoint_rx_AfterDisable_RecoversOnlyWithClearFaults);
     RUN_TEST(test_om_wheel_setpoint_rx_FreshSetpointDuringRamp_RunsAgain);
     RUN_TEST(test_om_wheel_setpoint_rx_StaleSeq_DroppedAndCounted);

@@ -17,7 +17,7 @@
 extern "C" {
 #endif
 
-#define OM_FAULT_WATCHDOG_RAMP 0x1u /* setpoint older than ramp_ms: target ramps to zero */
+#define OM_FAULT_WATCHDOG_RAMP 0x1u /* setpoint older than ramp_ms: watchdog stage 1, the wheel is being stopped */
 #define OM_FAULT_WATCHDOG_DISABLE 0x2u /* setpoint older than disable_ms: motor disabled (latched until a fresh setpoint with bit1) */
 #define OM_FAULT_ENCODER_STALL 0x4u /* driven above stall_duty but the encoder did not move for stall_ms (latched) */
 #define OM_FAULT_CONFIG_REFUSED 0x8u /* the last WheelConfig was refused; the previous one still runs */
@@ -25,12 +25,13 @@ extern "C" {
 #define OM_FAULT_HAL 0x20u /* the hardware layer reported an error (sim link lost, driver fault) */
 #define OM_MODE_IDLE 0u /* no setpoint yet, or disabled by the master: motor off */
 #define OM_MODE_RUNNING 1u /* closing the loop on a fresh setpoint */
-#define OM_MODE_RAMPING 2u /* watchdog stage 1: target ramping to zero */
+#define OM_MODE_RAMPING 2u /* watchdog stage 1: duty 0 with the driver on (brake), or the target ramping to 0 under the PID */
 #define OM_MODE_DISABLED 3u /* watchdog stage 2 or a latched fault: motor disabled */
 #define OM_SETPOINT_ENABLE 0x1u /* WheelSetpoint.flags: drive the motor */
 #define OM_SETPOINT_CLEAR_FAULTS 0x2u /* WheelSetpoint.flags: clear latched faults */
 #define OM_CONFIG_INVERT_MOTOR 0x1u /* WheelConfig.flags: motor wired backwards */
 #define OM_CONFIG_INVERT_ENCODER 0x2u /* WheelConfig.flags: encoder wired backwards */
+#define OM_CONFIG_WATCHDOG_PID_RAMP 0x4u /* WheelConfig.flags: watchdog stage 1 ramps the target to 0 at accel_limit under the PID instead of braking */
 #define OM_TWIST_FRAME_BODY 0u /* Twist.frame: body frame */
 #define OM_TWIST_FRAME_FIELD 1u /* Twist.frame: field frame */
 #define OM_STATUS_STARTING 0u /* Status.state */
@@ -98,13 +99,13 @@ typedef struct {
     int64_t stamp_ns; /* ns: slave's clock at the measurement */
     uint32_t setpoint_seq; /* 1: sequence number of the last applied setpoint */
     float omega_setpoint; /* rad/s: last applied setpoint */
-    float omega_target; /* rad/s: target after the slew limit and watchdog ramp */
+    float omega_target; /* rad/s: target after the slew limit and the watchdog (0 from stage 1) */
     float omega_measured; /* rad/s: estimated wheel speed */
     float duty; /* 1: motor command in [-1, 1], after inversion is undone (positive = forward) */
     float integrator; /* 1: PID integral term, in duty units */
     int64_t position; /* counts: accumulated encoder count (wrap removed, inversion applied) */
     uint16_t faults; /* bits: FAULT_* bits, see om_msg.h / messages.py */
-    uint8_t mode; /* enum: 0 idle, 1 running, 2 ramping down (watchdog), 3 disabled */
+    uint8_t mode; /* enum: 0 idle, 1 running, 2 stopping (watchdog stage 1), 3 disabled */
     uint32_t config_id; /* 1: id of the running WheelConfig (0 = built-in defaults) */
     uint32_t config_refused_id; /* 1: id of the last refused WheelConfig (0 = none) */
     int16_t config_error; /* code: why it was refused: negative om_err code, 0 = none */
@@ -136,10 +137,10 @@ typedef struct {
     float max_speed; /* rad/s: setpoints beyond this are refused as out of range */
     float counts_per_rev; /* counts/rev: encoder counts per wheel revolution, gearing included */
     float speed_filter_hz; /* Hz: speed estimate low-pass cut-off (0 = none) */
-    uint16_t ramp_ms; /* ms: setpoint age at which the watchdog ramps to zero */
+    uint16_t ramp_ms; /* ms: setpoint age at which the watchdog stops the wheel (stage 1) */
     uint16_t disable_ms; /* ms: setpoint age at which the motor is disabled and faulted */
     uint16_t report_hz; /* Hz: WheelState rate */
-    uint8_t flags; /* bits: bit0 invert motor, bit1 invert encoder */
+    uint8_t flags; /* bits: bit0 invert motor, bit1 invert encoder, bit2 watchdog stage 1 ramps under the PID (else brakes) */
     uint8_t encoder_bits; /* bits: hardware counter width: 16 or 32 */
     float stall_duty; /* 1: |duty| above which a still encoder is a fault */
     uint16_t stall_ms; /* ms: how long the encoder may stay still at stall_duty */

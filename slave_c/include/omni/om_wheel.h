@@ -7,7 +7,9 @@
  * the raw encoder counter, drives the motor with the result and publishes om_wheel_report.
  *
  * Watchdog (age = now - time of the last accepted setpoint):
- *   age >= ramp_ms    -> mode RAMPING, FAULT_WATCHDOG_RAMP: target slews to 0 at accel_limit
+ *   age >= ramp_ms    -> mode RAMPING, FAULT_WATCHDOG_RAMP: duty 0 at once with the driver on
+ *                        (the driver's brake), or, with OM_CONFIG_WATCHDOG_PID_RAMP, the target
+ *                        slews to 0 at accel_limit under the PID
  *   age >= disable_ms -> mode DISABLED, FAULT_WATCHDOG_DISABLE (latched): duty 0, driver off
  * Latched faults (WATCHDOG_DISABLE, ENCODER_STALL) keep the motor disabled until a fresh setpoint
  * carrying OM_SETPOINT_CLEAR_FAULTS. FAULT_WATCHDOG_RAMP clears on any fresh setpoint.
@@ -120,8 +122,8 @@ om_err_t om_wheel_config_rx(om_wheel_t *w, const uint8_t *buf, size_t len, const
 om_err_t om_wheel_config_apply(om_wheel_t *w, const om_wheel_config_t *cfg, const char **bad_field);
 
 /**
- * The link to the master was lost: forget the setpoint (the target ramps to 0 at accel_limit while
- * the motor was running) and the sequence bound (a restarted master may begin again at 1). The
+ * The link to the master was lost: forget the setpoint (a running wheel enters watchdog stage 1
+ * at its next step) and the sequence bound (a restarted master may begin again at 1). The
  * watchdog keeps counting from the last setpoint, so the disable stage still follows.
  */
 void om_wheel_session_lost(om_wheel_t *w);
