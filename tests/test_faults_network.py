@@ -29,6 +29,7 @@ import zenoh
 
 from conftest import Procs
 from omnirt import messages as M
+from omnirt.config import RobotConfig
 from omnirt.master import wheel_config_message
 from omnirt.zconf import client_config
 from rig import BUILD, Series, free_port
@@ -88,8 +89,9 @@ def netns() -> Iterator[Netns]:
     assert n.ns not in r.stdout, "namespace left behind"
 
 
-def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshCommand(
-        netns: Netns, procs: Procs, tmp_path: Path) -> None:
+def _start_set(netns: Netns, procs: Procs, tmp_path: Path, victim_args: tuple[str, ...] = ()) -> tuple[str, RobotConfig]:
+    """Master (embedded router on the host end of the veth), four C slaves, the victim inside the
+    namespace, and the realtime sim; returns the endpoint and the config."""
     port = free_port()
     ep = f"tcp/{netns.host_ip}:{port}"
     cfg_path, cfg = realtime_robot(tmp_path, ep)
@@ -100,9 +102,15 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
         argv = [slave, "--robot", cfg.name, "--wheel", str(w.number), "--connect", ep, "--hal", "sim",
                 "--config", str(cfg_path)]
         if w.number == VICTIM:
-            argv = ["ip", "netns", "exec", netns.ns, *argv]
+            argv = ["ip", "netns", "exec", netns.ns, *argv, *victim_args]
         procs.start(f"slave-{w.number}", argv)
     procs.start("sim", [sys.executable, "-m", "omnisim", "--robot", str(cfg_path), "--endpoint", ep])
+    return ep, cfg
+
+
+def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshCommand(
+        netns: Netns, procs: Procs, tmp_path: Path) -> None:
+    ep, cfg = _start_set(netns, procs, tmp_path)
     k = cfg.key
     bit = 1 << (VICTIM - 1)
     rep = Report([])
@@ -133,10 +141,9 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
             report_s = 1 / cfg.rates.report_hz
             assert lost_s <= 3 * report_s + 1 / cfg.rates.status_hz + 0.25, lost_s
             assert "wheel 2 (front_left) lost" in procs.log("master")
-            # Keep the cut until the slave's Zenoh lease (10 s) expires and it drops the link: a
-            # shorter cut can leave the router's data path to the slave stalled on the kept TCP
-            # connection (docs/reliability.md, "known issue"), so recovery is tested through the
-            # reconnect path that always works.
+            # Keep the cut until the slave's Zenoh lease (10 s) expires and it drops the link, so
+            # this test covers recovery through a fresh session; the short cut with the session
+            # kept is the next test.
             wait_wall(lambda: any(t > t_cut for t in slave_log_events(procs.log(log_name), "session lost")), 20,
                       "slave 2 to drop the link")
             # ... and until the router has dropped the old session too (its lease: the token goes),
@@ -166,3 +173,58 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
     rep.add(f"slave 2 cut off for {cut_s:.1f} s (100 % loss both ways, netns + veth): master marked it lost after {lost_s * 1e3:.0f} ms; "
             f"slave watchdog ramp at {ramp * 1e3:.0f} ms, disabled at {off * 1e3:.0f} ms (wall, from the cut); "
             f"link restored: healthy again after {back_s:.2f} s, driving on the fresh commands after {run_s:.2f} s")
+
+
+# Inside the 10 s Zenoh lease, so both ends keep the session and the TCP connection, and short
+# enough that the victim's own send buffer (1 kHz SimDrive and 100 Hz states queue in it during the
+# cut) does not fill: a send blocked past zw's 200 ms send timeout drops the link by design, which
+# happened in 2 of 6 runs with a 3 s cut.
+SHORT_CUT_S = 1.5
+
+
+def test_slaveCutOffBriefly_sessionKept_routerResumesForwarding_drivesAgain(
+        netns: Netns, procs: Procs, tmp_path: Path) -> None:
+    """A cut shorter than the lease, with the sim streaming 1 kHz encoders to the victim, fills
+    the router's queue toward it. Before zw offered QoS, eclipse-zenoh 1.10.2's single-lane
+    transport then never forwarded to that slave again: this test failed 4 runs of 4 with the QoS
+    offer taken out, and passed 8 of 8 with it. The slave's silence restart is off here, so only
+    the kept session can bring it back."""
+    ep, cfg = _start_set(netns, procs, tmp_path, ("--silence-ms", "0"))
+    k = cfg.key
+    log_name = f"slave-{VICTIM}"
+    with zenoh.open(client_config(ep, 30.0)) as s:
+        status = Series(s, k("status"), M.Status.decode)
+        state = Series(s, k("wheel", VICTIM, "state"), M.WheelState.decode)
+        status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
+        with TeleopStream(s, cfg, vx=0.3):
+            state.wait(lambda xs: bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1, 30,  # type: ignore[attr-defined]
+                       "wheel 2 running")
+            assert "(qos on)" in procs.log(log_name)
+            opens = len(slave_log_events(procs.log(log_name), "session open"))
+            netns.cut()
+            t_cut = time.monotonic()
+            wait_wall(lambda: any(t > t_cut for t in slave_log_events(procs.log(log_name), "-> disabled")), 10,
+                      "slave 2's watchdog to disable its motor")
+            wait_wall(lambda: time.monotonic() - t_cut >= SHORT_CUT_S, SHORT_CUT_S + 1, "the cut to last")
+            n_states = len(state.snapshot())
+            n_status = len(status.snapshot())
+            netns.mend()
+            t_mend = time.monotonic()
+            # States stamped after the mend (the slave's realtime clock is CLOCK_MONOTONIC, as is
+            # time.monotonic()): the backlog the slave queued during the cut says "running" too.
+            mend_ns = int(t_mend * 1e9)
+            resumed = state.wait(lambda xs: any(x.stamp_ns > mend_ns and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
+                                                and abs(x.omega_target) > 1 for x in xs[n_states:]),  # type: ignore[attr-defined]
+                                 20, "wheel 2 driving again on the kept session")
+            run_s = time.monotonic() - t_mend
+            status.wait(lambda xs: any(x.wheels_healthy == 0xF for x in xs[n_status:]), 10, "every wheel healthy again")  # type: ignore[attr-defined]
+        slog = procs.log(log_name)
+        # The same session all along: neither end dropped it, nothing was re-declared.
+        assert len(slave_log_events(slog, "session open")) == opens, slog[-2000:]
+        assert not [t for t in slave_log_events(slog, "session lost") if t > t_cut], slog[-2000:]
+        assert "mode disabled -> running" in slog
+        assert resumed[-1].config_id == wheel_config_message(cfg, VICTIM).config_id  # type: ignore[attr-defined]
+    for name, p in procs.procs:
+        assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
+    Report([]).add(f"slave 2 cut off for {SHORT_CUT_S:.1f} s with the session kept (1 kHz encoder stream to it): "
+                   f"driving again {run_s:.2f} s after the link was restored, on the same session")

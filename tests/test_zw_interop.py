@@ -7,6 +7,7 @@ import signal
 import time
 from typing import Any
 
+import pytest
 import zenoh
 
 from zwfixtures import (  # noqa: F401  (fixtures are used by name)
@@ -85,6 +86,36 @@ def test_zwSub_PythonPutsSmallAndFragmented_Received(master: tuple[Any, int],
     assert lines[0] == "demo/py/a small enc=4 att=meta kind=put"
     assert lines[1] == "demo/py/big " + big.decode() + " enc=0 kind=put"
     pub.undeclare()
+
+
+@pytest.mark.parametrize("qos", [True, False], ids=["router-qos-on", "router-qos-off"])
+def test_zwSub_RouterQosOnOrOff_NegotiatedAndEveryPriorityReceived(qos: bool, port: int,
+                                                                   children: Children) -> None:
+    """zw offers QoS (a router without it keeps a single-lane transport toward the client that
+    stops forwarding for good after congestion, docs/reliability.md); it must work either way."""
+    conf = zenoh_conf("router", port)
+    conf.insert_json5("transport/unicast/qos/enabled", "true" if qos else "false")
+    s = zenoh.open(conf)
+    try:
+        sub = children.start("zw-sub", [zw_bin("zw-sub"), "-e", ep(p := port), "-k", "demo/q/**",
+                                        "-n", "7"])
+        pub = s.declare_publisher("demo/q/0")
+        _wait_matching(pub)
+        want = f"connected to {ep(p)} (qos {'on' if qos else 'off'})"
+        sub.wait_line(lambda ln: "connected to" in ln, 10, "zw-sub connected")
+        assert any(want in ln for ln in sub.lines()), sub.text()
+        big = bytes(65 + i % 26 for i in range(5000))
+        prios = [zenoh.Priority.REAL_TIME, zenoh.Priority.INTERACTIVE_HIGH, zenoh.Priority.DATA_HIGH,
+                 zenoh.Priority.DATA, zenoh.Priority.DATA_LOW, zenoh.Priority.BACKGROUND]
+        for i, prio in enumerate(prios):
+            s.put(f"demo/q/{i}", f"p{i}".encode(), priority=prio)
+        s.put("demo/q/big", big, priority=zenoh.Priority.BACKGROUND)  # fragmented on its lane
+        assert sub.wait(10) == 0, sub.text()
+        got = sorted(ln for ln in sub.lines() if ln.startswith("demo/q/"))
+        assert got == sorted([f"demo/q/{i} p{i}" for i in range(len(prios))] + ["demo/q/big " + big.decode()])
+        pub.undeclare()
+    finally:
+        s.close()
 
 
 def test_zwSub_WildcardSubscribers_DispatchedLocally(master: tuple[Any, int],

@@ -160,7 +160,7 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         om_hal_log(OM_LOG_WARN, "session lost (%d): setpoint forgotten, watchdog stage 1", rc);
     }
     if (up && !s->connected) {
-        om_hal_log(OM_LOG_INFO, "session open");
+        om_hal_log(OM_LOG_INFO, "session open (qos %s)", zw_has_qos(&s->zs) ? "on" : "off");
         s->last_sample_ms = now_ms;
     }
     s->connected = up;

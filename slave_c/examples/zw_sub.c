@@ -126,7 +126,7 @@ int main(int argc, char **argv) {
     while (!g_stop && (count == 0 || st.received < count)) {
         rc = zw_poll(s, zw_plat_now_ms(), 100u);
         if (zw_is_connected(s) && !announced) {
-            fprintf(stderr, "zw-sub: connected to %s\n", ep);
+            fprintf(stderr, "zw-sub: connected to %s (qos %s)\n", ep, zw_has_qos(s) ? "on" : "off");
             announced = true;
         } else if (!zw_is_connected(s)) {
             announced = false;

@@ -182,6 +182,7 @@ zw_result_t zw_enc_init_syn(zw_writer_t *w, const uint8_t *zid, size_t zid_len,
     ZW_RETURN_IF_ERR(zw_w_u8(w, 0x0Au)); /* frame SN 32 bit, request id 32 bit */
     ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(batch_size & 0xFFu)));
     ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(batch_size >> 8)));
+    ZW_RETURN_IF_ERR(zw_w_u8(w, 0x81u)); /* QoS, unit, more extensions follow */
     ZW_RETURN_IF_ERR(zw_w_u8(w, 0x27u)); /* patch level, z64, last extension */
     return zw_w_zint(w, 1u);
 }

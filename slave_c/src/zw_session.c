@@ -40,6 +40,8 @@ void zw_put_options_default(zw_put_options_t *po) { memset(po, 0, sizeof(*po)); 
 
 bool zw_is_connected(const zw_session_t *s) { return s->state == ZW_STATE_CONNECTED; }
 
+bool zw_has_qos(const zw_session_t *s) { return s->state == ZW_STATE_CONNECTED && s->qos; }
+
 zw_state_t zw_state(const zw_session_t *s) { return s->state; }
 
 const zw_counters_t *zw_counters(const zw_session_t *s) { return &s->counters; }
@@ -275,13 +277,14 @@ static zw_result_t handshake(zw_session_t *s) {
     zw_init_ack_t ack;
     zw_reader_t r = zw_reader(s->rx_buf + 2, n);
     ZW_RETURN_IF_ERR(zw_dec_init_ack(&r, &ack));
-    if (ack.version != ZW_PROTO_VERSION || ack.qos || (ack.resolution & 0x03u) == 0x03u ||
+    if (ack.version != ZW_PROTO_VERSION || (ack.resolution & 0x03u) == 0x03u ||
         ack.batch_size < 64u) {
         return ZW_ERR_PROTOCOL;
     }
     s->batch_size = ack.batch_size < ZW_BATCH_SIZE ? ack.batch_size : (uint16_t)ZW_BATCH_SIZE;
     s->sn_mask = zw_sn_mask_for(ack.resolution);
     s->patch = ack.patch >= 1u ? 1u : 0u;
+    s->qos = ack.qos;
     s->peer_whatami = ack.whatami;
     memcpy(s->peer_zid, ack.zid, ack.zid_len);
     s->peer_zid_len = ack.zid_len;
@@ -308,7 +311,9 @@ static zw_result_t handshake(zw_session_t *s) {
 
     s->peer_lease_ms = oack.lease_ms > 0u ? oack.lease_ms : 10000u;
     s->tx_sn[CH_BE] = s->tx_sn[CH_REL] = isn;
-    s->rx_last_sn[CH_BE] = s->rx_last_sn[CH_REL] = (oack.initial_sn - 1u) & s->sn_mask;
+    for (size_t p = 0; p < ZW_PRIOS; p++) {
+        s->rx_last_sn[p][CH_BE] = s->rx_last_sn[p][CH_REL] = (oack.initial_sn - 1u) & s->sn_mask;
+    }
     return ZW_OK;
 }
 
@@ -583,7 +588,9 @@ static zw_result_t handle_network(zw_session_t *s, zw_reader_t *r, uint8_t h, bo
     }
 }
 
-static bool frame_ext_ok(zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first, bool *drop) {
+static bool frame_ext_ok(zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first, bool *drop,
+                         unsigned *prio) {
+    *prio = ZW_PRIO_DATA; /* frames carry no QoS extension for the default priority */
     *first = false;
     *drop = false;
     *rc = ZW_OK;
@@ -601,6 +608,8 @@ static bool frame_ext_ok(zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first
             *first = true;
         } else if (e.header == 0x03u) {
             *drop = true;
+        } else if (e.header == 0x31u) {
+            *prio = (unsigned)(e.value & 0x07u); /* QoS: the frame's priority lane */
         } else if ((e.header & ZW_EXT_M) != 0u && e.header != 0x31u) {
             *rc = ZW_ERR_UNSUPPORTED;
             return false;
@@ -609,27 +618,31 @@ static bool frame_ext_ok(zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first
     return true;
 }
 
-static zw_result_t handle_fragment(zw_session_t *s, uint8_t h, uint32_t sn, bool first, bool drop,
+static zw_result_t handle_fragment(zw_session_t *s, uint8_t h, uint32_t sn, unsigned prio, bool first, bool drop,
                                    const uint8_t *data, size_t n) {
     const unsigned ch = (h & ZW_F5) != 0u ? CH_REL : CH_BE;
     const bool more = (h & ZW_F6) != 0u;
-    if (!zw_sn_accept(s->rx_last_sn[ch], sn, s->sn_mask)) {
+    const uint8_t lane = (uint8_t)(s->qos ? prio : ZW_PRIO_DATA);
+    uint32_t *last = &s->rx_last_sn[lane][ch];
+    if (!zw_sn_accept(*last, sn, s->sn_mask)) {
         s->counters.rx_dropped++;
         return ZW_OK;
     }
-    s->rx_last_sn[ch] = sn;
+    *last = sn;
     if (drop) {
         frag_reset(s);
         return ZW_OK;
     }
-    if (s->frag_active && (s->frag_reliable != (ch == CH_REL) || sn != s->frag_next_sn)) {
-        frag_reset(s); /* a piece went missing (or the channel changed) */
+    if (s->frag_active &&
+        (s->frag_reliable != (ch == CH_REL) || s->frag_lane != lane || sn != s->frag_next_sn)) {
+        frag_reset(s); /* a piece went missing (or the channel or priority lane changed) */
         s->counters.rx_dropped++;
     }
     if (first || (!s->frag_active && s->patch == 0u)) {
         frag_reset(s);
         s->frag_active = true;
         s->frag_reliable = ch == CH_REL;
+        s->frag_lane = lane;
     } else if (!s->frag_active) {
         s->counters.rx_dropped++; /* tail of a message we did not see start */
         return ZW_OK;
@@ -669,17 +682,19 @@ zw_result_t zw__rx_batch(zw_session_t *s, const uint8_t *body, size_t len) {
         zw_result_t rc;
         bool first;
         bool drop;
+        unsigned prio;
         ZW_RETURN_IF_ERR(zw_r_u8(&r, &h));
         switch (ZW_MID(h)) {
         case ZW_T_FRAME: {
             const unsigned ch = (h & ZW_F5) != 0u ? CH_REL : CH_BE;
             ZW_RETURN_IF_ERR(zw_r_zint32(&r, s->sn_mask, &sn));
-            if (!frame_ext_ok(&r, h, &rc, &first, &drop)) {
+            if (!frame_ext_ok(&r, h, &rc, &first, &drop, &prio)) {
                 return rc;
             }
-            bool accept = zw_sn_accept(s->rx_last_sn[ch], sn, s->sn_mask);
+            uint32_t *last = &s->rx_last_sn[s->qos ? prio : ZW_PRIO_DATA][ch];
+            bool accept = zw_sn_accept(*last, sn, s->sn_mask);
             if (accept) {
-                s->rx_last_sn[ch] = sn;
+                *last = sn;
             } else {
                 s->counters.rx_dropped++;
             }
@@ -697,12 +712,12 @@ zw_result_t zw__rx_batch(zw_session_t *s, const uint8_t *body, size_t len) {
         case ZW_T_FRAGMENT: {
             const uint8_t *data;
             ZW_RETURN_IF_ERR(zw_r_zint32(&r, s->sn_mask, &sn));
-            if (!frame_ext_ok(&r, h, &rc, &first, &drop)) {
+            if (!frame_ext_ok(&r, h, &rc, &first, &drop, &prio)) {
                 return rc;
             }
             size_t n = zw_r_left(&r);
             ZW_RETURN_IF_ERR(zw_r_take(&r, n, &data));
-            return handle_fragment(s, h, sn, first, drop, data, n);
+            return handle_fragment(s, h, sn, prio, first, drop, data, n);
         }
         case ZW_T_KEEP_ALIVE:
             if ((h & ZW_FZ) != 0u) {
@@ -1040,7 +1055,9 @@ void zw__test_attach(zw_session_t *s, uint32_t sn_mask, uint32_t peer_initial_sn
     if (s->opts.lease_ms == 0u) {
         zw_options_default(&s->opts);
     }
-    s->rx_last_sn[0] = s->rx_last_sn[1] = (peer_initial_sn - 1u) & sn_mask;
+    for (size_t p = 0; p < ZW_PRIOS; p++) {
+        s->rx_last_sn[p][0] = s->rx_last_sn[p][1] = (peer_initial_sn - 1u) & sn_mask;
+    }
     s->tx_sn[0] = s->tx_sn[1] = 0u;
     if (s->next_sub_id == 0u) {
         s->next_sub_id = 1u;

@@ -120,7 +120,7 @@ void test_skipExts_UnknownMandatory_UnsupportedButSkipped(void) {
 void test_initSyn_Golden161_Matches(void) {
     const uint8_t expect[] = {0xc1, 0x09, 0xf2, 0x47, 0x29, 0x62, 0x2a, 0xd1, 0x56, 0xe8,
                               0x36, 0x41, 0x0e, 0x3f, 0xac, 0x20, 0xcd, 0xd6, 0x01, 0x0a,
-                              0x00, 0x08, 0x27, 0x01};
+                              0x00, 0x08, 0x81, 0x27, 0x01}; /* QoS (unit, more), Patch = 1 */
     uint8_t buf[64];
     zw_writer_t w = zw_writer(buf, sizeof(buf));
     TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_init_syn(&w, ZID161, 16, 2048));

@@ -107,22 +107,41 @@ void test_open_Golden161Handshake_Connected(void) {
     TEST_ASSERT_EQUAL_UINT16(2048, S.batch_size);
     TEST_ASSERT_EQUAL_UINT8(1, S.patch);
     TEST_ASSERT_EQUAL_UINT32(3000, S.peer_lease_ms);
-    TEST_ASSERT_EQUAL_UINT32(ROUTER_SN - 1u, S.rx_last_sn[1]);
+    TEST_ASSERT_EQUAL_UINT32(ROUTER_SN - 1u, S.rx_last_sn[ZW_PRIO_DATA][1]);
     TEST_ASSERT_EQUAL_UINT32(1, zw_counters(&S)->connects);
-    /* InitSyn: 18 00 c1 09 f2 <zid16> 0a 00 08 27 01 */
+    /* InitSyn: 19 00 c1 09 f2 <zid16> 0a 00 08 81 27 01 (QoS offered, then Patch) */
     const uint8_t *tx = g_mock.tx;
-    TEST_ASSERT_EQUAL_HEX8_ARRAY(((const uint8_t[]){0x18, 0x00, 0xc1, 0x09, 0xf2}), tx, 5);
+    TEST_ASSERT_EQUAL_HEX8_ARRAY(((const uint8_t[]){0x19, 0x00, 0xc1, 0x09, 0xf2}), tx, 5);
     TEST_ASSERT_EQUAL_HEX8_ARRAY(S.zid, tx + 5, 16);
-    TEST_ASSERT_EQUAL_HEX8_ARRAY(((const uint8_t[]){0x0a, 0x00, 0x08, 0x27, 0x01}), tx + 21, 5);
+    TEST_ASSERT_EQUAL_HEX8_ARRAY(((const uint8_t[]){0x0a, 0x00, 0x08, 0x81, 0x27, 0x01}), tx + 21, 6);
     TEST_ASSERT_NOT_EQUAL(0, S.zid[15]);
+    TEST_ASSERT_FALSE(S.qos); /* this InitAck (golden, nothing offered back) has no QoS */
     /* OpenSyn: 38 00 42 02 <sn4> 31 <cookie> */
-    tx += 26;
+    tx += 27;
     TEST_ASSERT_EQUAL_HEX8(0x42, tx[2]);
     TEST_ASSERT_EQUAL_HEX8(0x02, tx[3]);
     size_t snlen = zw_zint_len(S.tx_sn[1]);
     TEST_ASSERT_EQUAL_HEX8(0x31, tx[4 + snlen]);
     TEST_ASSERT_EQUAL_HEX8_ARRAY(INIT_ACK + 23, tx + 5 + snlen, 49);
-    TEST_ASSERT_EQUAL_size_t(26u + 2u + 3u + snlen + 49u, g_mock.tx_len);
+    TEST_ASSERT_EQUAL_size_t(27u + 2u + 3u + snlen + 49u, g_mock.tx_len);
+}
+
+void test_open_RouterAcceptsQos_PriorityLanesOn(void) {
+    uint8_t ack[sizeof(INIT_ACK) + 1];
+    memcpy(ack, INIT_ACK, sizeof(INIT_ACK) - 2u);
+    const uint8_t exts[] = {0x81, 0x27, 0x01}; /* QoS (unit, more), Patch = 1, as §5.2 observed */
+    memcpy(ack + sizeof(INIT_ACK) - 2u, exts, sizeof(exts));
+    mock_rx_batch(ack, sizeof(ack));
+    mock_rx_batch(OPEN_ACK, sizeof(OPEN_ACK));
+    zw_options_t o;
+    zw_options_default(&o);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_open(&S, "tcp/127.0.0.1:7447", &o, 5000));
+    TEST_ASSERT_TRUE(S.qos);
+    TEST_ASSERT_EQUAL_UINT8(1, S.patch);
+    for (unsigned p = 0; p < ZW_PRIOS; p++) { /* every lane starts at the router's initial SN */
+        TEST_ASSERT_EQUAL_UINT32(ROUTER_SN - 1u, S.rx_last_sn[p][0]);
+        TEST_ASSERT_EQUAL_UINT32(ROUTER_SN - 1u, S.rx_last_sn[p][1]);
+    }
 }
 
 void test_open_RouterRefusesOpen_RefusedAndRetries(void) {
@@ -314,6 +333,77 @@ void test_rx_RepeatedSn_Dropped(void) {
     TEST_ASSERT_EQUAL_INT(3, G1.n);
 }
 
+/* A reliable FRAME on priority lane prio (QoS extension 0x31 unless it is the default lane). */
+static size_t frame_lane(uint8_t *b, uint32_t sn, unsigned prio, uint8_t type) {
+    size_t n = frame(b, (uint8_t)(type | 0x20u | (prio != ZW_PRIO_DATA ? 0x80u : 0u)), sn);
+    if (prio != ZW_PRIO_DATA) {
+        b[n++] = 0x31;
+        b[n++] = (uint8_t)prio;
+    }
+    return n;
+}
+
+void test_rx_Qos_EachPriorityLaneKeepsItsOwnSn(void) {
+    attach();
+    S.qos = true;
+    uint32_t a;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
+    uint8_t batch[128];
+    size_t n = frame_lane(batch, 1000, ZW_PRIO_DATA, 0x05);
+    n += push_put(batch + n, "k", "data");
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+    n = frame_lane(batch, 1000, 0u, 0x05); /* control lane, same SN: its own counter */
+    n += push_put(batch + n, "k", "ctrl");
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+    TEST_ASSERT_EQUAL_INT(2, G1.n);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n)); /* repeated on lane 0 */
+    TEST_ASSERT_EQUAL_INT(2, G1.n);
+    TEST_ASSERT_EQUAL_UINT32(1u, zw_counters(&S)->rx_dropped);
+    n = frame_lane(batch, 1001, ZW_PRIO_DATA, 0x05);
+    n += push_put(batch + n, "k", "next");
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+    TEST_ASSERT_EQUAL_INT(3, G1.n);
+    TEST_ASSERT_EQUAL_STRING("k", G1.key);
+    TEST_ASSERT_EQUAL_UINT32(1000u, S.rx_last_sn[0][1]);
+    TEST_ASSERT_EQUAL_UINT32(1001u, S.rx_last_sn[ZW_PRIO_DATA][1]);
+}
+
+void test_rx_NoQos_PriorityExtensionIgnored_OneLane(void) {
+    attach(); /* QoS not negotiated: one lane, whatever a frame's extension says */
+    uint32_t a;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
+    uint8_t batch[128];
+    size_t n = frame_lane(batch, 1000, ZW_PRIO_DATA, 0x05);
+    n += push_put(batch + n, "k", "a");
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+    n = frame_lane(batch, 1000, 0u, 0x05);
+    n += push_put(batch + n, "k", "b");
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+    TEST_ASSERT_EQUAL_INT(1, G1.n); /* the same SN on the one lane: a repeat */
+}
+
+void test_rx_Qos_FragmentInterruptedByAnotherLane_Dropped(void) {
+    attach();
+    S.qos = true;
+    uint32_t a;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
+    uint8_t b[64];
+    size_t n = frame_lane(b, 1000, ZW_PRIO_DATA, 0x46); /* first piece, more follow */
+    b[0] |= 0x80u;
+    b[n++] = 0x02; /* first-fragment marker */
+    const uint8_t part1[] = {0x3d, 0x00, 0x01, 'k', 0x01, 0x04, 'a'};
+    memcpy(b + n, part1, sizeof(part1));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, b, n + sizeof(part1)));
+    TEST_ASSERT_TRUE(S.frag_active);
+    n = frame_lane(b, 1001, 1u, 0x06); /* the next SN, but on lane 1: not this message's piece */
+    const uint8_t part2[] = {'b', 'c', 'd'};
+    memcpy(b + n, part2, sizeof(part2));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, b, n + sizeof(part2)));
+    TEST_ASSERT_EQUAL_INT(0, G1.n);
+    TEST_ASSERT_FALSE(S.frag_active);
+    TEST_ASSERT_TRUE(zw_counters(&S)->rx_dropped >= 1u);
+}
+
 void test_rx_TwoFramesOneBatch_BothDelivered(void) {
     attach();
     uint32_t a;
@@ -487,7 +577,7 @@ void test_rx_MalformedBatches_ErrorNoDelivery(void) {
     uint8_t batch[64];
     size_t n = frame_put(batch, 1000, "k/x", "hello");
     for (size_t cut = 1; cut < n; cut++) { /* every truncation */
-        S.rx_last_sn[1] = 999;
+        S.rx_last_sn[ZW_PRIO_DATA][1] = 999;
         TEST_ASSERT_TRUE(zw__rx_batch(&S, batch, cut) < 0 || G1.n == 0);
     }
     TEST_ASSERT_EQUAL_INT(0, G1.n);
@@ -767,6 +857,7 @@ void test_hold_LinkDropped_HeldDiscardedNotResent(void) {
 int main(void) {
     UNITY_BEGIN();
     RUN_TEST(test_open_Golden161Handshake_Connected);
+    RUN_TEST(test_open_RouterAcceptsQos_PriorityLanesOn);
     RUN_TEST(test_open_RouterRefusesOpen_RefusedAndRetries);
     RUN_TEST(test_open_NoAnswer_Timeout);
     RUN_TEST(test_open_BadLocator_Arg);
@@ -778,6 +869,9 @@ int main(void) {
     RUN_TEST(test_token_DeclareUndeclare_Sent);
     RUN_TEST(test_rx_PushFullKey_DispatchedByLocalMatch);
     RUN_TEST(test_rx_RepeatedSn_Dropped);
+    RUN_TEST(test_rx_Qos_EachPriorityLaneKeepsItsOwnSn);
+    RUN_TEST(test_rx_NoQos_PriorityExtensionIgnored_OneLane);
+    RUN_TEST(test_rx_Qos_FragmentInterruptedByAnotherLane_Dropped);
     RUN_TEST(test_rx_TwoFramesOneBatch_BothDelivered);
     RUN_TEST(test_rx_RouterKeyexprIds_Golden165Resolved);
     RUN_TEST(test_rx_OwnKeyexprId_ResolvedWithM0_UnknownDropped);

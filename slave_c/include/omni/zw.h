@@ -70,6 +70,11 @@ _Static_assert(ZW_MAX_SUBSCRIBERS >= 1 && ZW_MAX_KEYEXPRS >= 1 && ZW_MAX_TOKENS 
                    ZW_MAX_REMOTE_KEYEXPRS >= 1,
                "every table needs at least one slot");
 
+/** Zenoh priority lanes: 8 with QoS negotiated; frames at ZW_PRIO_DATA (the default
+ *  priority, "Data") carry no QoS extension, and without QoS every frame is on that lane. */
+#define ZW_PRIOS 8u
+#define ZW_PRIO_DATA 5u
+
 /* ------------------------------------------------------------------ types */
 
 /** Connection state. */
@@ -181,7 +186,8 @@ typedef struct {
     uint8_t peer_whatami;
     uint32_t sn_mask;
     uint32_t tx_sn[2]; /* [0] best effort, [1] reliable */
-    uint32_t rx_last_sn[2];
+    uint32_t rx_last_sn[ZW_PRIOS][2]; /* [priority lane][channel]; only ZW_PRIO_DATA without QoS */
+    bool qos;                         /* QoS negotiated: the router runs 8 priority lanes */
     uint32_t peer_lease_ms;
     uint8_t zid[16];
     uint8_t peer_zid[16];
@@ -212,6 +218,7 @@ typedef struct {
     bool frag_active;
     bool frag_overflow;
     bool frag_reliable;
+    uint8_t frag_lane;
     uint32_t frag_next_sn;
     char rx_key[2 * ZW_MAX_KEY_LEN + 2]; /* resolved key of the sample being delivered */
 
@@ -265,6 +272,10 @@ void zw_close(zw_session_t *s);
 
 /** True when the session is open. */
 bool zw_is_connected(const zw_session_t *s);
+
+/** True when the open session negotiated QoS (zw offers it; a router may refuse): the router
+ *  then runs one transmission lane per priority instead of a single one. */
+bool zw_has_qos(const zw_session_t *s);
 
 /** Connection state. */
 zw_state_t zw_state(const zw_session_t *s);
