@@ -117,9 +117,11 @@ class SimNode:
             session.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"), express=False,
                                       congestion_control=cc)
             for i in range(n)]
-        self._clock_pub = session.declare_publisher(cfg.key("clock"), express=False, congestion_control=cc)
-        self._truth_pub = session.declare_publisher(cfg.key("sim", "truth"), express=True,
-                                                    congestion_control=cc)
+        # With a lane, clock and truth go out on it; these publishers exist only without one.
+        self._clock_pub = None if self._lane else session.declare_publisher(
+            cfg.key("clock"), express=False, congestion_control=cc)
+        self._truth_pub = None if self._lane else session.declare_publisher(
+            cfg.key("sim", "truth"), express=True, congestion_control=cc)
         if self._lane is not None:
             self._clock_key = self._lane.declare(cfg.key("clock"))
             self._truth_key = self._lane.declare(cfg.key("sim", "truth"))
@@ -278,13 +280,18 @@ class SimNode:
                 continue
             pub.put(SimEncoder(i + 1, tick, stamp, w.encoder_raw(i + 1), ls).encode())
 
+    def _put_clock(self, clock: bytes) -> None:
+        """The Python path's clock (the lane sends its own)."""
+        if self._clock_pub is not None:
+            self._clock_pub.put(clock)
+
     def _publish_truth(self) -> None:
         t = self.world.truth()
         msg = Odometry(self._truth_seq & _TICK_MASK, self._stamp(), t.x, t.y, t.theta, t.vx, t.vy, t.omega,
                        t.distance).encode()
         if self._lane is not None:
             self._lane.put(self._truth_key, msg)  # goes out with the next tick's batch
-        else:
+        elif self._truth_pub is not None:
             self._truth_pub.put(msg)
         self._truth_seq += 1
 
@@ -365,7 +372,7 @@ class SimNode:
                     return False
                 deadline = now + timeout
             if pending:  # a participant that joined after this tick's clock went out needs it
-                self._clock_pub.put(clock)
+                self._put_clock(clock)
             if waiting:
                 self._publish_encoders(waiting)
         return not self._stop.is_set()
@@ -417,7 +424,7 @@ class SimNode:
                 self._answered = [bool(gone >> i & 1) for i in range(n)]
                 self._remaining = n - bin(gone).count("1")
             clock = Clock(tick, w.time_ns, dt_ns).encode()
-            self._clock_pub.put(clock)
+            self._put_clock(clock)
             self._publish_encoders()
             if not self._wait_all(tick, clock):
                 return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
@@ -547,6 +554,8 @@ class SimNode:
         if self._lane is not None:
             self._lane.close()
         for p in [*self._enc_pub, self._clock_pub, self._truth_pub]:
+            if p is None:
+                continue
             p.undeclare()  # type: ignore[no-untyped-call]
 
     def summary(self) -> str:
