@@ -2,8 +2,8 @@
  * fuzz_zw_rx.c - libFuzzer harness for the zw receive path. The input is a
  * byte stream cut into batches by its own 2-byte length prefixes (as the TCP
  * reader does); every batch goes through zw__rx_batch() of a connected
- * session with subscribers, own and router key-expression ids. The platform is
- * stubbed: nothing touches the network.
+ * session with subscribers, own and router key-expression ids, with and without
+ * QoS priority lanes. The platform is stubbed: nothing touches the network.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -81,6 +81,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     /* first byte picks SN resolution and patch level */
     uint32_t mask = (mode & 3u) == 0u ? 0x7Fu : ((mode & 3u) == 1u ? 0x3FFFu : 0x0FFFFFFFu);
     zw__test_attach(s, mask, (uint32_t)(mode >> 2) & mask, 2048u, (mode & 0x80u) ? 0u : 1u, 0u);
+    s->qos = (mode & 0x40u) != 0u; /* and whether QoS lanes were negotiated */
     uint32_t id;
     uint16_t kid;
     if (zw_declare_subscriber(s, "**", on_sample, NULL, &id) != ZW_OK ||

@@ -610,7 +610,7 @@ static bool frame_ext_ok(zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first
             *drop = true;
         } else if (e.header == 0x31u) {
             *prio = (unsigned)(e.value & 0x07u); /* QoS: the frame's priority lane */
-        } else if ((e.header & ZW_EXT_M) != 0u && e.header != 0x31u) {
+        } else if ((e.header & ZW_EXT_M) != 0u) {
             *rc = ZW_ERR_UNSUPPORTED;
             return false;
         }
