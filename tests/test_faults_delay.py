@@ -23,8 +23,8 @@ from conftest import Procs
 from delayproxy import DelayProxy
 from omnirt import messages as M
 from omnirt.zconf import client_config
-from rig import BUILD, Series, free_port
-from test_faults_kit import Report, TeleopStream, realtime_robot, slave_log_events, wait_wall
+from rig import BUILD, free_port
+from test_faults_kit import Report, TeleopStream, driving, realtime_robot, slave_log_events, wait_wall, watch_wheel
 
 VICTIM = 2
 SHORT_S = 0.05  # well inside the 200 ms ramp time: nothing may change
@@ -47,16 +47,10 @@ def test_slaveBehindDelayedLink_shortDelayNoWatchdog_longDelayStaleSetpointsStop
             procs.start(f"slave-{w.number}", [slave, "--robot", cfg.name, "--wheel", str(w.number), "--connect", via,
                                               "--hal", "sim", "--config", str(cfg_path), "--stamp-check", "on"])
         procs.start("sim", [sys.executable, "-m", "omnisim", "--robot", str(cfg_path), "--endpoint", ep])
-        k = cfg.key
         log_name = f"slave-{VICTIM}"
         with zenoh.open(client_config(ep, 30.0)) as s:
-            status = Series(s, k("status"), M.Status.decode)
-            state = Series(s, k("wheel", VICTIM, "state"), M.WheelState.decode)
-            status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
+            status, state = watch_wheel(s, cfg, VICTIM)
             with TeleopStream(s, cfg, vx=0.3):
-                def driving(xs: list[object]) -> bool:
-                    return bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1  # type: ignore[attr-defined]
-
                 state.wait(driving, 30, "wheel 2 running")
 
                 # A short delay: 100 more reports (1 s), every one running, no setpoint refused.

@@ -135,6 +135,19 @@ def realtime_robot(tmp: Path, endpoint: str) -> tuple[Path, RobotConfig]:
     return path, load_robot(path)
 
 
+def watch_wheel(s: zenoh.Session, cfg: RobotConfig, wheel: int) -> tuple[Series, Series]:
+    """The master's Status and ``wheel``'s WheelState, recorded from once every wheel is healthy."""
+    status = Series(s, cfg.key("status"), M.Status.decode)
+    state = Series(s, cfg.key("wheel", wheel, "state"), M.WheelState.decode)
+    status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
+    return status, state
+
+
+def driving(xs: Sequence[object]) -> bool:
+    """The last WheelState says running, with a target above 1 rad/s."""
+    return bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1  # type: ignore[attr-defined]
+
+
 class TeleopStream:
     """A teleop-like command stream for realtime tests: a body twist every 50 ms of wall time from
     a thread (pacing, not an event wait), for as long as the context lasts."""

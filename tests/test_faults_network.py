@@ -33,7 +33,7 @@ from omnirt.config import RobotConfig
 from omnirt.master import wheel_config_message
 from omnirt.zconf import client_config
 from rig import BUILD, Series, free_port
-from test_faults_kit import Report, TeleopStream, realtime_robot, slave_log_events, wait_wall
+from test_faults_kit import Report, TeleopStream, driving, realtime_robot, slave_log_events, wait_wall, watch_wheel
 
 VICTIM = 2
 
@@ -115,13 +115,10 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
     bit = 1 << (VICTIM - 1)
     rep = Report([])
     with zenoh.open(client_config(ep, 30.0)) as s:
-        status = Series(s, k("status"), M.Status.decode)
-        state = Series(s, k("wheel", VICTIM, "state"), M.WheelState.decode)
         sp1 = Series(s, k("wheel", 1, "setpoint"), M.WheelSetpoint.decode)
-        status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
+        status, state = watch_wheel(s, cfg, VICTIM)
         with TeleopStream(s, cfg, vx=0.3):
-            state.wait(lambda xs: bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1, 30,  # type: ignore[attr-defined]
-                       "wheel 2 running")
+            state.wait(driving, 30, "wheel 2 running")
             n_status = len(status.snapshot())
             netns.cut()
             t_cut = time.monotonic()
@@ -190,15 +187,11 @@ def test_slaveCutOffBriefly_sessionKept_routerResumesForwarding_drivesAgain(
     offer taken out, and passed 8 of 8 with it. The slave's silence restart is off here, so only
     the kept session can bring it back."""
     ep, cfg = _start_set(netns, procs, tmp_path, ("--silence-ms", "0"))
-    k = cfg.key
     log_name = f"slave-{VICTIM}"
     with zenoh.open(client_config(ep, 30.0)) as s:
-        status = Series(s, k("status"), M.Status.decode)
-        state = Series(s, k("wheel", VICTIM, "state"), M.WheelState.decode)
-        status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
+        status, state = watch_wheel(s, cfg, VICTIM)
         with TeleopStream(s, cfg, vx=0.3):
-            state.wait(lambda xs: bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1, 30,  # type: ignore[attr-defined]
-                       "wheel 2 running")
+            state.wait(driving, 30, "wheel 2 running")
             assert "(qos on)" in procs.log(log_name)
             opens = len(slave_log_events(procs.log(log_name), "session open"))
             netns.cut()

@@ -343,25 +343,26 @@ static size_t frame_lane(uint8_t *b, uint32_t sn, unsigned prio, uint8_t type) {
     return n;
 }
 
+/* Feed one reliable frame on lane prio holding a PUT of payload on key "k". */
+static void rx_lane_put(uint32_t sn, unsigned prio, const char *payload) {
+    uint8_t batch[128];
+    size_t n = frame_lane(batch, sn, prio, 0x05);
+    n += push_put(batch + n, "k", payload);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+}
+
 void test_rx_Qos_EachPriorityLaneKeepsItsOwnSn(void) {
     attach();
     S.qos = true;
     uint32_t a;
     TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
-    uint8_t batch[128];
-    size_t n = frame_lane(batch, 1000, ZW_PRIO_DATA, 0x05);
-    n += push_put(batch + n, "k", "data");
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
-    n = frame_lane(batch, 1000, 0u, 0x05); /* control lane, same SN: its own counter */
-    n += push_put(batch + n, "k", "ctrl");
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+    rx_lane_put(1000, ZW_PRIO_DATA, "data");
+    rx_lane_put(1000, 0u, "ctrl"); /* control lane, same SN: its own counter */
     TEST_ASSERT_EQUAL_INT(2, G1.n);
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n)); /* repeated on lane 0 */
+    rx_lane_put(1000, 0u, "ctrl"); /* repeated on lane 0 */
     TEST_ASSERT_EQUAL_INT(2, G1.n);
     TEST_ASSERT_EQUAL_UINT32(1u, zw_counters(&S)->rx_dropped);
-    n = frame_lane(batch, 1001, ZW_PRIO_DATA, 0x05);
-    n += push_put(batch + n, "k", "next");
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+    rx_lane_put(1001, ZW_PRIO_DATA, "next");
     TEST_ASSERT_EQUAL_INT(3, G1.n);
     TEST_ASSERT_EQUAL_STRING("k", G1.key);
     TEST_ASSERT_EQUAL_UINT32(1000u, S.rx_last_sn[0][1]);
@@ -372,13 +373,8 @@ void test_rx_NoQos_PriorityExtensionIgnored_OneLane(void) {
     attach(); /* QoS not negotiated: one lane, whatever a frame's extension says */
     uint32_t a;
     TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
-    uint8_t batch[128];
-    size_t n = frame_lane(batch, 1000, ZW_PRIO_DATA, 0x05);
-    n += push_put(batch + n, "k", "a");
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
-    n = frame_lane(batch, 1000, 0u, 0x05);
-    n += push_put(batch + n, "k", "b");
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n));
+    rx_lane_put(1000, ZW_PRIO_DATA, "a");
+    rx_lane_put(1000, 0u, "b");
     TEST_ASSERT_EQUAL_INT(1, G1.n); /* the same SN on the one lane: a repeat */
 }
 
