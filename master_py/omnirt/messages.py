@@ -251,7 +251,7 @@ class WheelState:
     stamp_ns: i64, ns. slave's clock at the measurement
     setpoint_seq: u32, 1. sequence number of the last applied setpoint
     omega_setpoint: f32, rad/s. last applied setpoint
-    omega_target: f32, rad/s. target after the slew limit and the watchdog (0 from stage 1)
+    omega_target: f32, rad/s. target after the slew limit and the watchdog (in stage 1: 0, or slewing to 0 with the PID ramp)
     omega_measured: f32, rad/s. estimated wheel speed
     duty: f32, 1. motor command in [-1, 1], after inversion is undone (positive = forward)
     integrator: f32, 1. PID integral term, in duty units

@@ -241,8 +241,9 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
     }
 
     float duty = 0.0f;
-    if (om_wheel_pid_runs(w, mode)) {
-        if (!om_wheel_pid_runs(w, prev)) {
+    const bool pid_on = om_wheel_pid_runs(w, mode);
+    if (pid_on) {
+        if (!w->pid_on) {
             /* Bumpless start: from the measured speed, with a clean controller. */
             om_pid_reset(&w->pid);
             const float lim = w->cfg.max_speed;
@@ -255,10 +256,11 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
     } else {
         /* Off, or stage 1 braking: duty 0 with the driver still on shorts the motor (slow decay). */
         w->target = 0.0f;
-        if (om_wheel_pid_runs(w, prev)) {
+        if (w->pid_on) {
             om_pid_reset(&w->pid);
         }
     }
+    w->pid_on = pid_on;
     w->mode = mode;
     w->duty = duty;
     w->enabled = om_wheel_driving(mode);

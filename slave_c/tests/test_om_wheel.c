@@ -11,6 +11,8 @@ static om_wheel_t w;
 static om_wheel_out_t out;
 static double plant_pos; /* counts: a wheel whose speed follows 40 rad/s per unit duty */
 static bool plant_stuck;
+static bool plant_lag;       /* the speed follows with a 100 ms lag (a wheel with inertia) */
+static double plant_omega;   /* rad/s, with plant_lag */
 static int64_t now;
 
 void setUp(void) {
@@ -18,6 +20,8 @@ void setUp(void) {
     memset(&out, 0, sizeof out);
     plant_pos = 1000.0;
     plant_stuck = false;
+    plant_lag = false;
+    plant_omega = 0.0;
     now = 0;
 }
 void tearDown(void) {}
@@ -32,7 +36,10 @@ static om_err_t send(uint32_t seq, float omega, uint8_t flags) {
 /* Advance 1 ms: the plant integrates the last drive, then the wheel steps. */
 static void tick(void) {
     const float d = out.enabled ? out.duty : 0.0f;
-    if (!plant_stuck) {
+    if (plant_lag) {
+        plant_omega += (40.0 * (double)d - plant_omega) * 0.001 / 0.1;
+        plant_pos += plant_omega * 0.001 * 2048.0 / 6.283185307179586;
+    } else if (!plant_stuck) {
         plant_pos += 40.0 * (double)d * 0.001 * 2048.0 / 6.283185307179586;
     }
     now += MS;
@@ -169,8 +176,62 @@ void test_om_wheel_setpoint_rx_FreshSetpointDuringRamp_RunsAgain(void) {
     run(20, &seq, 5.0f, OM_SETPOINT_ENABLE);
     TEST_ASSERT_EQUAL_UINT8(OM_MODE_RUNNING, w.mode);
     TEST_ASSERT_BITS_LOW(OM_FAULT_WATCHDOG_RAMP, w.faults);
-    TEST_ASSERT_TRUE(out.duty > 0.0f); /* the loop closes again, from the measured speed */
+    TEST_ASSERT_TRUE(out.duty > 0.0f); /* the loop closes again */
     TEST_ASSERT_FLOAT_WITHIN(0.5f, 5.0f, w.target);
+}
+
+/* With the lagging plant: drive at 10 rad/s, then let the setpoints stop for `silent_ms`. */
+static void drive_then_silence(uint8_t flags, int silent_ms, uint32_t *seq) {
+    plant_lag = true;
+    om_wheel_config_t c = *om_wheel_config(&w);
+    c.config_id = 6u;
+    c.flags = flags;
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_config_apply(&w, &c, NULL));
+    run(800, seq, 10.0f, OM_SETPOINT_ENABLE);
+    TEST_ASSERT_FLOAT_WITHIN(1.5f, 10.0f, w.enc.omega);
+    run(silent_ms, NULL, 0.0f, 0u);
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_RAMPING, w.mode);
+}
+
+void test_om_wheel_setpoint_rx_FreshSetpointWhileBraking_ResumesFromMeasuredSpeed(void) {
+    uint32_t seq = 0;
+    drive_then_silence(0u, 250, &seq); /* 50 ms of brake: the wheel still turns */
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, w.target);
+    TEST_ASSERT_TRUE(w.enc.omega > 3.0f);
+    TEST_ASSERT_EQUAL_INT(OM_OK, send(++seq, 10.0f, OM_SETPOINT_ENABLE));
+    tick();
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_RUNNING, w.mode);
+    TEST_ASSERT_FLOAT_WITHIN(1e-4f, w.enc.omega + 0.4f, w.target); /* bumpless: one slew step up */
+    TEST_ASSERT_TRUE(out.duty > 0.0f);
+}
+
+void test_om_wheel_config_apply_RampFlagSetWhileBraking_PidStartsFromMeasuredSpeed(void) {
+    uint32_t seq = 0;
+    drive_then_silence(0u, 230, &seq);
+    om_wheel_config_t c = *om_wheel_config(&w);
+    c.config_id = 7u;
+    c.flags = OM_CONFIG_WATCHDOG_PID_RAMP;
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_config_apply(&w, &c, NULL));
+    tick();
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_RAMPING, w.mode);
+    TEST_ASSERT_TRUE(w.enc.omega > 3.0f);
+    TEST_ASSERT_FLOAT_WITHIN(1e-4f, w.enc.omega - 0.4f, w.target); /* down from the measured speed */
+    TEST_ASSERT_TRUE(out.duty > 0.0f); /* no reverse kick from a loop closing on target 0 */
+}
+
+void test_om_wheel_config_apply_RampFlagClearedWhileRamping_BrakesWithCleanController(void) {
+    uint32_t seq = 0;
+    drive_then_silence(OM_CONFIG_WATCHDOG_PID_RAMP, 215, &seq);
+    TEST_ASSERT_TRUE(state().integrator != 0.0f); /* the PID is braking */
+    om_wheel_config_t c = *om_wheel_config(&w);
+    c.config_id = 8u;
+    c.flags = 0u;
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_config_apply(&w, &c, NULL));
+    tick();
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_RAMPING, w.mode);
+    TEST_ASSERT_TRUE(out.enabled);
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, out.duty);
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, state().integrator);
 }
 
 void test_om_wheel_setpoint_rx_StaleSeq_DroppedAndCounted(void) {
@@ -370,6 +431,9 @@ int main(void) {
     RUN_TEST(test_om_wheel_step_PidRampFlag_TargetSlewsToZeroUnderThePid);
     RUN_TEST(test_om_wheel_setpoint_rx_AfterDisable_RecoversOnlyWithClearFaults);
     RUN_TEST(test_om_wheel_setpoint_rx_FreshSetpointDuringRamp_RunsAgain);
+    RUN_TEST(test_om_wheel_setpoint_rx_FreshSetpointWhileBraking_ResumesFromMeasuredSpeed);
+    RUN_TEST(test_om_wheel_config_apply_RampFlagSetWhileBraking_PidStartsFromMeasuredSpeed);
+    RUN_TEST(test_om_wheel_config_apply_RampFlagClearedWhileRamping_BrakesWithCleanController);
     RUN_TEST(test_om_wheel_setpoint_rx_StaleSeq_DroppedAndCounted);
     RUN_TEST(test_om_wheel_setpoint_rx_SeqWrap_NewerAccepted);
     RUN_TEST(test_om_wheel_setpoint_rx_SeqRestartAfterSilence_Accepted);

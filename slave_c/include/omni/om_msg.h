@@ -99,7 +99,7 @@ typedef struct {
     int64_t stamp_ns; /* ns: slave's clock at the measurement */
     uint32_t setpoint_seq; /* 1: sequence number of the last applied setpoint */
     float omega_setpoint; /* rad/s: last applied setpoint */
-    float omega_target; /* rad/s: target after the slew limit and the watchdog (0 from stage 1) */
+    float omega_target; /* rad/s: target after the slew limit and the watchdog (in stage 1: 0, or slewing to 0 with the PID ramp) */
     float omega_measured; /* rad/s: estimated wheel speed */
     float duty; /* 1: motor command in [-1, 1], after inversion is undone (positive = forward) */
     float integrator; /* 1: PID integral term, in duty units */

@@ -72,6 +72,7 @@ typedef struct {
     float target;    /* rad/s after slew/ramp */
     float duty;      /* forward-positive duty of the last step */
     bool enabled;
+    bool pid_on;     /* the velocity loop ran in the last step (a flag change must not fake it) */
     bool stepped;    /* now_ns is valid */
     uint8_t mode;
     uint8_t wheel;
