@@ -281,9 +281,9 @@ class SimNode:
             pub.put(SimEncoder(i + 1, tick, stamp, w.encoder_raw(i + 1), ls).encode())
 
     def _put_clock(self, clock: bytes) -> None:
-        """The Python path's clock (the lane sends its own)."""
-        if self._clock_pub is not None:
-            self._clock_pub.put(clock)
+        """The Python path's clock (only it calls this: the lane sends its own)."""
+        assert self._clock_pub is not None
+        self._clock_pub.put(clock)
 
     def _publish_truth(self) -> None:
         t = self.world.truth()
@@ -291,7 +291,8 @@ class SimNode:
                        t.distance).encode()
         if self._lane is not None:
             self._lane.put(self._truth_key, msg)  # goes out with the next tick's batch
-        elif self._truth_pub is not None:
+        else:
+            assert self._truth_pub is not None  # declared whenever there is no lane
             self._truth_pub.put(msg)
         self._truth_seq += 1
 

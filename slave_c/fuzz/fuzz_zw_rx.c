@@ -80,8 +80,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     uint8_t mode = size > 0 ? data[0] : 0;
     /* first byte picks SN resolution and patch level */
     uint32_t mask = (mode & 3u) == 0u ? 0x7Fu : ((mode & 3u) == 1u ? 0x3FFFu : 0x0FFFFFFFu);
-    zw__test_attach(s, mask, (uint32_t)(mode >> 2) & mask, 2048u, (mode & 0x80u) ? 0u : 1u, 0u);
-    s->qos = (mode & 0x40u) != 0u; /* and whether QoS lanes were negotiated */
+    /* ... and bit 6 whether QoS lanes were negotiated (bits 2-6 also give the initial SN) */
+    zw__test_attach(s, mask, (uint32_t)(mode >> 2) & mask, 2048u, (mode & 0x80u) ? 0u : 1u,
+                    (mode & 0x40u) != 0u, 0u);
     uint32_t id;
     uint16_t kid;
     if (zw_declare_subscriber(s, "**", on_sample, NULL, &id) != ZW_OK ||

@@ -259,6 +259,13 @@ static zw_result_t redeclare_all(zw_session_t *s) {
     return ZW_OK;
 }
 
+/* Every lane and channel expects the peer's initial SN next (one lane is used without QoS). */
+static void rx_sn_init(zw_session_t *s, uint32_t peer_initial_sn) {
+    for (size_t p = 0; p < ZW_PRIOS; p++) {
+        s->rx_last_sn[p][CH_BE] = s->rx_last_sn[p][CH_REL] = (peer_initial_sn - 1u) & s->sn_mask;
+    }
+}
+
 static zw_result_t handshake(zw_session_t *s) {
     const uint64_t deadline = zw_plat_now_ms() + s->opts.connect_timeout_ms;
     zw_writer_t w = zw_writer(s->tx_buf + 2, sizeof(s->tx_buf) - 2u);
@@ -311,9 +318,7 @@ static zw_result_t handshake(zw_session_t *s) {
 
     s->peer_lease_ms = oack.lease_ms > 0u ? oack.lease_ms : 10000u;
     s->tx_sn[CH_BE] = s->tx_sn[CH_REL] = isn;
-    for (size_t p = 0; p < ZW_PRIOS; p++) {
-        s->rx_last_sn[p][CH_BE] = s->rx_last_sn[p][CH_REL] = (oack.initial_sn - 1u) & s->sn_mask;
-    }
+    rx_sn_init(s, oack.initial_sn);
     return ZW_OK;
 }
 
@@ -321,6 +326,7 @@ static zw_result_t handshake(zw_session_t *s) {
 static zw_result_t do_connect(zw_session_t *s) {
     zw_plat_close(&s->sock);
     s->rx_fill = 0;
+    s->qos = false; /* until this handshake says otherwise */
     frag_reset(s);
     ZW_RETURN_IF_ERR(zw_plat_random(s->zid, sizeof(s->zid)));
     if (s->zid[15] == 0u) {
@@ -588,9 +594,11 @@ static zw_result_t handle_network(zw_session_t *s, zw_reader_t *r, uint8_t h, bo
     }
 }
 
-static bool frame_ext_ok(zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first, bool *drop,
-                         unsigned *prio) {
-    *prio = ZW_PRIO_DATA; /* frames carry no QoS extension for the default priority */
+/* Read a FRAME/FRAGMENT's extensions: the fragment markers and the priority lane its SN counts
+ * on (ZW_PRIO_DATA when the frame has no QoS extension, and always without QoS negotiated). */
+static bool frame_ext_ok(const zw_session_t *s, zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first,
+                         bool *drop, uint8_t *lane) {
+    *lane = (uint8_t)ZW_PRIO_DATA;
     *first = false;
     *drop = false;
     *rc = ZW_OK;
@@ -609,7 +617,9 @@ static bool frame_ext_ok(zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first
         } else if (e.header == 0x03u) {
             *drop = true;
         } else if (e.header == 0x31u) {
-            *prio = (unsigned)(e.value & 0x07u); /* QoS: the frame's priority lane */
+            if (s->qos) {
+                *lane = (uint8_t)(e.value & 0x07u); /* QoS: bits 0-2 are the priority */
+            }
         } else if ((e.header & ZW_EXT_M) != 0u) {
             *rc = ZW_ERR_UNSUPPORTED;
             return false;
@@ -618,23 +628,24 @@ static bool frame_ext_ok(zw_reader_t *r, uint8_t h, zw_result_t *rc, bool *first
     return true;
 }
 
-static zw_result_t handle_fragment(zw_session_t *s, uint8_t h, uint32_t sn, unsigned prio, bool first, bool drop,
+static zw_result_t handle_fragment(zw_session_t *s, uint8_t h, uint32_t sn, uint8_t lane, bool first, bool drop,
                                    const uint8_t *data, size_t n) {
     const unsigned ch = (h & ZW_F5) != 0u ? CH_REL : CH_BE;
     const bool more = (h & ZW_F6) != 0u;
-    const uint8_t lane = (uint8_t)(s->qos ? prio : ZW_PRIO_DATA);
     uint32_t *last = &s->rx_last_sn[lane][ch];
     if (!zw_sn_accept(*last, sn, s->sn_mask)) {
         s->counters.rx_dropped++;
         return ZW_OK;
     }
     *last = sn;
+    const bool same_stream = s->frag_reliable == (ch == CH_REL) && s->frag_lane == lane;
     if (drop) {
-        frag_reset(s);
+        if (same_stream) {
+            frag_reset(s); /* the sender gave up this message; one on another lane goes on */
+        }
         return ZW_OK;
     }
-    if (s->frag_active &&
-        (s->frag_reliable != (ch == CH_REL) || s->frag_lane != lane || sn != s->frag_next_sn)) {
+    if (s->frag_active && (!same_stream || sn != s->frag_next_sn)) {
         frag_reset(s); /* a piece went missing (or the channel or priority lane changed) */
         s->counters.rx_dropped++;
     }
@@ -682,16 +693,16 @@ zw_result_t zw__rx_batch(zw_session_t *s, const uint8_t *body, size_t len) {
         zw_result_t rc;
         bool first;
         bool drop;
-        unsigned prio;
+        uint8_t lane;
         ZW_RETURN_IF_ERR(zw_r_u8(&r, &h));
         switch (ZW_MID(h)) {
         case ZW_T_FRAME: {
             const unsigned ch = (h & ZW_F5) != 0u ? CH_REL : CH_BE;
             ZW_RETURN_IF_ERR(zw_r_zint32(&r, s->sn_mask, &sn));
-            if (!frame_ext_ok(&r, h, &rc, &first, &drop, &prio)) {
+            if (!frame_ext_ok(s, &r, h, &rc, &first, &drop, &lane)) {
                 return rc;
             }
-            uint32_t *last = &s->rx_last_sn[s->qos ? prio : ZW_PRIO_DATA][ch];
+            uint32_t *last = &s->rx_last_sn[lane][ch];
             bool accept = zw_sn_accept(*last, sn, s->sn_mask);
             if (accept) {
                 *last = sn;
@@ -712,12 +723,12 @@ zw_result_t zw__rx_batch(zw_session_t *s, const uint8_t *body, size_t len) {
         case ZW_T_FRAGMENT: {
             const uint8_t *data;
             ZW_RETURN_IF_ERR(zw_r_zint32(&r, s->sn_mask, &sn));
-            if (!frame_ext_ok(&r, h, &rc, &first, &drop, &prio)) {
+            if (!frame_ext_ok(s, &r, h, &rc, &first, &drop, &lane)) {
                 return rc;
             }
             size_t n = zw_r_left(&r);
             ZW_RETURN_IF_ERR(zw_r_take(&r, n, &data));
-            return handle_fragment(s, h, sn, prio, first, drop, data, n);
+            return handle_fragment(s, h, sn, lane, first, drop, data, n);
         }
         case ZW_T_KEEP_ALIVE:
             if ((h & ZW_FZ) != 0u) {
@@ -1042,12 +1053,13 @@ zw_result_t zw_delete(zw_session_t *s, zw_key_t key, const uint8_t *attachment,
 /* ---------------------------------------------------------- test hooks */
 
 void zw__test_attach(zw_session_t *s, uint32_t sn_mask, uint32_t peer_initial_sn,
-                     uint16_t batch_size, uint8_t patch, uint64_t now_ms) {
+                     uint16_t batch_size, uint8_t patch, bool qos, uint64_t now_ms) {
     s->state = ZW_STATE_CONNECTED;
     s->sock.fd = 3;
     s->sn_mask = sn_mask;
     s->batch_size = batch_size;
     s->patch = patch;
+    s->qos = qos;
     s->now_ms = now_ms;
     s->last_rx_ms = now_ms;
     s->last_tx_ms = now_ms;
@@ -1055,9 +1067,7 @@ void zw__test_attach(zw_session_t *s, uint32_t sn_mask, uint32_t peer_initial_sn
     if (s->opts.lease_ms == 0u) {
         zw_options_default(&s->opts);
     }
-    for (size_t p = 0; p < ZW_PRIOS; p++) {
-        s->rx_last_sn[p][0] = s->rx_last_sn[p][1] = (peer_initial_sn - 1u) & sn_mask;
-    }
+    rx_sn_init(s, peer_initial_sn);
     s->tx_sn[0] = s->tx_sn[1] = 0u;
     if (s->next_sub_id == 0u) {
         s->next_sub_id = 1u;

@@ -19,6 +19,6 @@ ZW_MUST_CHECK zw_result_t zw__rx_batch(zw_session_t *s, const uint8_t *body, siz
  * socket is whatever the linked platform fakes.
  */
 void zw__test_attach(zw_session_t *s, uint32_t sn_mask, uint32_t peer_initial_sn,
-                     uint16_t batch_size, uint8_t patch, uint64_t now_ms);
+                     uint16_t batch_size, uint8_t patch, bool qos, uint64_t now_ms);
 
 #endif /* ZW_SESSION_H */

@@ -117,7 +117,8 @@ void test_skipExts_UnknownMandatory_UnsupportedButSkipped(void) {
     TEST_ASSERT_EQUAL_INT(ZW_OK, zw_r_skip_exts(&r));
 }
 
-void test_initSyn_Golden161_Matches(void) {
+/* §16.1's InitSyn (captured without QoS) with the QoS extension of §5.2 before Patch. */
+void test_initSyn_Golden161WithQos_Matches(void) {
     const uint8_t expect[] = {0xc1, 0x09, 0xf2, 0x47, 0x29, 0x62, 0x2a, 0xd1, 0x56, 0xe8,
                               0x36, 0x41, 0x0e, 0x3f, 0xac, 0x20, 0xcd, 0xd6, 0x01, 0x0a,
                               0x00, 0x08, 0x81, 0x27, 0x01}; /* QoS (unit, more), Patch = 1 */
@@ -410,7 +411,7 @@ int main(void) {
     RUN_TEST(test_ext_Encodings_Decoded);
     RUN_TEST(test_ext_ReservedEncoding_Malformed);
     RUN_TEST(test_skipExts_UnknownMandatory_UnsupportedButSkipped);
-    RUN_TEST(test_initSyn_Golden161_Matches);
+    RUN_TEST(test_initSyn_Golden161WithQos_Matches);
     RUN_TEST(test_initAck_Golden161_Decoded);
     RUN_TEST(test_initAck_EveryTruncation_Rejected);
     RUN_TEST(test_initAck_NotAck_Protocol);

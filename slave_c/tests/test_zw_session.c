@@ -69,12 +69,13 @@ static void open_session(void) {
     g_mock.tx_len = 0;
 }
 
-/* Attached session: router SN 1000 on both channels, 32-bit SN, batch 2048. */
-static void attach(void) {
+/* Attached session: router SN 1000 on both channels, 32-bit SN, batch 2048; QoS or not. */
+static void attach_with(bool qos) {
     zw_options_default(&S.opts);
     S.sock.fd = 7;
-    zw__test_attach(&S, 0x0FFFFFFFu, 1000u, 2048u, 1u, g_mock.now_ms);
+    zw__test_attach(&S, 0x0FFFFFFFu, 1000u, 2048u, 1u, qos, g_mock.now_ms);
 }
+static void attach(void) { attach_with(false); }
 
 static size_t frame(uint8_t *b, uint8_t hdr, uint32_t sn) {
     zw_writer_t w = zw_writer(b, 16);
@@ -352,8 +353,7 @@ static void rx_lane_put(uint32_t sn, unsigned prio, const char *payload) {
 }
 
 void test_rx_Qos_EachPriorityLaneKeepsItsOwnSn(void) {
-    attach();
-    S.qos = true;
+    attach_with(true);
     uint32_t a;
     TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
     rx_lane_put(1000, ZW_PRIO_DATA, "data");
@@ -378,26 +378,49 @@ void test_rx_NoQos_PriorityExtensionIgnored_OneLane(void) {
     TEST_ASSERT_EQUAL_INT(1, G1.n); /* the same SN on the one lane: a repeat */
 }
 
-void test_rx_Qos_FragmentInterruptedByAnotherLane_Dropped(void) {
-    attach();
-    S.qos = true;
-    uint32_t a;
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
+/* The first piece of a 4-byte PUT on key "k", on the Data lane at SN 1000 (more follow). */
+static void rx_first_piece_data_lane(void) {
     uint8_t b[64];
-    size_t n = frame_lane(b, 1000, ZW_PRIO_DATA, 0x46); /* first piece, more follow */
+    size_t n = frame_lane(b, 1000, ZW_PRIO_DATA, 0x46);
     b[0] |= 0x80u;
     b[n++] = 0x02; /* first-fragment marker */
     const uint8_t part1[] = {0x3d, 0x00, 0x01, 'k', 0x01, 0x04, 'a'};
     memcpy(b + n, part1, sizeof(part1));
     TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, b, n + sizeof(part1)));
     TEST_ASSERT_TRUE(S.frag_active);
-    n = frame_lane(b, 1001, 1u, 0x06); /* the next SN, but on lane 1: not this message's piece */
+}
+
+void test_rx_Qos_FragmentInterruptedByAnotherLane_Dropped(void) {
+    attach_with(true);
+    uint32_t a;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
+    rx_first_piece_data_lane();
+    uint8_t b[64];
+    size_t n = frame_lane(b, 1001, 1u, 0x06); /* the next SN, but on lane 1: not this message's piece */
     const uint8_t part2[] = {'b', 'c', 'd'};
     memcpy(b + n, part2, sizeof(part2));
     TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, b, n + sizeof(part2)));
     TEST_ASSERT_EQUAL_INT(0, G1.n);
     TEST_ASSERT_FALSE(S.frag_active);
     TEST_ASSERT_TRUE(zw_counters(&S)->rx_dropped >= 1u);
+}
+
+void test_rx_Qos_DropMarkerOnAnotherLane_MessageKept(void) {
+    attach_with(true);
+    uint32_t a;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_declare_subscriber(&S, "**", on_sample, &G1, &a));
+    rx_first_piece_data_lane();
+    const uint8_t drop_l1[] = {0xa6, 0xe8, 0x07, 0xb1, 0x01, 0x03}; /* lane 1 gives up its own */
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, drop_l1, sizeof(drop_l1)));
+    TEST_ASSERT_TRUE(S.frag_active);
+    uint8_t b[16];
+    size_t n = frame_lane(b, 1001, ZW_PRIO_DATA, 0x06); /* the last piece on the Data lane */
+    const uint8_t part2[] = {'b', 'c', 'd'};
+    memcpy(b + n, part2, sizeof(part2));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, b, n + sizeof(part2)));
+    TEST_ASSERT_EQUAL_INT(1, G1.n);
+    TEST_ASSERT_EQUAL_size_t(4, G1.len);
+    TEST_ASSERT_EQUAL_MEMORY("abcd", G1.payload, 4);
 }
 
 void test_rx_TwoFramesOneBatch_BothDelivered(void) {
@@ -868,6 +891,7 @@ int main(void) {
     RUN_TEST(test_rx_Qos_EachPriorityLaneKeepsItsOwnSn);
     RUN_TEST(test_rx_NoQos_PriorityExtensionIgnored_OneLane);
     RUN_TEST(test_rx_Qos_FragmentInterruptedByAnotherLane_Dropped);
+    RUN_TEST(test_rx_Qos_DropMarkerOnAnotherLane_MessageKept);
     RUN_TEST(test_rx_TwoFramesOneBatch_BothDelivered);
     RUN_TEST(test_rx_RouterKeyexprIds_Golden165Resolved);
     RUN_TEST(test_rx_OwnKeyexprId_ResolvedWithM0_UnknownDropped);
