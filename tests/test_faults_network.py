@@ -28,6 +28,7 @@ import pytest
 import zenoh
 
 from conftest import Procs
+from lossylink import LossyLink
 from omnirt import messages as M
 from omnirt.config import RobotConfig
 from omnirt.master import wheel_config_message
@@ -89,7 +90,8 @@ def netns() -> Iterator[Netns]:
     assert n.ns not in r.stdout, "namespace left behind"
 
 
-def _start_set(netns: Netns, procs: Procs, tmp_path: Path, victim_args: tuple[str, ...] = ()) -> tuple[str, RobotConfig]:
+def _start_set(netns: Netns | LossyLink, procs: Procs, tmp_path: Path,
+               victim_args: tuple[str, ...] = ()) -> tuple[str, RobotConfig]:
     """Master (embedded router on the host end of the veth), four C slaves, the victim inside the
     namespace, and the realtime sim; returns the endpoint and the config."""
     port = free_port()
@@ -221,3 +223,58 @@ def test_slaveCutOffBriefly_sessionKept_routerResumesForwarding_drivesAgain(
         assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
     Report([]).add(f"slave 2 cut off for {SHORT_CUT_S:.1f} s with the session kept (1 kHz encoder stream to it): "
                    f"driving again {run_s:.2f} s after the link was restored, on the same session")
+
+
+@pytest.fixture
+def lossy() -> Iterator[LossyLink]:
+    with LossyLink() as link:
+        yield link
+    r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=False)
+    assert link.ns not in r.stdout, "namespace left behind"
+    r = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, check=False)
+    assert f"olB{os.getpid() % 100000}" not in r.stdout, "TUN device left behind"
+
+
+def test_slaveLinkLossy_watchdogActsOnHeavyLoss_recoversWhenTheLossGoes(lossy: LossyLink, procs: Procs,
+                                                                         tmp_path: Path) -> None:
+    """Random packet loss both ways on slave 2's link (tests/lossylink.py: TUN devices and a
+    forwarder, since this kernel has no netem), the slave with the stamp check on."""
+    ep, cfg = _start_set(lossy, procs, tmp_path, ("--stamp-check", "on"))
+    log_name = f"slave-{VICTIM}"
+    rep = Report([])
+    with zenoh.open(client_config(ep, 30.0)) as s:
+        status, state = watch_wheel(s, cfg, VICTIM)
+        with TeleopStream(s, cfg, vx=0.3):
+            state.wait(driving, 30, "wheel 2 running")
+            t_heavy = 0.0
+            for loss in (0.1, 0.3, 0.6):
+                n0 = len(state.snapshot())
+                t0 = time.monotonic()
+                if loss == 0.3:
+                    t_heavy = t0
+                fwd0, drop0 = lossy.set_loss(loss)
+                wait_wall(lambda: time.monotonic() - t0 >= 4.0, 5, f"{loss:.0%} loss to last")
+                fwd1, drop1 = lossy.set_loss(loss)
+                xs = state.snapshot()[n0:]
+                stops = [t for t in slave_log_events(procs.log(log_name), "-> ramping") if t > t0]
+                modes = {m: sum(1 for x in xs if x.mode == m) for m in (M.MODE_RUNNING, M.MODE_RAMPING, M.MODE_DISABLED)}  # type: ignore[attr-defined]
+                rep.add(f"{loss:.0%} loss for 4 s: {drop1 - drop0} of {fwd1 - fwd0 + drop1 - drop0} packets dropped; "
+                        f"{len(xs)} states reached the master (running {modes[M.MODE_RUNNING]}, stage 1 {modes[M.MODE_RAMPING]}, "
+                        f"disabled {modes[M.MODE_DISABLED]}); watchdog stage 1 entered {len(stops)} times")
+            # Heavy loss stalls TCP for longer than the watchdog's times (retransmission
+            # back-off): the slave stops and disables its motor on its own.
+            slog = procs.log(log_name)
+            assert [t for t in slave_log_events(slog, "-> ramping") if t > t_heavy], slog[-2000:]
+            assert [t for t in slave_log_events(slog, "-> disabled") if t > t_heavy], slog[-2000:]
+            n0 = len(state.snapshot())
+            lossy.set_loss(0.0)
+            t_mend = time.monotonic()
+            mend_ns = int(t_mend * 1e9)
+            state.wait(lambda xs: any(x.stamp_ns > mend_ns and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
+                                      and abs(x.omega_target) > 1 for x in xs[n0:]), 20, "wheel 2 driving again")  # type: ignore[attr-defined]
+            back_s = time.monotonic() - t_mend
+            status.wait(lambda xs: any(x.wheels_healthy == 0xF and x.stamp_ns > mend_ns for x in xs), 10,  # type: ignore[attr-defined]
+                        "every wheel healthy again")
+            rep.add(f"loss removed: wheel 2 driving again after {back_s:.2f} s")
+    for name, p in procs.procs:
+        assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
