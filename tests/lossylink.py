@@ -45,7 +45,10 @@ class LossyLink:
     packets each way. Same attributes as the network test's ``Netns``: ``ns``, ``host_ip``,
     ``ns_ip``."""
 
-    def __init__(self) -> None:
+    def __init__(self, rto_min: str | None = None) -> None:
+        """``rto_min`` (e.g. "20ms"): TCP's minimum retransmission timeout on the routes over the
+        link, both ends (``ip route … rto_min``); None keeps the kernel's 200 ms."""
+        self._rto_min = rto_min or ""
         tag = os.getpid() % 100000
         self.ns, self._tag = f"oml{tag}", tag
         sub = 10 + tag % 240
@@ -53,7 +56,8 @@ class LossyLink:
         self._p: subprocess.Popen[str] | None = None
 
     def __enter__(self) -> "LossyLink":
-        self._p = subprocess.Popen([sys.executable, __file__, self.ns, str(self._tag), self.host_ip, self.ns_ip],
+        self._p = subprocess.Popen([sys.executable, __file__, self.ns, str(self._tag), self.host_ip, self.ns_ip,
+                                    self._rto_min],
                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         assert self._p.stdout is not None
         line = self._p.stdout.readline()
@@ -83,7 +87,7 @@ class LossyLink:
         subprocess.run(["ip", "netns", "del", self.ns], capture_output=True, check=False)
 
 
-def _serve(ns: str, tag: str, host_ip: str, ns_ip: str) -> None:
+def _serve(ns: str, tag: str, host_ip: str, ns_ip: str, rto_min: str) -> None:
     a, b = f"olA{tag}", f"olB{tag}"
     fa, fb = _tun(a), _tun(b)
     try:
@@ -94,6 +98,9 @@ def _serve(ns: str, tag: str, host_ip: str, ns_ip: str) -> None:
             _sh("ip", "netns", "exec", ns, *cmd)
         _sh("ip", "addr", "add", host_ip, "peer", ns_ip, "dev", b)
         _sh("ip", "link", "set", b, "up")
+        if rto_min:
+            _sh("ip", "route", "replace", ns_ip, "dev", b, "rto_min", rto_min)
+            _sh("ip", "netns", "exec", ns, "ip", "route", "replace", host_ip, "dev", a, "rto_min", rto_min)
     except BaseException:
         subprocess.run(["ip", "netns", "del", ns], capture_output=True, check=False)
         raise
@@ -137,4 +144,4 @@ def _serve(ns: str, tag: str, host_ip: str, ns_ip: str) -> None:
 
 
 if __name__ == "__main__":
-    _serve(*sys.argv[1:5])
+    _serve(*sys.argv[1:6])

@@ -227,7 +227,8 @@ def test_slaveCutOffBriefly_sessionKept_routerResumesForwarding_drivesAgain(
 
 @pytest.fixture
 def lossy() -> Iterator[LossyLink]:
-    with LossyLink() as link:
+    # OMNIRT_LOSSY_RTO_MIN=20ms measures the tuning docs/deploy.md suggests for lossy networks.
+    with LossyLink(os.environ.get("OMNIRT_LOSSY_RTO_MIN")) as link:
         yield link
     r = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=False)
     assert link.ns not in r.stdout, "namespace left behind"
