@@ -24,7 +24,8 @@ from delayproxy import DelayProxy
 from omnirt import messages as M
 from omnirt.zconf import client_config
 from rig import BUILD, free_port
-from test_faults_kit import Report, TeleopStream, driving, realtime_robot, slave_log_events, wait_wall, watch_wheel
+from test_faults_kit import (Report, TeleopStream, assert_all_alive, driving, realtime_robot, slave_log_events,
+                             wait_wall, watch_wheel)
 
 VICTIM = 2
 SHORT_S = 0.05  # well inside the 200 ms ramp time: nothing may change
@@ -99,8 +100,7 @@ def test_slaveBehindDelayedLink_shortDelayNoWatchdog_longDelayStaleSetpointsStop
     assert slog.count("-> disabled") == 1 and "mode disabled -> " in slog, slog[-2000:]
     left = min(t for t in slave_log_events(slog, "mode disabled -> "))
     assert left > t_mend, (left, t_mend)
-    for name, p in procs.procs:
-        assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
+    assert_all_alive(procs)
     rep.add(f"slave 2 behind a {SHORT_S * 1e3:.0f} ms delay: 100 reports, all running, no setpoint refused; "
             f"behind {LONG_S * 1e3:.0f} ms (stamp check on): watchdog ramp at {ramp * 1e3:.0f} ms, disabled at "
             f"{off * 1e3:.0f} ms (wall, from the change), {refused} stale setpoints refused; delay removed: healthy "

@@ -24,6 +24,7 @@ from omnirt import deploy
 from omnirt import messages as M
 from omnirt.config import RobotConfig, load_robot
 from omnirt.zconf import client_config
+from conftest import Procs
 from rig import MS, SEED_SIM, Pacer, Series, SimClock, free_port, robot_copy
 
 UP_TIMEOUT_S = 120.0  # a loaded machine runs the lockstep sim slowly, never differently
@@ -146,6 +147,21 @@ def watch_wheel(s: zenoh.Session, cfg: RobotConfig, wheel: int) -> tuple[Series,
 def driving(xs: Sequence[object]) -> bool:
     """The last WheelState says running, with a target above 1 rad/s."""
     return bool(xs) and xs[-1].mode == M.MODE_RUNNING and abs(xs[-1].omega_target) > 1  # type: ignore[attr-defined]
+
+
+def driving_since(state: Series, n0: int, t_mono: float, timeout: float, what: str) -> list[object]:
+    """Wait for a WheelState after index ``n0``, stamped after ``t_mono`` (realtime: the slave's
+    clock is CLOCK_MONOTONIC, as is time.monotonic()), that says running with a target above
+    1 rad/s; a backlog queued before ``t_mono`` does not count. Returns the states."""
+    t_ns = int(t_mono * 1e9)
+    return state.wait(lambda xs: any(x.stamp_ns > t_ns and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
+                                     and abs(x.omega_target) > 1 for x in xs[n0:]), timeout, what)  # type: ignore[attr-defined]
+
+
+def assert_all_alive(procs: Procs) -> None:
+    """Every process the test started still runs."""
+    for name, p in procs.procs:
+        assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
 
 
 class TeleopStream:

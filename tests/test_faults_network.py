@@ -34,7 +34,8 @@ from omnirt.config import RobotConfig
 from omnirt.master import wheel_config_message
 from omnirt.zconf import client_config
 from rig import BUILD, Series, free_port
-from test_faults_kit import Report, TeleopStream, driving, realtime_robot, slave_log_events, wait_wall, watch_wheel
+from test_faults_kit import (Report, TeleopStream, assert_all_alive, driving, driving_since, realtime_robot,
+                             slave_log_events, wait_wall, watch_wheel)
 
 VICTIM = 2
 
@@ -166,9 +167,7 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
         assert slave_log_events(slog, "session open")[-1] > t_mend
         assert after[-1].config_id == wheel_config_message(cfg, VICTIM).config_id  # type: ignore[attr-defined]
         assert "wheel 2 (front_left) is back" in procs.log("master")
-    for name, _ in procs.procs:
-        p = dict(procs.procs)[name]
-        assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
+    assert_all_alive(procs)
     rep.add(f"slave 2 cut off for {cut_s:.1f} s (100 % loss both ways, netns + veth): master marked it lost after {lost_s * 1e3:.0f} ms; "
             f"slave watchdog ramp at {ramp * 1e3:.0f} ms, disabled at {off * 1e3:.0f} ms (wall, from the cut); "
             f"link restored: healthy again after {back_s:.2f} s, driving on the fresh commands after {run_s:.2f} s")
@@ -205,12 +204,8 @@ def test_slaveCutOffBriefly_sessionKept_routerResumesForwarding_drivesAgain(
             n_status = len(status.snapshot())
             netns.mend()
             t_mend = time.monotonic()
-            # States stamped after the mend (the slave's realtime clock is CLOCK_MONOTONIC, as is
-            # time.monotonic()): the backlog the slave queued during the cut says "running" too.
-            mend_ns = int(t_mend * 1e9)
-            resumed = state.wait(lambda xs: any(x.stamp_ns > mend_ns and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
-                                                and abs(x.omega_target) > 1 for x in xs[n_states:]),  # type: ignore[attr-defined]
-                                 20, "wheel 2 driving again on the kept session")
+            # States stamped after the mend: the backlog the slave queued during the cut says "running" too.
+            resumed = driving_since(state, n_states, t_mend, 20, "wheel 2 driving again on the kept session")
             run_s = time.monotonic() - t_mend
             status.wait(lambda xs: any(x.wheels_healthy == 0xF for x in xs[n_status:]), 10, "every wheel healthy again")  # type: ignore[attr-defined]
         slog = procs.log(log_name)
@@ -219,8 +214,7 @@ def test_slaveCutOffBriefly_sessionKept_routerResumesForwarding_drivesAgain(
         assert not [t for t in slave_log_events(slog, "session lost") if t > t_cut], slog[-2000:]
         assert "mode disabled -> running" in slog
         assert resumed[-1].config_id == wheel_config_message(cfg, VICTIM).config_id  # type: ignore[attr-defined]
-    for name, p in procs.procs:
-        assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
+    assert_all_alive(procs)
     Report([]).add(f"slave 2 cut off for {SHORT_CUT_S:.1f} s with the session kept (1 kHz encoder stream to it): "
                    f"driving again {run_s:.2f} s after the link was restored, on the same session")
 
@@ -271,11 +265,9 @@ def test_slaveLinkLossy_watchdogActsOnHeavyLoss_recoversWhenTheLossGoes(lossy: L
             lossy.set_loss(0.0)
             t_mend = time.monotonic()
             mend_ns = int(t_mend * 1e9)
-            state.wait(lambda xs: any(x.stamp_ns > mend_ns and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
-                                      and abs(x.omega_target) > 1 for x in xs[n0:]), 20, "wheel 2 driving again")  # type: ignore[attr-defined]
+            driving_since(state, n0, t_mend, 20, "wheel 2 driving again")
             back_s = time.monotonic() - t_mend
             status.wait(lambda xs: any(x.wheels_healthy == 0xF and x.stamp_ns > mend_ns for x in xs), 10,  # type: ignore[attr-defined]
                         "every wheel healthy again")
             rep.add(f"loss removed: wheel 2 driving again after {back_s:.2f} s")
-    for name, p in procs.procs:
-        assert p.poll() is None, f"{name} died: {procs.log(name)[-1500:]}"
+    assert_all_alive(procs)

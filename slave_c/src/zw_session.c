@@ -628,16 +628,25 @@ static bool frame_ext_ok(const zw_session_t *s, zw_reader_t *r, uint8_t h, zw_re
     return true;
 }
 
+/* The SN rule for one lane and channel: a newer SN is taken (and becomes the bound), anything
+ * else is a repeat or stale and counted as dropped. */
+static bool rx_sn_take(zw_session_t *s, uint8_t lane, unsigned ch, uint32_t sn) {
+    uint32_t *last = &s->rx_last_sn[lane][ch];
+    if (!zw_sn_accept(*last, sn, s->sn_mask)) {
+        s->counters.rx_dropped++;
+        return false;
+    }
+    *last = sn;
+    return true;
+}
+
 static zw_result_t handle_fragment(zw_session_t *s, uint8_t h, uint32_t sn, uint8_t lane, bool first, bool drop,
                                    const uint8_t *data, size_t n) {
     const unsigned ch = (h & ZW_F5) != 0u ? CH_REL : CH_BE;
     const bool more = (h & ZW_F6) != 0u;
-    uint32_t *last = &s->rx_last_sn[lane][ch];
-    if (!zw_sn_accept(*last, sn, s->sn_mask)) {
-        s->counters.rx_dropped++;
+    if (!rx_sn_take(s, lane, ch, sn)) {
         return ZW_OK;
     }
-    *last = sn;
     const bool same_stream = s->frag_reliable == (ch == CH_REL) && s->frag_lane == lane;
     if (drop) {
         if (same_stream) {
@@ -702,13 +711,7 @@ zw_result_t zw__rx_batch(zw_session_t *s, const uint8_t *body, size_t len) {
             if (!frame_ext_ok(s, &r, h, &rc, &first, &drop, &lane)) {
                 return rc;
             }
-            uint32_t *last = &s->rx_last_sn[lane][ch];
-            bool accept = zw_sn_accept(*last, sn, s->sn_mask);
-            if (accept) {
-                *last = sn;
-            } else {
-                s->counters.rx_dropped++;
-            }
+            const bool accept = rx_sn_take(s, lane, ch, sn);
             while (zw_r_left(&r) > 0u && s->state == ZW_STATE_CONNECTED) {
                 uint8_t nh;
                 ZW_RETURN_IF_ERR(zw_r_peek(&r, &nh));
