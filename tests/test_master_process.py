@@ -21,13 +21,17 @@ CFG = load_robot(ROBOT)
 
 
 class FakeWheel:
-    """An ideal wheel: follows its setpoint exactly, echoes its config, reports at 100 Hz."""
+    """An ideal wheel on the master's clock: it turns at each setpoint's speed from that
+    setpoint's stamp to the next one's, so its position is a function of the setpoint stream
+    alone (the same for every wheel, however the threads are scheduled). It echoes its config
+    and reports about every 10 ms, stamped with the newest setpoint's stamp."""
 
     def __init__(self, session: zenoh.Session, n: int) -> None:
         self.n = n
         self.s = session
         self.omega = 0.0
         self.position = 0.0  # counts
+        self.stamp_ns = 0  # master's clock at ``position``
         self.setpoints: list[M.WheelSetpoint] = []
         self.configs: list[M.WheelConfig] = []
         self.config_id = 0
@@ -46,6 +50,9 @@ class FakeWheel:
         sp = M.WheelSetpoint.decode(sample.payload.to_bytes())
         with self.lock:
             self.setpoints.append(sp)
+            if self.stamp_ns and sp.stamp_ns > self.stamp_ns:
+                self.position += self.omega * (sp.stamp_ns - self.stamp_ns) * 1e-9 * self.cpr / (2 * math.pi)
+            self.stamp_ns = max(self.stamp_ns, sp.stamp_ns)
             self.omega = sp.omega if sp.flags & M.SETPOINT_ENABLE else 0.0
 
     def _on_cfg(self, sample: zenoh.Sample) -> None:
@@ -58,9 +65,8 @@ class FakeWheel:
         seq = 0
         while not self.stop.wait(0.01):
             with self.lock:
-                self.position += self.omega * 0.01 * self.cpr / (2 * math.pi)
                 seq += 1
-                st = M.WheelState(wheel=self.n, seq=seq, omega_measured=self.omega,
+                st = M.WheelState(wheel=self.n, seq=seq, stamp_ns=self.stamp_ns, omega_measured=self.omega,
                                   position=int(self.position), config_id=self.config_id)
             try:
                 self.pub.put(st.encode())

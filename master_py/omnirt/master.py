@@ -27,7 +27,7 @@ import zenoh
 from . import messages as M
 from .config import ConfigError, RobotConfig, check_endpoint, load_robot
 from .control import ControlCore
-from .odometry import Odometry
+from .odometry import Odometry, WheelRates
 from .supervisor import Supervisor
 from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
@@ -106,6 +106,7 @@ class Master:
         self._reported_refusal = [0] * self._n
         self._last_pos: list[int | None] = [None] * self._n
         self._rad_per_count = [2 * math.pi / w.counts_per_rev for w in cfg.wheels]
+        self._rates = WheelRates(self._rad_per_count)
         self._theta = 0.0  # unwrapped heading (rad)
         self._wrapped = 0.0
         self._seq = 0
@@ -254,26 +255,29 @@ class Master:
             self._config_sent_at[i] = t
             self._pub_cfg[i].put(c.encode())
 
-    def _odometry(self, now_ns: int, dt_s: float) -> None:
+    def _odometry(self, now_ns: int) -> None:
+        """Pose from each wheel's newest position; twist from each wheel's speed over its own
+        reports' stamps (WheelRates), never from displacement over the control period."""
         deltas = []
-        stamp = 0
         for i, w in enumerate(self.sup.wheels):
             s = w.state
             if s is None:
                 deltas.append(0.0)
                 continue
-            stamp = max(stamp, s.stamp_ns)
+            if w.lost:
+                self._rates.forget(i)
+            elif not self._rates.observe(i, s.position, s.stamp_ns, s.seq):
+                self._last_pos[i] = None  # a restarted slave counts from 0 again: no jump
             last = self._last_pos[i]
             self._last_pos[i] = s.position
             deltas.append(0.0 if last is None else (s.position - last) * self._rad_per_count[i])
         before = self.odom.pose.theta
-        pose = self.odom.update(deltas, dt=dt_s if dt_s > 0 else None)
+        pose = self.odom.update(deltas)
         self._theta += math.remainder(pose.theta - before, math.tau)
-        tw = self.odom.twist
+        tw = self.odom.twist_from_rates(self._rates.rates)
         self._odom_seq += 1
         msg = M.Odometry(seq=self._odom_seq, stamp_ns=now_ns, x=pose.x, y=pose.y, theta=self._theta,
-                         vx=tw.vx if tw else 0.0, vy=tw.vy if tw else 0.0, omega=tw.omega if tw else 0.0,
-                         distance=self.odom.distance)
+                         vx=tw.vx, vy=tw.vy, omega=tw.omega, distance=self.odom.distance)
         self._pub_odom.put(msg.encode())
 
     def step(self, now_ns: int, dt_ns: int) -> None:
@@ -284,7 +288,7 @@ class Master:
                 self._wheel_event(number, event)
             self._push_configs()
             wheels = self.core.step(now_ns, self._theta, hold=self._hold or not self.sup.all_seen())
-            self._odometry(now_ns, dt_ns / 1e9)
+            self._odometry(now_ns)
             self._seq = (self._seq + 1) & 0xFFFFFFFF or 1
             seq = self._seq
             states = [w.state for w in self.sup.wheels]

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from .kinematics import ChassisSpeeds, Geometry
 from .kinematics._checks import finite
 
-__all__ = ["Pose2d", "Odometry"]
+__all__ = ["Pose2d", "Odometry", "WheelRates"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,3 +134,55 @@ class Odometry:
         if dt is not None:
             self._twist = ChassisSpeeds(dx / dt, dy / dt, dth / dt)
         return Pose2d(self._x, self._y, self._theta)
+
+    def twist_from_rates(self, wheel_rates_rad_s: Sequence[float]) -> ChassisSpeeds:
+        """Body twist (forward map) of the given wheel speeds (rad/s, in wheel order)."""
+        if len(wheel_rates_rad_s) != self._n:
+            raise ValueError(
+                f"wheel rates must have {self._n} entries (one per wheel), got {len(wheel_rates_rad_s)}"
+            )
+        vx = vy = om = 0.0
+        for (a, b, c), w in zip(self._cols, wheel_rates_rad_s):
+            vx += a * w
+            vy += b * w
+            om += c * w
+        return ChassisSpeeds(vx, vy, om)
+
+
+class WheelRates:
+    """Each wheel's speed from its own reports: displacement over the reports' own stamps.
+
+    A control period that happens to see no new report of a wheel, or two, must not read as a
+    speed of 0 or twice the speed (which is what displacement over the control period gives
+    when reports and control periods beat against each other). So each wheel's speed is the
+    position change between two reports divided by the difference of the stamps the slave put
+    on them, and it is held until the next report with a newer stamp. A report whose sequence
+    number goes backwards (a restarted slave) starts the wheel afresh at speed 0.
+    """
+
+    __slots__ = ("_rad_per_count", "_ref", "rates")
+
+    def __init__(self, rad_per_count: Sequence[float]) -> None:
+        self._rad_per_count = list(rad_per_count)
+        self._ref: list[tuple[int, int, int] | None] = [None] * len(self._rad_per_count)
+        self.rates = [0.0] * len(self._rad_per_count)
+
+    def observe(self, i: int, position: int, stamp_ns: int, seq: int) -> bool:
+        """Take wheel i's newest report (position in counts, the slave's stamp, its seq).
+        Returns False when the report starts the wheel afresh (its seq went back: the slave
+        restarted, so its position count did too)."""
+        ref = self._ref[i]
+        if ref is None or seq < ref[2]:
+            self._ref[i] = (position, stamp_ns, seq)
+            self.rates[i] = 0.0
+            return ref is None
+        if stamp_ns <= ref[1]:
+            return True  # nothing measured since the last report: the speed holds
+        self.rates[i] = (position - ref[0]) * self._rad_per_count[i] / ((stamp_ns - ref[1]) * 1e-9)
+        self._ref[i] = (position, stamp_ns, seq)
+        return True
+
+    def forget(self, i: int) -> None:
+        """Wheel i is lost: its speed reads 0 until its next report (whose seq still tells
+        whether the slave restarted meanwhile)."""
+        self.rates[i] = 0.0
