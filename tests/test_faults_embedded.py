@@ -28,12 +28,19 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             rig.kill("master", signal.SIGKILL)
             wait_wall(lambda: all(slave_log_events(rig.log(f"slave-{w.number}"), "session lost")
                                   for w in cfg.wheels), 30, "every slave to see the link go")
-            # The router is gone: nothing flows until it is back, so what came before is "before".
-            seq_before = [max(x.setpoint_seq for x in st.snapshot()) for st in rig.states]  # type: ignore[attr-defined]
-            n_states = [len(st.snapshot()) for st in rig.states]
+            status_seq_before = max(x.seq for x in rig.status.snapshot())  # type: ignore[attr-defined]
             n_sps = [len(sp.snapshot()) for sp in rig.setpoints]
             rig.dep.restart("master", wait_healthy_s=0)  # type: ignore[union-attr]
             t_back, t_back_unix = time.monotonic(), time.time()
+            # Samples the old router sent may still be in our session's hands after the kill. Our
+            # session hears the new master only on a new link, after the old link's samples are all
+            # delivered: so once the new master's first Status is here (its seq starts again),
+            # what the recorders hold is "before" (plus perhaps a little of "after", which only
+            # narrows what the checks below look at).
+            rig.status.wait(lambda xs: any(x.seq < status_seq_before for x in xs[-5:]), UP_TIMEOUT_S,  # type: ignore[attr-defined]
+                            "the new master's first Status")
+            n_states = [len(st.snapshot()) for st in rig.states]
+            seq_before = [max(x.setpoint_seq for x in st.snapshot()) for st in rig.states]  # type: ignore[attr-defined]
             n_status = len(rig.status.snapshot())
             wait_wall(lambda: len(master_log_events(rig.log("master"), " is up")) >= up_before + len(cfg.wheels), 30,
                       "the new master to see every wheel")
@@ -53,7 +60,11 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             # The new master counts its setpoints from 1 again, one per control period, so its
             # own seq reaches the old one after (seq_before - 1) periods: only a state from before
             # then can show the old master's setpoint.
-            new_sps = rig.setpoints[j].snapshot()[n_sps[j]:]
+            # The new master's setpoints: from where the sequence starts again (late ones of the
+            # old master may come first).
+            sps = rig.setpoints[j].snapshot()
+            reset = next((i for i in range(max(1, n_sps[j]), len(sps)) if sps[i].seq < sps[i - 1].seq), len(sps))  # type: ignore[attr-defined]
+            new_sps = sps[reset:]
             assert new_sps, f"wheel {w.number}: no setpoint from the new master"
             first = min(new_sps, key=lambda x: x.seq)  # type: ignore[attr-defined]
             horizon = first.stamp_ns + (seq_before[j] - first.seq) * (1_000_000_000 // cfg.rates.control_hz)  # type: ignore[attr-defined]
