@@ -60,10 +60,15 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             # The new master counts its setpoints from 1 again, one per control period, so its
             # own seq reaches the old one after (seq_before - 1) periods: only a state from before
             # then can show the old master's setpoint.
-            # The new master's setpoints: from where the sequence starts again (late ones of the
-            # old master may come first).
+            # The new master's setpoints: where the stream stops being one master's (each next
+            # setpoint of one master has the next seq and is one period later; late ones of the
+            # old master may come after the snapshot). A new master that began later cannot
+            # continue the old one's (seq, stamp) line: that would put its start at the old one's.
             sps = rig.setpoints[j].snapshot()
-            reset = next((i for i in range(max(1, n_sps[j]), len(sps)) if sps[i].seq < sps[i - 1].seq), len(sps))  # type: ignore[attr-defined]
+            period = 1_000_000_000 // cfg.rates.control_hz
+            reset = next((i for i in range(max(1, n_sps[j]), len(sps))
+                          if not (sps[i].seq == sps[i - 1].seq + 1 and sps[i].stamp_ns == sps[i - 1].stamp_ns + period)),  # type: ignore[attr-defined]
+                         len(sps))
             new_sps = sps[reset:]
             assert new_sps, f"wheel {w.number}: no setpoint from the new master"
             first = min(new_sps, key=lambda x: x.seq)  # type: ignore[attr-defined]
