@@ -8,13 +8,15 @@ cd "$(dirname "$0")"
 if [ "${OMNIRT_SKIP_APT:-0}" != 1 ]; then
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq
-  # Toolchains (C11 + CMake, clang for libFuzzer, Cortex-M cross compiler), valgrind for the
-  # instruction counts, systemd for unit-file checks, iproute2 for network-fault tests, Chromium
-  # for the web-viewer test.
+  # Toolchains (C11 + CMake, clang for libFuzzer, Cortex-M cross compiler, Rust 1.96 for the
+  # serial router: bookworm's plain cargo is too old), valgrind for the instruction counts,
+  # systemd for unit-file checks, iproute2 for network-fault tests, Chromium for the web-viewer
+  # test.
   apt-get install -y -qq --no-install-recommends \
     build-essential cmake ninja-build pkg-config git ca-certificates \
     python3 python3-venv python3-dev \
     clang libclang-rt-14-dev gcc-arm-none-eabi libnewlib-arm-none-eabi binutils-arm-none-eabi \
+    cargo-web rustc-web \
     valgrind systemd iproute2 procps psmisc chromium >/dev/null
 fi
 
@@ -28,4 +30,10 @@ fi
 cmake -S slave_c -B build -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DPython3_EXECUTABLE="$PWD/.venv/bin/python" >/dev/null
 cmake --build build
-echo "omnirt installed: .venv (Python packages omnirt, omnisim), build/ (C slave and tools)"
+# The SBC-side router for boards on serial lines (router/): eclipse-zenoh from crates.io with
+# its serial transport, built by Debian's cargo-web/rustc-web (1.96) whatever else is on PATH,
+# at the versions Cargo.lock pins. About 5 minutes the first time on 2 cores, seconds after.
+CARGO_TARGET_DIR="$PWD/build/router" RUSTC=/usr/bin/rustc /usr/bin/cargo build --release --locked \
+  --quiet --manifest-path router/Cargo.toml
+echo "omnirt installed: .venv (Python packages omnirt, omnisim), build/ (C slave and tools)," \
+  "build/router/release/omnirt-router (serial router)"

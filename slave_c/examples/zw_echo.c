@@ -2,7 +2,8 @@
  * zw-echo - benchmark helper: subscribe to key A and republish every payload
  * unchanged on key B, using the zw client.
  *
- *   zw-echo -e tcp/127.0.0.1:7447 --in bench/ping --out bench/pong
+ *   zw-echo -e tcp/127.0.0.1:7447 --in bench/ping --out bench/pong [--lease-ms MS]
+ *   zw-echo -e serial//dev/ttyACM0#baudrate=921600 ...   (eclipse-zenoh's serial link)
  *
  * Runs until SIGINT/SIGTERM. Prints "zw-echo: ready" on stderr once connected.
  */
@@ -46,6 +47,8 @@ int main(int argc, char **argv) {
     const char *ep = "tcp/127.0.0.1:7447";
     const char *in = "bench/ping";
     const char *out = "bench/pong";
+    zw_options_t opts;
+    zw_options_default(&opts);
     for (int i = 1; i + 1 < argc; i += 2) {
         if (!strcmp(argv[i], "-e")) {
             ep = argv[i + 1];
@@ -53,8 +56,10 @@ int main(int argc, char **argv) {
             in = argv[i + 1];
         } else if (!strcmp(argv[i], "--out")) {
             out = argv[i + 1];
+        } else if (!strcmp(argv[i], "--lease-ms")) {
+            opts.lease_ms = (uint32_t)strtoul(argv[i + 1], NULL, 10);
         } else {
-            fprintf(stderr, "usage: zw-echo -e tcp/HOST:PORT --in KEY_A --out KEY_B\n");
+            fprintf(stderr, "usage: zw-echo -e LOCATOR --in KEY_A --out KEY_B [--lease-ms MS]\n");
             return 2;
         }
     }
@@ -63,7 +68,7 @@ int main(int argc, char **argv) {
     echo_t e;
     memset(&e, 0, sizeof(e));
     e.s = &g_session;
-    zw_result_t rc = zw_open(e.s, ep, NULL, zw_plat_now_ms());
+    zw_result_t rc = zw_open(e.s, ep, &opts, zw_plat_now_ms());
     if (rc == ZW_ERR_ARG) {
         fprintf(stderr, "zw-echo: bad endpoint %s\n", ep);
         return 2;
@@ -78,9 +83,9 @@ int main(int argc, char **argv) {
     while (!g_stop) {
         rc = zw_poll(e.s, zw_plat_now_ms(), 100u);
         if (!ready && zw_is_connected(e.s)) {
-            fprintf(stderr, "zw-echo: ready\n");
-            ready = true;
+            fprintf(stderr, "zw-echo: ready (session %u)\n", (unsigned)zw_counters(e.s)->connects);
         }
+        ready = zw_is_connected(e.s);
     }
     fprintf(stderr, "zw-echo: echoed=%ld failed=%ld\n", e.echoed, e.failed);
     zw_close(e.s);

@@ -3,7 +3,10 @@
  * byte stream cut into batches by its own 2-byte length prefixes (as the TCP
  * reader does); every batch goes through zw__rx_batch() of a connected
  * session with subscribers, own and router key-expression ids, with and without
- * QoS priority lanes. The platform is stubbed: nothing touches the network.
+ * QoS priority lanes. Then the same bytes arrive on a serial session, through
+ * zw_poll's serial receive path (the z-serial frame reader, link frames, a
+ * broken frame ending the link). The platform is stubbed: nothing touches the
+ * network.
  */
 #include <stddef.h>
 #include <stdint.h>
@@ -13,12 +16,21 @@
 #include "zw_session.h"
 
 static uint64_t g_now;
+/* What the stub's recv hands out (the serial pass), a few bytes at a time. */
+static const uint8_t *g_rx;
+static size_t g_rx_len;
 
 zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host, uint16_t port,
                                 uint32_t timeout_ms) {
     (void)host;
     (void)port;
     (void)timeout_ms;
+    sock->fd = -1;
+    return ZW_ERR_CONNECT;
+}
+zw_result_t zw_plat_serial_open(zw_plat_sock_t *sock, const char *device, uint32_t baudrate) {
+    (void)device;
+    (void)baudrate;
     sock->fd = -1;
     return ZW_ERR_CONNECT;
 }
@@ -35,10 +47,17 @@ zw_result_t zw_plat_send(zw_plat_sock_t *sock, const uint8_t *buf, size_t len,
 zw_result_t zw_plat_recv(zw_plat_sock_t *sock, uint8_t *buf, size_t cap, uint32_t timeout_ms,
                          size_t *got) {
     (void)sock;
-    (void)buf;
-    (void)cap;
     (void)timeout_ms;
-    *got = 0;
+    size_t n = g_rx_len < cap ? g_rx_len : cap;
+    if (n > 37u) {
+        n = 37u; /* odd chunks: frames straddle reads */
+    }
+    if (n > 0u) {
+        memcpy(buf, g_rx, n);
+        g_rx += n;
+        g_rx_len -= n;
+    }
+    *got = n;
     return ZW_OK;
 }
 void zw_plat_close(zw_plat_sock_t *sock) { sock->fd = -1; }
@@ -72,6 +91,18 @@ static void on_sample(const zw_sample_t *smp, void *ctx) {
 
 static zw_session_t g_s;
 
+static void declare_all(zw_session_t *s) {
+    uint32_t id;
+    uint16_t kid;
+    if (zw_declare_subscriber(s, "**", on_sample, NULL, &id) != ZW_OK ||
+        zw_declare_subscriber(s, "demo/*/x", on_sample, NULL, &id) != ZW_OK ||
+        zw_declare_subscriber(s, "a/$*b/**/c", on_sample, NULL, &id) != ZW_OK ||
+        zw_declare_keyexpr(s, "demo", &kid) != ZW_OK ||
+        zw_declare_keyexpr(s, "demo/raw/out", &kid) != ZW_OK) {
+        __builtin_trap();
+    }
+}
+
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     zw_session_t *s = &g_s;
@@ -83,15 +114,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     /* ... and bit 6 whether QoS lanes were negotiated (bits 2-6 also give the initial SN) */
     zw__test_attach(s, mask, (uint32_t)(mode >> 2) & mask, 2048u, (mode & 0x80u) ? 0u : 1u,
                     (mode & 0x40u) != 0u, 0u);
-    uint32_t id;
-    uint16_t kid;
-    if (zw_declare_subscriber(s, "**", on_sample, NULL, &id) != ZW_OK ||
-        zw_declare_subscriber(s, "demo/*/x", on_sample, NULL, &id) != ZW_OK ||
-        zw_declare_subscriber(s, "a/$*b/**/c", on_sample, NULL, &id) != ZW_OK ||
-        zw_declare_keyexpr(s, "demo", &kid) != ZW_OK ||
-        zw_declare_keyexpr(s, "demo/raw/out", &kid) != ZW_OK) {
-        __builtin_trap();
-    }
+    declare_all(s);
     size_t off = size > 0 ? 1u : 0u;
     while (off + 2u <= size && s->state == ZW_STATE_CONNECTED) {
         size_t n = (size_t)data[off] | ((size_t)data[off + 1u] << 8);
@@ -106,5 +129,21 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         (void)rc;
         off += n;
     }
+
+    /* The serial pass: the bytes after the mode byte are the line. */
+    memset(s, 0, sizeof(*s));
+    zw_options_default(&s->opts);
+    s->opts.reconnect = false;
+    zw__test_attach(s, mask, (uint32_t)(mode >> 2) & mask, 1500u, (mode & 0x80u) ? 0u : 1u,
+                    (mode & 0x40u) != 0u, 0u);
+    zw__test_serial(s);
+    declare_all(s);
+    g_rx = data + (size > 0 ? 1u : 0u);
+    g_rx_len = size > 0 ? size - 1u : 0u;
+    for (unsigned k = 0; k < 4096u && g_rx_len > 0u && s->state == ZW_STATE_CONNECTED; k++) {
+        zw_result_t rc = zw_poll(s, g_now, 0u);
+        (void)rc;
+    }
+    g_rx_len = 0;
     return 0;
 }

@@ -182,6 +182,61 @@ zw_result_t zw_parse_locator(const char *locator, char *host, size_t host_cap, u
     return ZW_OK;
 }
 
+zw_result_t zw_parse_serial_locator(const char *locator, char *device, size_t device_cap,
+                                    uint32_t *baud) {
+    static const char prefix[] = "serial/";
+    static const char bkey[] = "baudrate=";
+    if (locator == NULL || device == NULL || device_cap == 0u || baud == NULL) {
+        return ZW_ERR_ARG;
+    }
+    const size_t len = strlen(locator);
+    if (len <= sizeof(prefix) - 1u || memcmp(locator, prefix, sizeof(prefix) - 1u) != 0) {
+        return ZW_ERR_ARG;
+    }
+    const char *dev = locator + sizeof(prefix) - 1u;
+    const char *end = locator + len;
+    const char *hash = dev;
+    while (hash < end && *hash != '#') {
+        hash++;
+    }
+    const size_t dn = (size_t)(hash - dev);
+    if (dn == 0u || dn >= device_cap) {
+        return ZW_ERR_ARG;
+    }
+    uint32_t b = ZW_SERIAL_DEFAULT_BAUD;
+    /* Parameters: key=value pairs separated by ';' after the '#'. */
+    const char *p = hash < end ? hash + 1 : end;
+    while (p < end) {
+        const char *q = p;
+        while (q < end && *q != ';') {
+            q++;
+        }
+        const size_t n = (size_t)(q - p);
+        if (n >= sizeof(bkey) - 1u && memcmp(p, bkey, sizeof(bkey) - 1u) == 0) {
+            const char *d = p + sizeof(bkey) - 1u;
+            if (d >= q) {
+                return ZW_ERR_ARG;
+            }
+            uint32_t v = 0;
+            for (; d < q; d++) {
+                if (*d < '0' || *d > '9' || v > 400000000u) {
+                    return ZW_ERR_ARG;
+                }
+                v = v * 10u + (uint32_t)(*d - '0');
+            }
+            if (v == 0u) {
+                return ZW_ERR_ARG;
+            }
+            b = v;
+        }
+        p = q < end ? q + 1 : end;
+    }
+    memcpy(device, dev, dn);
+    device[dn] = '\0';
+    *baud = b;
+    return ZW_OK;
+}
+
 bool zw_sn_accept(uint32_t last, uint32_t sn, uint32_t mask) {
     uint32_t gap = (sn - last) & mask;
     return gap != 0u && gap <= (mask >> 1);

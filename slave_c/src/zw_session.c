@@ -68,12 +68,37 @@ static void link_drop(zw_session_t *s) {
     frag_reset(s);
 }
 
-/* Send tx_buf[0..n) as one batch: the prefix is filled in here. */
-static zw_result_t send_batch(zw_session_t *s, size_t n) {
-    size_t body = n - 2u;
+typedef struct {
+    zw_session_t *s;
+    uint32_t timeout_ms;
+} ser_out_ctx_t;
+
+/* Serial: where the frame writer's chunks go. */
+static zw_result_t ser_out(void *ctx, const uint8_t *p, size_t n) {
+    ser_out_ctx_t *c = (ser_out_ctx_t *)ctx;
+    return zw_plat_send(&c->s->sock, p, n, c->timeout_ms);
+}
+
+static zw_result_t ser_write(zw_session_t *s, uint8_t hdr, const uint8_t *data, size_t n,
+                             uint32_t timeout_ms) {
+    ser_out_ctx_t c = {s, timeout_ms};
+    return zw_ser_write_frame(hdr, data, n, ser_out, &c);
+}
+
+/* Write tx_buf[2..2+body) to the link as one batch: after its 2-byte length prefix on TCP
+ * (a stream), as one z-serial frame on a serial line (a datagram link, no prefix). */
+static zw_result_t link_write(zw_session_t *s, size_t body, uint32_t timeout_ms) {
+    if (s->serial) {
+        return ser_write(s, ZW_SER_HDR_DATA, s->tx_buf + 2, body, timeout_ms);
+    }
     s->tx_buf[0] = (uint8_t)(body & 0xFFu);
     s->tx_buf[1] = (uint8_t)(body >> 8);
-    zw_result_t rc = zw_plat_send(&s->sock, s->tx_buf, n, s->opts.send_timeout_ms);
+    return zw_plat_send(&s->sock, s->tx_buf, body + 2u, timeout_ms);
+}
+
+/* Send tx_buf[0..n) as one batch (tx_buf[0..2) is the prefix's room). */
+static zw_result_t send_batch(zw_session_t *s, size_t n) {
+    zw_result_t rc = link_write(s, n - 2u, s->opts.send_timeout_ms);
     if (rc < 0) {
         link_drop(s);
         return rc;
@@ -199,8 +224,64 @@ static zw_result_t send_keepalive(zw_session_t *s) {
 
 /* ---------------------------------------------------------- handshake */
 
-/* Wait for one complete batch at the start of rx_buf; *n = body length. */
-static zw_result_t read_batch_blocking(zw_session_t *s, uint64_t deadline, size_t *n) {
+/* Serial: feed the reader from the port until a frame ends. Returns 1 with the frame in
+ * (*hdr, *data, *len), 0 when the port has nothing more now (waiting up to timeout_ms for the
+ * first bytes), ZW_ERR_MALFORMED for a broken frame, or the platform's error. */
+static int ser_next_frame(zw_session_t *s, uint32_t timeout_ms, uint8_t *hdr, const uint8_t **data,
+                          size_t *len) {
+    for (unsigned round = 0; round < 64u; round++) {
+        while (s->ser_pos < s->ser_len) {
+            int r = zw_ser_rx_byte(&s->ser, s->ser_chunk[s->ser_pos++], hdr, data, len);
+            if (r != 0) {
+                return r;
+            }
+        }
+        size_t got = 0;
+        zw_result_t rc = zw_plat_recv(&s->sock, s->ser_chunk, sizeof(s->ser_chunk),
+                                      round == 0u ? timeout_ms : 0u, &got);
+        if (rc < 0) {
+            return rc;
+        }
+        if (got == 0u) {
+            return 0;
+        }
+        s->ser_pos = 0;
+        s->ser_len = (uint8_t)got;
+    }
+    return 0;
+}
+
+/* Serial: wait until deadline for the next data frame, passing over link frames (a late I|A
+ * answering a repeated I) and broken frames (line noise before the session). An R means the
+ * router dropped the link: ZW_ERR_REFUSED, the caller opens it again. */
+static zw_result_t ser_read_batch(zw_session_t *s, uint64_t deadline, const uint8_t **body,
+                                  size_t *n) {
+    for (;;) {
+        uint64_t now = zw_plat_now_ms();
+        if (now >= deadline) {
+            return ZW_ERR_TIMEOUT;
+        }
+        uint8_t hdr = 0;
+        int r = ser_next_frame(s, (uint32_t)min_u64(deadline - now, 100u), &hdr, body, n);
+        if (r == 1 && hdr == ZW_SER_HDR_DATA) {
+            return ZW_OK;
+        }
+        if (r == 1 && (hdr & ZW_SER_HDR_R) != 0u) {
+            return ZW_ERR_REFUSED;
+        }
+        if (r < 0 && r != ZW_ERR_MALFORMED) {
+            return r;
+        }
+    }
+}
+
+/* Wait for one complete batch; *body, *n = its body (rx_buf + 2 on TCP). */
+static zw_result_t read_batch_blocking(zw_session_t *s, uint64_t deadline, const uint8_t **body,
+                                       size_t *n) {
+    if (s->serial) {
+        return ser_read_batch(s, deadline, body, n);
+    }
+    *body = s->rx_buf + 2;
     for (;;) {
         if (s->rx_fill >= 2u) {
             size_t len = (size_t)s->rx_buf[0] | ((size_t)s->rx_buf[1] << 8);
@@ -225,6 +306,9 @@ static zw_result_t read_batch_blocking(zw_session_t *s, uint64_t deadline, size_
 }
 
 static void rx_consume(zw_session_t *s, size_t n) {
+    if (s->serial) {
+        return; /* the frame reader starts the next frame by itself */
+    }
     if (n >= s->rx_fill) {
         s->rx_fill = 0;
         return;
@@ -270,25 +354,27 @@ static zw_result_t handshake(zw_session_t *s) {
     const uint64_t deadline = zw_plat_now_ms() + s->opts.connect_timeout_ms;
     zw_writer_t w = zw_writer(s->tx_buf + 2, sizeof(s->tx_buf) - 2u);
     size_t n;
+    const uint8_t *body;
     uint8_t rnd[4];
+    /* A serial link carries batches of at most its MTU (and the router drops a link whose
+     * client proposes less than that). */
+    const uint16_t batch = s->serial ? (uint16_t)ZW_SER_MTU : (uint16_t)ZW_BATCH_SIZE;
 
-    ZW_RETURN_IF_ERR(zw_enc_init_syn(&w, s->zid, sizeof(s->zid), (uint16_t)ZW_BATCH_SIZE));
-    s->tx_buf[0] = (uint8_t)(w.len & 0xFFu);
-    s->tx_buf[1] = (uint8_t)(w.len >> 8);
-    ZW_RETURN_IF_ERR(zw_plat_send(&s->sock, s->tx_buf, 2u + w.len, s->opts.send_timeout_ms));
+    ZW_RETURN_IF_ERR(zw_enc_init_syn(&w, s->zid, sizeof(s->zid), batch));
+    ZW_RETURN_IF_ERR(link_write(s, w.len, s->opts.send_timeout_ms));
 
-    ZW_RETURN_IF_ERR(read_batch_blocking(s, deadline, &n));
-    if (is_close(s->rx_buf + 2, n)) {
+    ZW_RETURN_IF_ERR(read_batch_blocking(s, deadline, &body, &n));
+    if (is_close(body, n)) {
         return ZW_ERR_REFUSED;
     }
     zw_init_ack_t ack;
-    zw_reader_t r = zw_reader(s->rx_buf + 2, n);
+    zw_reader_t r = zw_reader(body, n);
     ZW_RETURN_IF_ERR(zw_dec_init_ack(&r, &ack));
     if (ack.version != ZW_PROTO_VERSION || (ack.resolution & 0x03u) == 0x03u ||
         ack.batch_size < 64u) {
         return ZW_ERR_PROTOCOL;
     }
-    s->batch_size = ack.batch_size < ZW_BATCH_SIZE ? ack.batch_size : (uint16_t)ZW_BATCH_SIZE;
+    s->batch_size = ack.batch_size < batch ? ack.batch_size : batch;
     s->sn_mask = zw_sn_mask_for(ack.resolution);
     s->patch = ack.patch >= 1u ? 1u : 0u;
     s->qos = ack.qos;
@@ -303,16 +389,14 @@ static zw_result_t handshake(zw_session_t *s) {
     w = zw_writer(s->tx_buf + 2, sizeof(s->tx_buf) - 2u);
     ZW_RETURN_IF_ERR(zw_enc_open_syn(&w, s->opts.lease_ms, isn, ack.cookie, ack.cookie_len));
     rx_consume(s, n + 2u);
-    s->tx_buf[0] = (uint8_t)(w.len & 0xFFu);
-    s->tx_buf[1] = (uint8_t)(w.len >> 8);
-    ZW_RETURN_IF_ERR(zw_plat_send(&s->sock, s->tx_buf, 2u + w.len, s->opts.send_timeout_ms));
+    ZW_RETURN_IF_ERR(link_write(s, w.len, s->opts.send_timeout_ms));
 
-    ZW_RETURN_IF_ERR(read_batch_blocking(s, deadline, &n));
-    if (is_close(s->rx_buf + 2, n)) {
+    ZW_RETURN_IF_ERR(read_batch_blocking(s, deadline, &body, &n));
+    if (is_close(body, n)) {
         return ZW_ERR_REFUSED;
     }
     zw_open_ack_t oack;
-    r = zw_reader(s->rx_buf + 2, n);
+    r = zw_reader(body, n);
     ZW_RETURN_IF_ERR(zw_dec_open_ack(&r, s->sn_mask, &oack));
     rx_consume(s, n + 2u);
 
@@ -322,7 +406,55 @@ static zw_result_t handshake(zw_session_t *s) {
     return ZW_OK;
 }
 
-/* One connection attempt: TCP, handshake, re-declarations. */
+/* Serial: open the link itself (the connecting side sends I, the listener answers I|A).
+ * An R answers an I that found the router's old link still up: the router dropped it, so the
+ * next I opens a fresh one. An I that got no answer is repeated after 300, 600, 1200 ms...
+ * (a slow peer's late I|A to an earlier I is passed over later). */
+static zw_result_t ser_link_open(zw_session_t *s, uint64_t deadline) {
+    zw_ser_rx_init(&s->ser, s->rx_buf, sizeof(s->rx_buf));
+    s->ser_pos = s->ser_len = 0;
+    uint32_t wait_ms = 300u;
+    for (;;) {
+        ZW_RETURN_IF_ERR(ser_write(s, ZW_SER_HDR_I, NULL, 0u, s->opts.send_timeout_ms));
+        const uint64_t retry = min_u64(zw_plat_now_ms() + wait_ms, deadline);
+        wait_ms *= 2u;
+        for (;;) {
+            uint64_t now = zw_plat_now_ms();
+            if (now >= retry) {
+                break;
+            }
+            uint8_t hdr = 0;
+            const uint8_t *data;
+            size_t n;
+            int r = ser_next_frame(s, (uint32_t)min_u64(retry - now, 100u), &hdr, &data, &n);
+            if (r == 1 && hdr == (ZW_SER_HDR_I | ZW_SER_HDR_A)) {
+                return ZW_OK;
+            }
+            if (r == 1 && (hdr & ZW_SER_HDR_R) != 0u) {
+                wait_ms = 300u;
+                break; /* the router dropped its stale link: open again now */
+            }
+            if (r < 0 && r != ZW_ERR_MALFORMED) {
+                return r;
+            }
+        }
+        if (zw_plat_now_ms() >= deadline) {
+            return ZW_ERR_TIMEOUT;
+        }
+    }
+}
+
+/* Open the link: a TCP connection, or the serial port and its z-serial link. */
+static zw_result_t link_open(zw_session_t *s) {
+    if (!s->serial) {
+        return zw_plat_tcp_connect(&s->sock, s->host, s->port, s->opts.connect_timeout_ms);
+    }
+    const uint64_t deadline = zw_plat_now_ms() + s->opts.connect_timeout_ms;
+    ZW_RETURN_IF_ERR(zw_plat_serial_open(&s->sock, s->host, s->baud));
+    return ser_link_open(s, deadline);
+}
+
+/* One connection attempt: the link, the handshake, re-declarations. */
 static zw_result_t do_connect(zw_session_t *s) {
     zw_plat_close(&s->sock);
     s->rx_fill = 0;
@@ -332,8 +464,12 @@ static zw_result_t do_connect(zw_session_t *s) {
     if (s->zid[15] == 0u) {
         s->zid[15] = 1u; /* fresh non-zero 16-byte zid for every session */
     }
-    ZW_RETURN_IF_ERR(zw_plat_tcp_connect(&s->sock, s->host, s->port, s->opts.connect_timeout_ms));
-    zw_result_t rc = handshake(s);
+    zw_result_t rc = link_open(s);
+    if (rc < 0) {
+        zw_plat_close(&s->sock);
+        return rc;
+    }
+    rc = handshake(s);
     if (rc < 0) {
         zw_plat_close(&s->sock);
         return rc;
@@ -384,7 +520,15 @@ zw_result_t zw_open(zw_session_t *s, const char *locator, const zw_options_t *op
     s->next_token_id = 1u;
     s->now_ms = now_ms;
     s->backoff_ms = s->opts.reconnect_min_ms;
-    ZW_RETURN_IF_ERR(zw_parse_locator(locator, s->host, sizeof(s->host), &s->port));
+    if (locator != NULL && strncmp(locator, "serial/", 7u) == 0) {
+        ZW_RETURN_IF_ERR(zw_parse_serial_locator(locator, s->host, sizeof(s->host), &s->baud));
+        if (ZW_BATCH_SIZE < ZW_SERIAL_RX_MIN) {
+            return ZW_ERR_UNSUPPORTED; /* a whole serial frame must fit the receive buffer */
+        }
+        s->serial = true;
+    } else {
+        ZW_RETURN_IF_ERR(zw_parse_locator(locator, s->host, sizeof(s->host), &s->port));
+    }
     s->state = ZW_STATE_DISCONNECTED;
     zw_result_t rc = do_connect(s);
     if (rc < 0) {
@@ -402,9 +546,7 @@ void zw_restart(zw_session_t *s) {
     if (s->state == ZW_STATE_CONNECTED) {
         s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */
         s->tx_buf[3] = 0u;                             /* GENERIC */
-        s->tx_buf[0] = 2u;
-        s->tx_buf[1] = 0u;
-        zw_result_t rc = zw_plat_send(&s->sock, s->tx_buf, 4u, 10u);
+        zw_result_t rc = link_write(s, 2u, 10u);
         (void)rc; /* the link is being dropped anyway */
     }
     link_drop(s);
@@ -420,14 +562,13 @@ void zw_close(zw_session_t *s) {
     if (s->state == ZW_STATE_CONNECTED) {
         s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */
         s->tx_buf[3] = 0u;                             /* GENERIC */
-        s->tx_buf[0] = 2u;
-        s->tx_buf[1] = 0u;
-        zw_result_t rc = zw_plat_send(&s->sock, s->tx_buf, 4u, s->opts.send_timeout_ms);
+        zw_result_t rc = link_write(s, 2u, s->opts.send_timeout_ms);
         /* Read until the router closes (it does so right after processing CLOSE):
          * closing a socket with unread input makes the kernel send RST, and an
-         * RST makes the router's kernel discard data we sent but it has not read. */
+         * RST makes the router's kernel discard data we sent but it has not read.
+         * A serial line has no such thing (and the router never closes it). */
         const uint64_t deadline = zw_plat_now_ms() + s->opts.connect_timeout_ms;
-        while (rc == ZW_OK) {
+        while (rc == ZW_OK && !s->serial) {
             uint64_t now = zw_plat_now_ms();
             size_t got = 0;
             if (now >= deadline) {
@@ -751,8 +892,49 @@ zw_result_t zw__rx_batch(zw_session_t *s, const uint8_t *body, size_t len) {
     return ZW_OK;
 }
 
+/* Serial: process the frames that are there. A broken frame (corrupted or cut on the line)
+ * or a link reset ends the link, as it does on the router's side: the caller opens a fresh
+ * session (an unreliable line has lost data the session cannot get back). */
+static zw_result_t pump_rx_serial(zw_session_t *s, uint32_t timeout_ms) {
+    for (unsigned k = 0; k < 64u; k++) {
+        uint8_t hdr = 0;
+        const uint8_t *data = NULL;
+        size_t n = 0;
+        int r = ser_next_frame(s, k == 0u ? timeout_ms : 0u, &hdr, &data, &n);
+        if (r == 0) {
+            return ZW_OK;
+        }
+        if (r < 0) {
+            if (r == ZW_ERR_MALFORMED) {
+                s->counters.rx_bad_frames++;
+            }
+            link_drop(s);
+            return r;
+        }
+        if (hdr == (ZW_SER_HDR_I | ZW_SER_HDR_A)) {
+            continue; /* a late answer to a repeated I */
+        }
+        if (hdr != ZW_SER_HDR_DATA) {
+            link_drop(s); /* R (or I): the router's link is gone */
+            return ZW_ERR_PEER_CLOSED;
+        }
+        s->last_rx_ms = s->now_ms;
+        zw_result_t rc = zw__rx_batch(s, data, n);
+        if (s->state != ZW_STATE_CONNECTED || s->link_bad) {
+            return rc < 0 ? rc : ZW_ERR_NOT_CONNECTED;
+        }
+        if (rc < 0) {
+            s->counters.rx_bad++;
+        }
+    }
+    return ZW_OK;
+}
+
 /* Read what is available (waiting up to timeout_ms) and process whole batches. */
 static zw_result_t pump_rx(zw_session_t *s, uint32_t timeout_ms) {
+    if (s->serial) {
+        return pump_rx_serial(s, timeout_ms);
+    }
     for (unsigned round = 0; round < 16u; round++) {
         size_t got = 0;
         zw_result_t rc = zw_plat_recv(&s->sock, s->rx_buf + s->rx_fill,
@@ -1054,6 +1236,12 @@ zw_result_t zw_delete(zw_session_t *s, zw_key_t key, const uint8_t *attachment,
 }
 
 /* ---------------------------------------------------------- test hooks */
+
+void zw__test_serial(zw_session_t *s) {
+    s->serial = true;
+    zw_ser_rx_init(&s->ser, s->rx_buf, sizeof(s->rx_buf));
+    s->ser_pos = s->ser_len = 0;
+}
 
 void zw__test_attach(zw_session_t *s, uint32_t sn_mask, uint32_t peer_initial_sn,
                      uint16_t batch_size, uint8_t patch, bool qos, uint64_t now_ms) {

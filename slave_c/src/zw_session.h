@@ -21,4 +21,7 @@ ZW_MUST_CHECK zw_result_t zw__rx_batch(zw_session_t *s, const uint8_t *body, siz
 void zw__test_attach(zw_session_t *s, uint32_t sn_mask, uint32_t peer_initial_sn,
                      uint16_t batch_size, uint8_t patch, bool qos, uint64_t now_ms);
 
+/** Make an attached session a serial one (z-serial frames from the platform's bytes). */
+void zw__test_serial(zw_session_t *s);
+
 #endif /* ZW_SESSION_H */

@@ -97,6 +97,13 @@ zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host, uint16_t
     return ZW_OK;
 }
 
+zw_result_t zw_plat_serial_open(zw_plat_sock_t *sock, const char *device, uint32_t baudrate) {
+    (void)device;
+    (void)baudrate;
+    sock->fd = -1;
+    return ZW_ERR_UNSUPPORTED; /* this port's link is lwIP's TCP */
+}
+
 zw_result_t zw_plat_send(zw_plat_sock_t *sock, const uint8_t *buf, size_t len, uint32_t timeout_ms) {
     const uint64_t end = om_board_now_ms() + timeout_ms;
     while (len > 0u) {

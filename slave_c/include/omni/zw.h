@@ -1,5 +1,6 @@
 /*
- * zw.h - a compact Zenoh 1.x client (protocol version 0x09) over TCP.
+ * zw.h - a compact Zenoh 1.x client (protocol version 0x09) over TCP or a
+ * serial line (eclipse-zenoh's serial link: z-serial framing, one batch a frame).
  *
  * No heap, no threads: the caller owns a zw_session_t whose tables and
  * buffers have compile-time capacities (the ZW_* options below). Everything
@@ -16,6 +17,7 @@
 #include <stdint.h>
 
 #include "omni/zw_platform.h"
+#include "omni/zw_serial.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -58,9 +60,13 @@ extern "C" {
 #ifndef ZW_MAX_KEY_LEN
 #define ZW_MAX_KEY_LEN 63
 #endif
-/** Longest locator string "tcp/host:port" (bytes, without NUL). */
+/** Longest locator host or serial device (bytes, without NUL): /dev/serial/by-id/ names are long. */
 #ifndef ZW_MAX_LOCATOR_LEN
-#define ZW_MAX_LOCATOR_LEN 63
+#define ZW_MAX_LOCATOR_LEN 95
+#endif
+/** Baud rate of a serial locator that names none. */
+#ifndef ZW_SERIAL_DEFAULT_BAUD
+#define ZW_SERIAL_DEFAULT_BAUD 115200u
 #endif
 
 _Static_assert(ZW_BATCH_SIZE >= 256 && ZW_BATCH_SIZE <= 65535, "ZW_BATCH_SIZE out of range");
@@ -122,6 +128,9 @@ static inline zw_key_t zw_key_str(const char *key) {
     return k;
 }
 
+/** What the serial link needs of the receive buffer: one whole decoded frame. */
+#define ZW_SERIAL_RX_MIN ZW_SER_RAW_MAX
+
 /** Session options; zw_options_default() fills sensible values. */
 typedef struct {
     uint32_t lease_ms;           /**< our lease announced in OPEN (keep-alive every lease/4) */
@@ -154,6 +163,7 @@ typedef struct {
     uint32_t connects;     /**< successful handshakes */
     uint32_t reconnects;   /**< successful handshakes after a lost link */
     uint32_t link_lost;    /**< links dropped (lease, I/O error, CLOSE, bad batch) */
+    uint32_t rx_bad_frames; /**< serial: frames refused (COBS, length or CRC error); each drops the link */
 } zw_counters_t;
 
 typedef struct {
@@ -177,8 +187,10 @@ typedef struct {
     zw_state_t state;
     zw_plat_sock_t sock;
     zw_options_t opts;
-    char host[ZW_MAX_LOCATOR_LEN + 1];
+    char host[ZW_MAX_LOCATOR_LEN + 1]; /* TCP host, or the serial device */
     uint16_t port;
+    bool serial;   /* the locator is serial/...: z-serial frames, one batch each */
+    uint32_t baud; /* serial only */
 
     /* negotiated on the current link */
     uint16_t batch_size; /* peer's limit for what we send, and ours for what it sends */
@@ -221,6 +233,10 @@ typedef struct {
     uint8_t frag_lane;
     uint32_t frag_next_sn;
     char rx_key[2 * ZW_MAX_KEY_LEN + 2]; /* resolved key of the sample being delivered */
+    zw_ser_rx_t ser;       /* serial: the frame reader, decoding into rx_buf */
+    uint8_t ser_chunk[64]; /* serial: bytes read from the port, not yet fed to the reader */
+    uint8_t ser_pos;
+    uint8_t ser_len;
 
     zw_counters_t counters;
 
@@ -239,7 +255,9 @@ void zw_put_options_default(zw_put_options_t *po);
 
 /**
  * Initialise *s and open a session to locator ("tcp/HOST:PORT", HOST a name,
- * IPv4 or [IPv6]). Blocks at most opts->connect_timeout_ms.
+ * IPv4 or [IPv6]; or "serial/DEVICE#baudrate=N", e.g. serial//dev/ttyACM0#baudrate=921600,
+ * the baud rate ZW_SERIAL_DEFAULT_BAUD when absent; ZW_BATCH_SIZE must then be at least
+ * ZW_SERIAL_RX_MIN, else ZW_ERR_UNSUPPORTED). Blocks at most opts->connect_timeout_ms.
  * opts NULL = defaults. now_ms: caller's monotonic clock (ms).
  * Returns ZW_OK when connected. On a connection failure the error is returned,
  * but if opts->reconnect is set the session stays usable: declarations are
@@ -343,6 +361,11 @@ bool zw_key_matches(const char *pattern, size_t pattern_len, const char *key, si
 
 /** True when a key expression is in canonical form (no empty chunk, no leading/trailing '/'). */
 bool zw_key_valid(const char *key, size_t len);
+
+/** Parse "serial/DEVICE[#baudrate=N[;other=...]]" into device and baud rate (other
+ *  parameters, which eclipse-zenoh's endpoints may carry, are ignored). */
+ZW_MUST_CHECK zw_result_t zw_parse_serial_locator(const char *locator, char *device, size_t device_cap,
+                                                  uint32_t *baud);
 
 /** Parse "tcp/HOST:PORT" into host (NUL-terminated, brackets removed) and port. */
 ZW_MUST_CHECK zw_result_t zw_parse_locator(const char *locator, char *host, size_t host_cap,

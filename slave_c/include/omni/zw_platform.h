@@ -62,9 +62,15 @@ typedef int zw_result_t;
 
 /* --------------------------------------------------------------- contract */
 
-/** A connected TCP socket. fd < 0 means "none". lwIP sockets are ints too. */
+/** Link kinds a zw_plat_sock_t can hold. */
+#define ZW_PLAT_TCP 0u
+#define ZW_PLAT_SERIAL 1u
+
+/** A link: a connected TCP socket or an open serial port (UART). fd < 0 means "none".
+ *  lwIP sockets are ints too; on an MCU a serial "fd" is the port's number. */
 typedef struct {
     int fd;
+    uint8_t kind; /**< ZW_PLAT_TCP or ZW_PLAT_SERIAL */
 } zw_plat_sock_t;
 
 /**
@@ -75,6 +81,18 @@ typedef struct {
  */
 ZW_MUST_CHECK zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host,
                                               uint16_t port, uint32_t timeout_ms);
+
+/**
+ * Open the serial port device (a UART: "/dev/ttyACM0" on Linux, a port name on
+ * an MCU) at baudrate, raw 8N1, non-blocking, with pending bytes flushed.
+ * zw_plat_send/recv/close then move bytes on it exactly as on a socket (a
+ * byte stream; the z-serial framing is zw's, not the port's). Returns ZW_OK and
+ * sets sock->fd and sock->kind = ZW_PLAT_SERIAL, ZW_ERR_CONNECT when the port
+ * cannot be opened, ZW_ERR_ARG for a baud rate the port does not have; a port
+ * without serial support returns ZW_ERR_UNSUPPORTED.
+ */
+ZW_MUST_CHECK zw_result_t zw_plat_serial_open(zw_plat_sock_t *sock, const char *device,
+                                              uint32_t baudrate);
 
 /**
  * Send all len bytes, waiting up to timeout_ms in total for buffer space.

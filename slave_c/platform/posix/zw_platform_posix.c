@@ -2,9 +2,12 @@
  * zw_platform_posix.c - the zw platform contract on POSIX (Linux, macOS).
  * Only BSD socket calls that lwIP also provides are used (getaddrinfo,
  * socket, connect, send, recv, poll, close, setsockopt, fcntl), so an lwIP
- * port is this file with lwip_ prefixes. errno is translated to ZW_ERR_* here.
+ * port is this file with lwip_ prefixes. A serial port is a termios tty (a
+ * USB CDC or UART adapter, or a pseudo-terminal in the tests), moved with
+ * read/write. errno is translated to ZW_ERR_* here.
  */
 #define _POSIX_C_SOURCE 200809L
+#define _DEFAULT_SOURCE /* B460800 and up, on glibc */
 
 #include <errno.h>
 #include <fcntl.h>
@@ -16,6 +19,7 @@
 #include <string.h>
 #include <sys/socket.h>
 #include <sys/types.h>
+#include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -120,6 +124,7 @@ zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host, uint16_t
     struct addrinfo hints;
     struct addrinfo *res = NULL;
     sock->fd = -1;
+    sock->kind = ZW_PLAT_TCP;
     memset(&hints, 0, sizeof(hints));
     hints.ai_family = AF_UNSPEC;
     hints.ai_socktype = SOCK_STREAM;
@@ -141,6 +146,83 @@ zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host, uint16_t
     return rc;
 }
 
+/* termios speed constant for a baud rate; 0 when the system has none for it. */
+static speed_t baud_constant(uint32_t baud) {
+    switch (baud) {
+    case 9600u: return B9600;
+    case 19200u: return B19200;
+    case 38400u: return B38400;
+    case 57600u: return B57600;
+    case 115200u: return B115200;
+    case 230400u: return B230400;
+#ifdef B460800
+    case 460800u: return B460800;
+#endif
+#ifdef B921600
+    case 921600u: return B921600;
+#endif
+#ifdef B1000000
+    case 1000000u: return B1000000;
+#endif
+#ifdef B2000000
+    case 2000000u: return B2000000;
+#endif
+    default: return (speed_t)0;
+    }
+}
+
+zw_result_t zw_plat_serial_open(zw_plat_sock_t *sock, const char *device, uint32_t baudrate) {
+    sock->fd = -1;
+    sock->kind = ZW_PLAT_SERIAL;
+    const speed_t sp = baud_constant(baudrate);
+    if (sp == (speed_t)0) {
+        return ZW_ERR_ARG;
+    }
+    int fd = open(device, O_RDWR | O_NOCTTY | O_NONBLOCK);
+    if (fd < 0) {
+        return ZW_ERR_CONNECT;
+    }
+    struct termios t;
+    if (tcgetattr(fd, &t) != 0) {
+        close(fd);
+        return ZW_ERR_CONNECT; /* not a tty */
+    }
+    /* Raw 8N1, no flow control, no echo, no line discipline: bytes as they are. */
+    t.c_iflag &= (tcflag_t) ~(IGNBRK | BRKINT | PARMRK | ISTRIP | INLCR | IGNCR | ICRNL | IXON | IXOFF | IXANY);
+    t.c_oflag &= (tcflag_t)~OPOST;
+    t.c_lflag &= (tcflag_t) ~(ECHO | ECHONL | ICANON | ISIG | IEXTEN);
+    t.c_cflag &= (tcflag_t) ~(CSIZE | PARENB | CSTOPB);
+    t.c_cflag |= (tcflag_t)(CS8 | CREAD | CLOCAL);
+    t.c_cc[VMIN] = 0;
+    t.c_cc[VTIME] = 0;
+    if (cfsetispeed(&t, sp) != 0 || cfsetospeed(&t, sp) != 0 || tcsetattr(fd, TCSANOW, &t) != 0) {
+        close(fd);
+        return ZW_ERR_PLATFORM;
+    }
+    (void)tcflush(fd, TCIOFLUSH); /* nothing from before this link */
+    sock->fd = fd;
+    return ZW_OK;
+}
+
+static ssize_t link_send(const zw_plat_sock_t *sock, const uint8_t *buf, size_t len) {
+    if (sock->kind == ZW_PLAT_SERIAL) {
+        return write(sock->fd, buf, len);
+    }
+    return send(sock->fd, buf, len, MSG_NOSIGNAL);
+}
+
+static ssize_t link_recv(const zw_plat_sock_t *sock, uint8_t *buf, size_t cap) {
+    if (sock->kind == ZW_PLAT_SERIAL) {
+        ssize_t n = read(sock->fd, buf, cap);
+        if (n == 0) { /* a tty at its end of input has nothing now; it has no "end of stream" */
+            errno = EAGAIN;
+            return -1;
+        }
+        return n;
+    }
+    return recv(sock->fd, buf, cap, 0);
+}
+
 zw_result_t zw_plat_send(zw_plat_sock_t *sock, const uint8_t *buf, size_t len,
                          uint32_t timeout_ms) {
     if (sock->fd < 0) {
@@ -149,7 +231,7 @@ zw_result_t zw_plat_send(zw_plat_sock_t *sock, const uint8_t *buf, size_t len,
     uint64_t deadline = now_ms_raw() + timeout_ms;
     size_t done = 0;
     while (done < len) {
-        ssize_t n = send(sock->fd, buf + done, len - done, MSG_NOSIGNAL);
+        ssize_t n = link_send(sock, buf + done, len - done);
         if (n > 0) {
             done += (size_t)n;
             continue;
@@ -183,7 +265,7 @@ zw_result_t zw_plat_recv(zw_plat_sock_t *sock, uint8_t *buf, size_t cap, uint32_
         return ZW_OK;
     }
     for (int attempt = 0; attempt < 2; attempt++) {
-        ssize_t n = recv(sock->fd, buf, cap, 0);
+        ssize_t n = link_recv(sock, buf, cap);
         if (n > 0) {
             *got = (size_t)n;
             return ZW_OK;

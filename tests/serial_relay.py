@@ -1,0 +1,107 @@
+"""A serial cable made of two pseudo-terminal pairs and a relay between them, with faults.
+
+Each end of the "cable" is a pty whose path a process opens as its serial port (the board on one
+side, the router on the other); the relay copies bytes between the two pty masters and can flip
+a byte or drop everything for a while (a cable pulled: bytes are discarded, not buffered). The
+relay counts what it moves, so tests and benchmarks can measure the line's load.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import termios
+import threading
+import tty
+
+
+class Relay:
+    """``a_path``: the board's end; ``b_path``: the router's end."""
+
+    def __init__(self) -> None:
+        self._a_master, self._a_slave = os.openpty()
+        self._b_master, self._b_slave = os.openpty()
+        for fd in (self._a_slave, self._b_slave, self._a_master, self._b_master):
+            tty.setraw(fd)
+            attrs = termios.tcgetattr(fd)
+            attrs[3] &= ~termios.ECHO
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        self.a_path = os.ttyname(self._a_slave)
+        self.b_path = os.ttyname(self._b_slave)
+        self.lock = threading.Lock()
+        self.bytes_ab = self.bytes_ba = 0  # a→b (board to router), b→a
+        self.dropping = False
+        self.dropped = 0
+        self._flip = {"ab": 0, "ba": 0}  # bytes to corrupt, per direction
+        self.flipped = {"ab": 0, "ba": 0}
+        self._stop_r, self._stop_w = os.pipe()
+        self._thread = threading.Thread(target=self._run, name="serial-relay", daemon=True)
+        self._thread.start()
+
+    def flip_one(self, direction: str) -> None:
+        """Corrupt the next byte going ``direction`` ('ab' board→router, 'ba' router→board)."""
+        with self.lock:
+            self._flip[direction] += 1
+
+    def set_dropping(self, on: bool) -> None:
+        with self.lock:
+            self.dropping = on
+
+    def counts(self) -> tuple[int, int]:
+        with self.lock:
+            return self.bytes_ab, self.bytes_ba
+
+    def _move(self, src: int, dst: int, direction: str) -> None:
+        try:
+            data = bytearray(os.read(src, 65536))
+        except OSError:  # the other side has the pty closed right now: nothing to read
+            return
+        with self.lock:
+            if self.dropping:
+                self.dropped += len(data)
+                return
+            if self._flip[direction] and data:
+                i = len(data) // 2
+                data[i] ^= 0x10
+                self._flip[direction] -= 1
+                self.flipped[direction] += 1
+            if direction == "ab":
+                self.bytes_ab += len(data)
+            else:
+                self.bytes_ba += len(data)
+        view = memoryview(data)
+        while view:
+            try:
+                n = os.write(dst, view)
+            except BlockingIOError:
+                select.select([], [dst], [], 0.1)
+                continue
+            except OSError:
+                return  # nobody has the other end open: the bytes fall on the floor, as on a wire
+            view = view[n:]
+
+    def _run(self) -> None:
+        fds = [self._a_master, self._b_master, self._stop_r]
+        while True:
+            ready, _, _ = select.select(fds, [], [])
+            if self._stop_r in ready:
+                return
+            if self._a_master in ready:
+                self._move(self._a_master, self._b_master, "ab")
+            if self._b_master in ready:
+                self._move(self._b_master, self._a_master, "ba")
+
+    def close(self) -> None:
+        os.write(self._stop_w, b"x")
+        self._thread.join(5)
+        for fd in (self._a_master, self._b_master, self._a_slave, self._b_slave, self._stop_r, self._stop_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def __enter__(self) -> "Relay":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
