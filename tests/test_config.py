@@ -110,3 +110,51 @@ def test_check_endpoint_names_the_option() -> None:
     assert check_endpoint("tcp/127.0.0.1:7447") == "tcp/127.0.0.1:7447"
     with pytest.raises(ConfigError, match="--endpoint"):
         check_endpoint("localhost:7447")
+
+
+# -- [[boards]]: which board carries which wheels, and its link -----------------------------------
+
+def _board(**kw: Any) -> dict[str, Any]:
+    b: dict[str, Any] = {"name": "base", "kind": "nucleo-f446re", "wheels": [1, 2, 3, 4],
+                         "link": "serial//dev/ttyACM0#baudrate=921600"}
+    b.update(kw)
+    return b
+
+
+def test_boards_absent_oneImpliedBoardPerWheel() -> None:
+    cfg = load_robot(SEED)
+    assert [b.wheels for b in cfg.boards] == [(1,), (2,), (3,), (4,)]
+    assert all(b.implied and b.kind == "linux" and b.link == "" for b in cfg.boards)
+    assert cfg.report_hz_of(3) == cfg.rates.report_hz
+
+
+def test_boards_oneBoardFourWheels_serialLink() -> None:
+    d = seed()
+    d["boards"] = [_board(report_hz=50)]
+    cfg = parse_robot(d, "r.toml")
+    (b,) = cfg.boards
+    assert b.wheels == (1, 2, 3, 4) and b.serial and b.baudrate == 921600 and not b.implied
+    assert cfg.board_of(2) is b and cfg.report_hz_of(2) == 50
+
+
+@pytest.mark.parametrize("boards,field,needle", [
+    ([_board(), _board(name="b2", wheels=[4])], "boards[1].wheels", "wheel 4 is already on board 'base'"),
+    ([_board(wheels=[1, 2, 3])], "boards", "wheel 4 (rear_left) is on no board"),
+    ([_board(link="/dev/ttyACM0")], "boards[0].link", "must be a locator like serial//dev/ttyACM0"),
+    ([_board(link="serial//dev/ttyACM0#baudrate=fast")], "boards[0].link", "baudrate must be a whole number"),
+    ([_board(kind="arduino-uno")], "boards[0].kind", "must be one of linux, nucleo-f446re"),
+    ([_board(wheels=[1, 2, 3, 4, 4])], "boards[0].wheels", "at most 4 wheels"),
+    ([_board(wheels=[1, 2, 3, 9])], "boards[0].wheels", "wheel 9 does not exist"),
+    ([_board(link=None)], "boards[0].link", "must be a locator"),
+    ([{k: v for k, v in _board().items() if k != "link"}], "boards[0].link", "needs its link"),
+    ([_board(device="/dev/pts/3")], "boards[0].device", "only a linux board on a serial link"),
+    ([_board(colour="red")], "boards[0].colour", "unknown field"),
+    ([_board(), _board(wheels=[])], "boards[1].name", "duplicate board name"),
+])
+def test_boards_broken_refusedNamingFileAndField(boards: list[dict[str, Any]], field: str, needle: str) -> None:
+    d = seed()
+    d["boards"] = boards
+    with pytest.raises(ConfigError) as e:
+        parse_robot(d, "r.toml")
+    assert e.value.file == "r.toml" and e.value.field == field, str(e.value)
+    assert needle in e.value.message, str(e.value)

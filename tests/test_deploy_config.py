@@ -126,7 +126,7 @@ def test_robotFiles_useDistinctPortsPerRobot() -> None:
 
 def test_robotFiles_geometries() -> None:
     seed = load_robot(ROBOTS / "seed.toml")
-    assert all(w.host == "mcu" and w.board == "stm32f4" for w in seed.wheels)
+    assert all(w.host == "mcu" and w.port == "stm32f4" for w in seed.wheels)
     assert seed.zenoh.listen == ("tcp/0.0.0.0:7447",)
     omni3 = load_robot(ROBOTS / "omni3-sim.toml")
     assert [round(w.drive_deg - 90.0) % 360 for w in omni3.wheels] == [0, 120, 240]
@@ -170,3 +170,44 @@ def test_plan_clientMode_startsRouterUnlessOneListens() -> None:
 def test_localEndpoint_wildcardBecomesLoopback() -> None:
     assert local_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
     assert local_endpoint("tcp/10.0.0.2:7447") == "tcp/10.0.0.2:7447"
+
+
+def _with_boards(tmp_path: Path, boards: str) -> Path:
+    path = tmp_path / "r.toml"
+    path.write_text(SEED_SIM.read_text().replace("\n[pid]\n", "\n" + boards + "\n[pid]\n", 1))
+    return path
+
+
+def test_plan_serialBoards_serialRouterOnEveryLink_boardProcessesCarryTheirWheels(tmp_path: Path) -> None:
+    path = _with_boards(tmp_path, '''
+[[boards]]
+name = "front"
+kind = "linux"
+wheels = [1, 2]
+link = "serial//dev/pts/5#baudrate=115200"
+device = "/dev/pts/4"
+
+[[boards]]
+name = "rear"
+kind = "nucleo-f446re"
+wheels = [3, 4]
+link = "serial//dev/ttyACM0#baudrate=921600"
+''')
+    cfg = load_robot(path)
+    sim = make_plan(cfg, path, _tools(), sim=True)
+    assert [p.name for p in sim.processes] == ["master", "serial-router", "board-front", "board-rear", "sim"]
+    router = sim.processes[1].argv
+    # Under --sim the Nucleo is stood in for over TCP; only the Linux board's line is routed.
+    assert router[router.index("--listen") + 1] == "serial//dev/pts/5#baudrate=115200"
+    assert router.count("--listen") == 1 and router[router.index("--connect") + 1] == "tcp/127.0.0.1:7447"
+    front, rear = sim.processes[2], sim.processes[3]
+    assert front.wheels == (1, 2) and front.argv[front.argv.index("--wheels") + 1] == "1,2"
+    assert front.argv[front.argv.index("--connect") + 1] == "serial//dev/pts/4#baudrate=115200"
+    assert front.argv[front.argv.index("--sim-connect") + 1] == "tcp/127.0.0.1:7447"
+    assert rear.argv[rear.argv.index("--connect") + 1] == "tcp/127.0.0.1:7447" and "--sim-connect" not in rear.argv
+    # On the robot: the Nucleo's firmware joins through the serial router; no Linux process for it.
+    real = make_plan(cfg, path, _tools(), sim=False)
+    assert [p.name for p in real.processes] == ["master", "serial-router", "board-front"]
+    router = real.processes[1].argv
+    assert [router[i + 1] for i, a in enumerate(router) if a == "--listen"] == [
+        "serial//dev/pts/5#baudrate=115200", "serial//dev/ttyACM0#baudrate=921600"]

@@ -249,7 +249,7 @@ def stats(xs: Sequence[float]) -> tuple[float, float, float]:
     return min(xs), statistics.median(xs), max(xs)
 
 
-_SLAVE_LINE = re.compile(r"^omnirt-slave\[\d+\] \w (\d+)\.(\d{6}) (.*)$")
+_SLAVE_LINE = re.compile(r"^omnirt-slave\[[\d,]+\] \w (\d+)\.(\d{6}) (.*)$")
 
 
 def slave_log_events(text: str, what: str) -> list[float]:

@@ -299,7 +299,7 @@ def test_slave_sigterm_exits_cleanly_with_final_zero_drive(slave: tuple[Peer, Pr
     final = peer.all_drives[-1]
     assert final.enabled == 0 and final.duty == 0.0 and final.wheel == WHEEL
     wait_for(lambda: not peer.alive.is_set(), DEADLINE, "the liveliness token to go")
-    assert "motor off" in procs.log("slave")
+    assert "motors off" in procs.log("slave")
 
 
 def test_slave_bad_arguments_exit_2(procs: Procs, endpoint: str) -> None:

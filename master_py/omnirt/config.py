@@ -17,6 +17,9 @@ from typing import Any, Callable, Mapping, TypeVar
 __all__ = [
     "ConfigError",
     "WheelConfig",
+    "BoardConfig",
+    "BOARD_KINDS",
+    "MAX_WHEELS_PER_BOARD",
     "PidConfig",
     "LimitsConfig",
     "RatesConfig",
@@ -33,6 +36,12 @@ __all__ = [
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
 _ENDPOINT_RE = re.compile(r"^tcp/[^:/\s]+:\d{1,5}$")
+_SERIAL_RE = re.compile(r"^serial/(?P<dev>[^#\s]+)(#(?P<params>[^\s]*))?$")
+
+# What a board can be: a Linux process (omnirt-slave), or firmware for one of these boards
+# (slave_c/boards/<kind>.h, docs/hardware.md).
+BOARD_KINDS = ("linux", "nucleo-f446re", "nucleo-f401re", "blackpill-f411", "qemu-netduinoplus2")
+MAX_WHEELS_PER_BOARD = 4
 
 T = TypeVar("T")
 
@@ -64,7 +73,37 @@ class WheelConfig:
     encoder_bits: int  # 16 or 32
     invert_motor: bool
     invert_encoder: bool
-    board: str  # MCU board port name (host = "mcu")
+    port: str  # deprecated wheels[].board: the firmware port of a board-per-wheel robot
+
+
+@dataclass(frozen=True)
+class BoardConfig:
+    """One board: a Linux process or a microcontroller image that carries 1 to 4 wheels on one
+    Zenoh session. Files without [[boards]] get one implied board per wheel (``implied``)."""
+
+    name: str
+    kind: str  # one of BOARD_KINDS
+    wheels: tuple[int, ...]  # wheel numbers, 1-based
+    link: str  # "" = TCP to the robot's router; "tcp/HOST:PORT"; "serial/DEVICE#baudrate=N"
+    #            (for serial: the SBC's end of the line, where the serial router listens)
+    device: str  # kind linux on a serial link: the board's own end of the line ("" otherwise)
+    report_hz: int  # WheelState rate of this board's wheels
+    implied: bool = False
+
+    @property
+    def serial(self) -> bool:
+        return self.link.startswith("serial/")
+
+    @property
+    def baudrate(self) -> int:
+        m = _SERIAL_RE.match(self.link)
+        if not m:
+            return 0
+        for part in filter(None, (m.group("params") or "").split(";")):
+            k, _, v = part.partition("=")
+            if k == "baudrate":
+                return int(v)
+        return 115200
 
 
 @dataclass(frozen=True)
@@ -162,6 +201,7 @@ class RobotConfig:
     prefix: str
     zenoh: ZenohConfig
     wheels: tuple[WheelConfig, ...]
+    boards: tuple[BoardConfig, ...]
     center_of_rotation: tuple[float, float]
     pid: PidConfig
     limits: LimitsConfig
@@ -175,6 +215,13 @@ class RobotConfig:
     def key(self, *parts: str | int) -> str:
         """Zenoh key ``<prefix>/<robot>/<parts...>`` (DESIGN.md key space)."""
         return "/".join([self.prefix, self.name, *(str(p) for p in parts)])
+
+    def board_of(self, wheel: int) -> BoardConfig:
+        """The board that carries ``wheel`` (every wheel is on exactly one)."""
+        return next(b for b in self.boards if wheel in b.wheels)
+
+    def report_hz_of(self, wheel: int) -> int:
+        return self.board_of(wheel).report_hz
 
     def with_endpoint(self, endpoint: str) -> "RobotConfig":
         """A copy whose router listens on (mode router) or connects to (client) ``endpoint``."""
@@ -301,8 +348,8 @@ def _pair(r: _Reader, key: str, default: list[float], *, positive: bool = False)
     return (float(v[0]), float(v[1]))
 
 
-_TOP = {"name", "prefix", "zenoh", "geometry", "wheels", "wheel_defaults", "pid", "limits", "rates",
-        "timeouts", "chassis", "motor", "sim"}
+_TOP = {"name", "prefix", "zenoh", "geometry", "wheels", "wheel_defaults", "boards", "pid", "limits",
+        "rates", "timeouts", "chassis", "motor", "sim"}
 _WHEEL_KEYS = {"name", "x", "y", "drive_deg", "radius", "roller_deg", "host", "max_speed",
                "counts_per_rev", "encoder_bits", "invert_motor", "invert_encoder", "board"}
 
@@ -343,10 +390,74 @@ def _wheels(file: str, top: _Reader) -> tuple[WheelConfig, ...]:
             encoder_bits=int(r.int_("encoder_bits", 32)),
             invert_motor=r.bool_("invert_motor", False),
             invert_encoder=r.bool_("invert_encoder", False),
-            board=r.str_("board", "stm32f4", pattern=_NAME_RE),
+            port=r.str_("board", "stm32f4", pattern=_NAME_RE),
         ))
         if out[-1].encoder_bits not in (16, 32):
             raise r.err("encoder_bits", f"must be 16 or 32, got {out[-1].encoder_bits}")
+    return tuple(out)
+
+
+def check_link(value: Any, where: str, file: str) -> str:
+    """A board's link: tcp/HOST:PORT or serial/DEVICE[#baudrate=N]; raises ConfigError."""
+    if isinstance(value, str) and _ENDPOINT_RE.match(value):
+        return _endpoint(file)(value, where)
+    m = _SERIAL_RE.match(value) if isinstance(value, str) else None
+    if not m:
+        raise ConfigError(file, where, "must be a locator like serial//dev/ttyACM0#baudrate=921600 or "
+                                       f"tcp/192.168.1.10:7447, got {value!r}")
+    for part in filter(None, (m.group("params") or "").split(";")):
+        k, _, v = part.partition("=")
+        if k == "baudrate" and not (v.isdigit() and 1200 <= int(v) <= 4_000_000):
+            raise ConfigError(file, where, f"baudrate must be a whole number 1200..4000000, got {v!r}")
+    return str(value)
+
+
+def _boards(file: str, top: _Reader, wheels: tuple[WheelConfig, ...], report_hz: int) -> tuple[BoardConfig, ...]:
+    raw = top.table.get("boards")
+    if raw is None:
+        # One board per wheel, as before [[boards]] existed: a Linux process or one MCU each.
+        return tuple(BoardConfig(name=f"wheel{w.number}", kind="linux" if w.host == "linux" else w.port,
+                                 wheels=(w.number,), link="", device="", report_hz=report_hz, implied=True)
+                     for w in wheels)
+    if not isinstance(raw, list) or not raw:
+        raise top.err("boards", "must be a non-empty array of [[boards]] tables")
+    out: list[BoardConfig] = []
+    owner: dict[int, str] = {}
+    names: set[str] = set()
+    for i, b in enumerate(raw):
+        if not isinstance(b, dict):
+            raise top.err(f"boards[{i}]", "must be a table")
+        r = _Reader(file, b, f"boards[{i}]")
+        r.unknown({"name", "kind", "wheels", "link", "device", "report_hz"})
+        name = r.str_("name", pattern=_NAME_RE)
+        if name in names:
+            raise r.err("name", f"duplicate board name {name!r}")
+        names.add(name)
+        kind = r.str_("kind", choices=BOARD_KINDS)
+        ws = r._get("wheels", None)
+        if (not isinstance(ws, list) or not ws
+                or not all(isinstance(n, int) and not isinstance(n, bool) for n in ws)):
+            raise r.err("wheels", f"must be a list of wheel numbers like [1, 2], got {ws!r}")
+        if len(ws) > MAX_WHEELS_PER_BOARD:
+            raise r.err("wheels", f"a board carries at most {MAX_WHEELS_PER_BOARD} wheels, got {len(ws)}")
+        for n in ws:
+            if not 1 <= n <= len(wheels):
+                raise r.err("wheels", f"wheel {n} does not exist (the robot has wheels 1..{len(wheels)})")
+            if n in owner:
+                raise r.err("wheels", f"wheel {n} is already on board {owner[n]!r}")
+            owner[n] = name
+        link = check_link(b["link"], r._name("link"), file) if "link" in b else ""
+        device = r.str_("device", "")
+        if device and not (kind == "linux" and link.startswith("serial/")):
+            raise r.err("device", "only a linux board on a serial link has a device (its end of the line)")
+        if kind != "linux" and not link:
+            raise r.err("link", f"a {kind} board needs its link (serial//dev/ttyACM0#baudrate=921600, "
+                                "or tcp/HOST:PORT of the router it joins)")
+        out.append(BoardConfig(name=name, kind=kind, wheels=tuple(ws), link=link, device=device,
+                               report_hz=r.int_("report_hz", report_hz, lo=1, hi=1000)))
+    missing = [w.number for w in wheels if w.number not in owner]
+    if missing:
+        raise top.err("boards", f"wheel {missing[0]} ({wheels[missing[0] - 1].name}) is on no board")
     return tuple(out)
 
 
@@ -458,8 +569,10 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
         walls=s.list_("walls", _wall(file), []),
     )
 
+    boards = _boards(file, top, wheels, rates.report_hz)
+
     return RobotConfig(
-        path=file, name=name, prefix=prefix, zenoh=zen, wheels=wheels,
+        path=file, name=name, prefix=prefix, zenoh=zen, wheels=wheels, boards=boards,
         center_of_rotation=_pair(g, "center_of_rotation", [0.0, 0.0]),
         pid=pid, limits=limits, rates=rates, timeouts=timeouts, chassis=chassis, motor=motor,
         sim=sim, raw=dict(data),

@@ -53,7 +53,7 @@ def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
         i_limit=p.i_limit, duty_limit=p.duty_limit, accel_limit=p.accel_limit, max_speed=w.max_speed,
         counts_per_rev=w.counts_per_rev, speed_filter_hz=p.speed_filter_hz,
         ramp_ms=cfg.timeouts.setpoint_ramp_ms, disable_ms=cfg.timeouts.setpoint_disable_ms,
-        report_hz=cfg.rates.report_hz, flags=flags, encoder_bits=w.encoder_bits,
+        report_hz=cfg.report_hz_of(number), flags=flags, encoder_bits=w.encoder_bits,
         stall_duty=p.stall_duty, stall_ms=p.stall_ms,
     )
     msg.config_id = (zlib.crc32(msg.encode() + bytes([number])) & 0x7FFFFFFF) or 1

@@ -35,7 +35,9 @@ class Supervisor:
 
     def __init__(self, cfg: RobotConfig) -> None:
         self.wheels = [WheelHealth(w.number, w.name) for w in cfg.wheels]
-        self._timeout_ns = cfg.timeouts.wheel_lost_periods * 1_000_000_000 // cfg.rates.report_hz
+        # Lost after wheel_lost_periods of the wheel's own report period (set per board).
+        self._timeout_ns = [cfg.timeouts.wheel_lost_periods * 1_000_000_000 // cfg.report_hz_of(w.number)
+                            for w in cfg.wheels]
 
     def on_state(self, msg: WheelState, now_ns: int) -> bool:
         """Record a state; False if it names a wheel this robot does not have."""
@@ -55,8 +57,8 @@ class Supervisor:
         """Update lost flags; returns (wheel number, event) for each change: 'up' (first
         state), 'lost' or 'back'."""
         events = []
-        for w in self.wheels:
-            lost = w.last_rx_ns is None or now_ns - w.last_rx_ns > self._timeout_ns
+        for w, timeout in zip(self.wheels, self._timeout_ns):
+            lost = w.last_rx_ns is None or now_ns - w.last_rx_ns > timeout
             if lost != w.lost:
                 events.append((w.number, "lost" if lost else ("back" if w.was_up else "up")))
                 w.lost = lost

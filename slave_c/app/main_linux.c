@@ -1,8 +1,14 @@
-/* main_linux.c - omnirt-slave: one wheel slave as a Linux process, on the sim HAL.
+/* main_linux.c - omnirt-slave: one board's wheel slaves (1 to 4) as a Linux process, on the
+ * sim HAL.
  *
- *   omnirt-slave --robot NAME --wheel N --connect tcp/HOST:PORT [--hal sim] [--prefix omni]
- *                [--config FILE] [--clock auto|lockstep|realtime] [--pid-hz HZ]
- *                [--stamp-check auto|on|off] [--silence-ms MS] [--log-level error|warn|info|debug]
+ *   omnirt-slave --robot NAME (--wheel N | --wheels 1,2,3,4) --connect LOCATOR [--hal sim]
+ *                [--sim-connect LOCATOR] [--prefix omni] [--config FILE]
+ *                [--clock auto|lockstep|realtime] [--pid-hz HZ] [--stamp-check auto|on|off]
+ *                [--silence-ms MS] [--log-level error|warn|info|debug]
+ *
+ * LOCATOR: tcp/HOST:PORT or serial/DEVICE#baudrate=N. Every wheel of the board shares the
+ * session to --connect; the sim HAL's traffic goes on its own session to --sim-connect (required
+ * with a serial --connect: only a board's real traffic crosses its line), else on the board's.
  *
  * lockstep: one control step per SimEncoder, timed by its stamp, answered at once from inside
  * zw_poll (no sleeps on that path). realtime: steps at pid_hz on CLOCK_MONOTONIC with the latest
@@ -28,25 +34,29 @@ typedef enum { APP_CLOCK_AUTO, APP_CLOCK_LOCKSTEP, APP_CLOCK_REALTIME } app_cloc
 typedef struct {
     const char *robot;
     const char *connect;
+    const char *sim_connect;
     const char *prefix;
     const char *config;
     app_clock_t clock;
     int stamp_check; /* -1 auto, 0 off, 1 on */
     uint32_t pid_hz;
     uint32_t silence_ms;
-    uint8_t wheel;
+    uint8_t wheels[OM_HAL_MAX_WHEELS];
+    uint8_t n;
     om_log_level_t log_level;
 } app_args_t;
 
 typedef struct {
     app_args_t args;
-    om_wheel_config_t cfg;
+    om_wheel_config_t cfg[OM_HAL_MAX_WHEELS];
     bool realtime_ticks; /* auto: the last SimEncoder had lockstep = 0 */
     uint32_t steps;
 } app_t;
 
 static volatile sig_atomic_t g_stop = 0;
-static om_slave_t g_slave; /* holds the zw session buffers: static, never on the stack */
+static zw_session_t g_zs;     /* the board's session: large, static, never on the stack */
+static zw_session_t g_sim_zs; /* the sim HAL's own session (with --sim-connect) */
+static om_slave_t g_slave[OM_HAL_MAX_WHEELS];
 static app_t g_app;
 
 static void on_signal(int sig) {
@@ -56,10 +66,15 @@ static void on_signal(int sig) {
 
 static void usage(FILE *f) {
     (void)fprintf(f,
-                  "usage: omnirt-slave --robot NAME --wheel N --connect tcp/HOST:PORT [--hal sim]\n"
-                  "                    [--prefix omni] [--config FILE] [--clock auto|lockstep|realtime]\n"
-                  "                    [--pid-hz HZ] [--stamp-check auto|on|off] [--silence-ms MS]\n"
-                  "                    [--log-level error|warn|info|debug]\n");
+                  "usage: omnirt-slave --robot NAME (--wheel N | --wheels 1,2,3,4) --connect LOCATOR\n"
+                  "                    [--hal sim] [--sim-connect LOCATOR] [--prefix omni] [--config FILE]\n"
+                  "                    [--clock auto|lockstep|realtime] [--pid-hz HZ]\n"
+                  "                    [--stamp-check auto|on|off] [--silence-ms MS]\n"
+                  "                    [--log-level error|warn|info|debug]\n"
+                  "  LOCATOR: tcp/HOST:PORT, or serial/DEVICE#baudrate=N (e.g. serial//dev/ttyACM0#baudrate=921600)\n"
+                  "  --wheels: the board's wheels (1 to %u), all on one session; the sim HAL goes on\n"
+                  "  --sim-connect's session (required with a serial --connect), else on the board's.\n",
+                  (unsigned)OM_HAL_MAX_WHEELS);
 }
 
 static int parse_uint(const char *s, unsigned long lo, unsigned long hi, unsigned long *out) {
@@ -70,6 +85,41 @@ static int parse_uint(const char *s, unsigned long lo, unsigned long hi, unsigne
         return -1;
     }
     *out = v;
+    return 0;
+}
+
+/* "1,2,3,4": distinct wheel numbers, 1 to OM_HAL_MAX_WHEELS of them. */
+static int parse_wheels(const char *v, app_args_t *a) {
+    char buf[64];
+    if (strlen(v) >= sizeof buf) {
+        (void)fprintf(stderr, "omnirt-slave: --wheels %s: too long\n", v);
+        return -1;
+    }
+    strcpy(buf, v);
+    a->n = 0;
+    for (char *save = NULL, *tok = strtok_r(buf, ",", &save); tok != NULL; tok = strtok_r(NULL, ",", &save)) {
+        unsigned long n = 0;
+        if (parse_uint(tok, 1, 255, &n) != 0) {
+            (void)fprintf(stderr, "omnirt-slave: --wheels: %s is not a wheel number 1..255\n", tok);
+            return -1;
+        }
+        if (a->n == OM_HAL_MAX_WHEELS) {
+            (void)fprintf(stderr, "omnirt-slave: --wheels: a board carries at most %u wheels\n",
+                          (unsigned)OM_HAL_MAX_WHEELS);
+            return -1;
+        }
+        for (uint8_t i = 0; i < a->n; i++) {
+            if (a->wheels[i] == (uint8_t)n) {
+                (void)fprintf(stderr, "omnirt-slave: --wheels: wheel %lu twice\n", n);
+                return -1;
+            }
+        }
+        a->wheels[a->n++] = (uint8_t)n;
+    }
+    if (a->n == 0u) {
+        (void)fprintf(stderr, "omnirt-slave: --wheels needs at least one wheel number\n");
+        return -1;
+    }
     return 0;
 }
 
@@ -96,9 +146,16 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
                 (void)fprintf(stderr, "omnirt-slave: --wheel must be 1..255, got %s\n", v);
                 return -1;
             }
-            a->wheel = (uint8_t)n;
+            a->wheels[0] = (uint8_t)n;
+            a->n = 1;
+        } else if (strcmp(opt, "--wheels") == 0) {
+            if (parse_wheels(v, a) != 0) {
+                return -1;
+            }
         } else if (strcmp(opt, "--connect") == 0) {
             a->connect = v;
+        } else if (strcmp(opt, "--sim-connect") == 0) {
+            a->sim_connect = v;
         } else if (strcmp(opt, "--hal") == 0) {
             if (strcmp(v, "sim") != 0) {
                 (void)fprintf(stderr, "omnirt-slave: --hal %s: this build has only the sim HAL\n", v);
@@ -155,35 +212,54 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
             return -1;
         }
     }
-    if (a->robot == NULL || a->wheel == 0u || a->connect == NULL) {
-        (void)fprintf(stderr, "omnirt-slave: --robot, --wheel and --connect are required\n");
+    if (a->robot == NULL || a->n == 0u || a->connect == NULL) {
+        (void)fprintf(stderr, "omnirt-slave: --robot, --wheel (or --wheels) and --connect are required\n");
+        return -1;
+    }
+    if (strncmp(a->connect, "serial/", 7u) == 0 && a->sim_connect == NULL) {
+        (void)fprintf(stderr, "omnirt-slave: a serial --connect needs --sim-connect tcp/HOST:PORT for the "
+                              "sim HAL (only the board's own traffic crosses its line)\n");
         return -1;
     }
     return 0;
 }
 
-/* Drive the motor with the step's result; a failed delivery is reported as FAULT_HAL. */
-static void apply(const om_wheel_out_t *out) {
-    om_wheel_set_hal_fault(&g_slave.wheel, om_hal_drive(out->duty, out->enabled) != OM_OK);
+/* Drive slot's motor with the step's result; a failed delivery is reported as FAULT_HAL. */
+static void apply(uint8_t slot, const om_wheel_out_t *out) {
+    om_wheel_set_hal_fault(&g_slave[slot].wheel, om_hal_drive(slot, out->duty, out->enabled) != OM_OK);
 }
 
 /* SimEncoder callback, inside zw_poll: in lockstep, step and answer right here. */
-static void on_tick(const om_sim_encoder_t *tick, void *ctx) {
+static void on_tick(uint8_t slot, const om_sim_encoder_t *tick, void *ctx) {
     app_t *app = ctx;
     const bool lockstep = app->args.clock == APP_CLOCK_LOCKSTEP ||
                           (app->args.clock == APP_CLOCK_AUTO && tick->lockstep != 0u);
     app->realtime_ticks = !lockstep && app->args.clock == APP_CLOCK_AUTO;
     if (app->args.stamp_check < 0) {
         /* auto: stamps share our time base only in lockstep (both sides on sim time) */
-        om_wheel_set_stamp_check(&g_slave.wheel, lockstep);
+        om_wheel_set_stamp_check(&g_slave[slot].wheel, lockstep);
     }
     if (!lockstep || g_stop) {
         return; /* realtime: the main loop steps with the latest count */
     }
     om_wheel_out_t out;
-    om_slave_step(&g_slave, tick->stamp_ns, tick->count, &out);
-    apply(&out);
+    om_slave_step(&g_slave[slot], tick->stamp_ns, tick->count, &out);
+    apply(slot, &out);
     app->steps++;
+}
+
+/* Poll the board's session (waiting up to timeout_ms) and the sim HAL's own, if any. In lockstep
+ * the sim's ticks drive everything: wait on the sim session, look at the board's without waiting. */
+static void poll_all(uint32_t timeout_ms) {
+    const app_t *app = &g_app;
+    if (app->args.sim_connect != NULL) {
+        const zw_result_t rc = zw_poll(&g_sim_zs, zw_plat_now_ms(), timeout_ms);
+        (void)rc; /* the session reconnects by itself; the board's session is what the slaves watch */
+        timeout_ms = 0u;
+    }
+    for (uint8_t i = 0; i < app->args.n; i++) {
+        (void)om_slave_poll(&g_slave[i], zw_plat_now_ms(), i == 0u ? timeout_ms : 0u);
+    }
 }
 
 static void sleep_until_ns(int64_t deadline) {
@@ -197,25 +273,28 @@ int main(int argc, char **argv) {
         usage(stderr);
         return 2;
     }
+    const uint8_t n = app->args.n;
     om_hal_set_log_level(app->args.log_level);
-    om_cfg_default(&app->cfg);
     uint32_t pid_hz = 1000u;
-    if (app->args.config != NULL) {
-        char err[256];
-        if (om_cfgfile_load(app->args.config, app->args.wheel, &app->cfg, &pid_hz, err, sizeof err) != 0) {
-            (void)fprintf(stderr, "omnirt-slave: %s\n", err);
+    for (uint8_t i = 0; i < n; i++) {
+        om_cfg_default(&app->cfg[i]);
+        if (app->args.config != NULL) {
+            char err[256];
+            if (om_cfgfile_load(app->args.config, app->args.wheels[i], &app->cfg[i], &pid_hz, err, sizeof err) != 0) {
+                (void)fprintf(stderr, "omnirt-slave: %s\n", err);
+                return 2;
+            }
+        }
+        const char *bad = NULL;
+        const om_err_t crc = om_cfg_check(&app->cfg[i], &bad);
+        if (crc != OM_OK) {
+            (void)fprintf(stderr, "omnirt-slave: wheel %u configuration: %s out of range (error %d)\n",
+                          (unsigned)app->args.wheels[i], bad != NULL ? bad : "?", crc);
             return 2;
         }
     }
     if (app->args.pid_hz != 0u) {
         pid_hz = app->args.pid_hz;
-    }
-    const char *bad = NULL;
-    const om_err_t crc = om_cfg_check(&app->cfg, &bad);
-    if (crc != OM_OK) {
-        (void)fprintf(stderr, "omnirt-slave: configuration: %s out of range (error %d)\n",
-                      bad != NULL ? bad : "?", crc);
-        return 2;
     }
 
     struct sigaction sa;
@@ -226,65 +305,92 @@ int main(int argc, char **argv) {
     (void)sigaction(SIGTERM, &sa, NULL);
     (void)signal(SIGPIPE, SIG_IGN);
 
-    if (om_hal_init(app->args.wheel) != OM_OK) {
+    if (om_hal_init(app->args.wheels, n) != OM_OK) {
         return 1;
     }
     /* Stamps share our time base in lockstep (sim time); realtime masters may be elsewhere. */
     const bool stamp_check = app->args.stamp_check >= 0 ? app->args.stamp_check == 1
                                                          : app->args.clock != APP_CLOCK_REALTIME;
-    const om_slave_params_t params = {
-        .prefix = app->args.prefix, .robot = app->args.robot, .locator = app->args.connect,
-        .config = &app->cfg, .wheel = app->args.wheel, .stamp_check = stamp_check,
-        .live_clock = app->args.clock == APP_CLOCK_REALTIME, .silence_ms = app->args.silence_ms};
     int zrc = 0;
-    const om_err_t orc = om_slave_open(&g_slave, &params, zw_plat_now_ms(), &zrc);
-    if (orc != OM_OK) {
-        om_hal_log(OM_LOG_ERROR, "cannot start (error %d; is %s a tcp/HOST:PORT locator, are the keys "
-                   "shorter than %d bytes?)", orc, app->args.connect, ZW_MAX_KEY_LEN);
-        return 2;
+    for (uint8_t i = 0; i < n; i++) {
+        const om_slave_params_t params = {
+            .prefix = app->args.prefix, .robot = app->args.robot, .locator = app->args.connect,
+            .session = &g_zs, .open_session = i == 0u,
+            .config = &app->cfg[i], .wheel = app->args.wheels[i], .stamp_check = stamp_check,
+            .live_clock = app->args.clock == APP_CLOCK_REALTIME, .silence_ms = app->args.silence_ms};
+        int rc = 0;
+        const om_err_t orc = om_slave_open(&g_slave[i], &params, zw_plat_now_ms(), &rc);
+        if (orc != OM_OK) {
+            om_hal_log(OM_LOG_ERROR, "cannot start wheel %u (error %d; is %s a tcp/HOST:PORT or "
+                       "serial/DEVICE#baudrate=N locator, are the keys shorter than %d bytes?)",
+                       (unsigned)app->args.wheels[i], orc, app->args.connect, ZW_MAX_KEY_LEN);
+            return 2;
+        }
+        if (i == 0u) {
+            zrc = rc;
+        }
     }
-    if (om_hal_sim_attach(&g_slave.zs, app->args.prefix, app->args.robot, on_tick, app) != OM_OK) {
+    zw_session_t *sim_zs = &g_zs;
+    if (app->args.sim_connect != NULL) {
+        zw_options_t opts;
+        zw_options_default(&opts);
+        opts.reconnect = true;
+        const int rc = zw_open(&g_sim_zs, app->args.sim_connect, &opts, zw_plat_now_ms());
+        if (rc == ZW_ERR_ARG) {
+            om_hal_log(OM_LOG_ERROR, "--sim-connect %s is not a locator", app->args.sim_connect);
+            return 2;
+        }
+        sim_zs = &g_sim_zs;
+    }
+    if (om_hal_sim_attach(sim_zs, app->args.prefix, app->args.robot, on_tick, app) != OM_OK) {
         om_hal_log(OM_LOG_ERROR, "cannot declare the sim keys");
-        om_slave_close(&g_slave);
         return 2;
     }
-    if (om_slave_declare_alive(&g_slave) != OM_OK) {
-        om_hal_log(OM_LOG_ERROR, "cannot declare the liveliness token");
-        om_slave_close(&g_slave);
-        return 2;
+    for (uint8_t i = 0; i < n; i++) {
+        if (om_slave_declare_alive(&g_slave[i]) != OM_OK) {
+            om_hal_log(OM_LOG_ERROR, "cannot declare wheel %u's liveliness token", (unsigned)app->args.wheels[i]);
+            return 2;
+        }
     }
-    om_hal_log(OM_LOG_INFO, "robot %s wheel %u %s %s, clock %s, pid %u Hz, stamp check %s",
-               app->args.robot, (unsigned)app->args.wheel, app->args.connect,
+    om_hal_log(OM_LOG_INFO, "robot %s %s %s %s%s%s, clock %s, pid %u Hz, stamp check %s",
+               app->args.robot, om_hal_sim_name(), app->args.connect,
                zrc == 0 ? "connected" : "not reachable yet (retrying)",
+               app->args.sim_connect != NULL ? ", sim HAL on " : "",
+               app->args.sim_connect != NULL ? app->args.sim_connect : "",
                app->args.clock == APP_CLOCK_AUTO ? "auto" : (app->args.clock == APP_CLOCK_LOCKSTEP ? "lockstep" : "realtime"),
                (unsigned)pid_hz, stamp_check ? "on" : "off");
-
-    om_hal_log(OM_LOG_INFO, "config%s%s: kp %g ki %g kd %g kv %g ks %g, duty <= %g, accel %g rad/s2, "
-               "max %g rad/s, %g counts/rev %u-bit, watchdog %u/%u ms, report %u Hz, flags 0x%x",
-               app->args.config != NULL ? " from " : " built-in", app->args.config != NULL ? app->args.config : "",
-               (double)app->cfg.kp, (double)app->cfg.ki, (double)app->cfg.kd, (double)app->cfg.kv,
-               (double)app->cfg.ks, (double)app->cfg.duty_limit, (double)app->cfg.accel_limit,
-               (double)app->cfg.max_speed, (double)app->cfg.counts_per_rev, (unsigned)app->cfg.encoder_bits,
-               (unsigned)app->cfg.ramp_ms, (unsigned)app->cfg.disable_ms, (unsigned)app->cfg.report_hz,
-               (unsigned)app->cfg.flags);
+    for (uint8_t i = 0; i < n; i++) {
+        const om_wheel_config_t *c = &app->cfg[i];
+        om_hal_log(OM_LOG_INFO, "wheel %u config%s%s: kp %g ki %g kd %g kv %g ks %g, duty <= %g, accel %g rad/s2, "
+                   "max %g rad/s, %g counts/rev %u-bit, watchdog %u/%u ms, report %u Hz, flags 0x%x",
+                   (unsigned)app->args.wheels[i],
+                   app->args.config != NULL ? " from " : " built-in", app->args.config != NULL ? app->args.config : "",
+                   (double)c->kp, (double)c->ki, (double)c->kd, (double)c->kv,
+                   (double)c->ks, (double)c->duty_limit, (double)c->accel_limit,
+                   (double)c->max_speed, (double)c->counts_per_rev, (unsigned)c->encoder_bits,
+                   (unsigned)c->ramp_ms, (unsigned)c->disable_ms, (unsigned)c->report_hz,
+                   (unsigned)c->flags);
+    }
     const int64_t period = 1000000000LL / (int64_t)pid_hz;
     int64_t next_step = om_hal_now_ns();
     while (!g_stop) {
         const bool realtime = app->args.clock == APP_CLOCK_REALTIME || app->realtime_ticks;
         if (!realtime) {
             /* Lockstep: everything happens in callbacks; wake on data at once. */
-            (void)om_slave_poll(&g_slave, zw_plat_now_ms(), 50u);
+            poll_all(50u);
             continue;
         }
         int64_t now = om_hal_now_ns();
         if (now >= next_step) {
-            uint32_t raw = 0;
-            if (om_hal_encoder_read(&raw) == OM_OK) {
-                om_wheel_out_t out;
-                om_slave_set_now(&g_slave, now);
-                om_slave_step(&g_slave, now, raw, &out);
-                apply(&out);
-                app->steps++;
+            for (uint8_t i = 0; i < n; i++) {
+                uint32_t raw = 0;
+                if (om_hal_encoder_read(i, &raw) == OM_OK) {
+                    om_wheel_out_t out;
+                    om_slave_set_now(&g_slave[i], now);
+                    om_slave_step(&g_slave[i], now, raw, &out);
+                    apply(i, &out);
+                    app->steps++;
+                }
             }
             next_step += period;
             if (now - next_step > period) {
@@ -293,17 +399,24 @@ int main(int argc, char **argv) {
         }
         now = om_hal_now_ns();
         const int64_t wait = next_step - now;
-        (void)om_slave_poll(&g_slave, zw_plat_now_ms(), wait >= 1000000 ? (uint32_t)(wait / 1000000) : 0u);
+        poll_all(wait >= 1000000 ? (uint32_t)(wait / 1000000) : 0u);
         if (next_step - om_hal_now_ns() > 0 && next_step - om_hal_now_ns() < 1000000) {
             sleep_until_ns(next_step); /* sub-ms remainder of the PID period */
         }
     }
 
-    om_hal_log(OM_LOG_INFO, "stopping after %u steps: motor off; bad SimEncoder payloads %u", (unsigned)app->steps,
+    om_hal_log(OM_LOG_INFO, "stopping after %u steps: motors off; bad SimEncoder payloads %u", (unsigned)app->steps,
                (unsigned)om_hal_sim_rx_bad());
-    if (om_hal_drive(0.0f, false) != OM_OK) {
-        om_hal_log(OM_LOG_WARN, "final drive not delivered (no session)");
+    for (uint8_t i = 0; i < n; i++) {
+        if (om_hal_drive(i, 0.0f, false) != OM_OK) {
+            om_hal_log(OM_LOG_WARN, "final drive of wheel %u not delivered (no session)", (unsigned)app->args.wheels[i]);
+        }
     }
-    om_slave_close(&g_slave);
+    if (app->args.sim_connect != NULL) {
+        zw_close(&g_sim_zs);
+    }
+    for (uint8_t i = n; i-- > 0u;) {
+        om_slave_close(&g_slave[i]); /* slot 0, the session's owner, last */
+    }
     return 0;
 }

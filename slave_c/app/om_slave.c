@@ -98,10 +98,12 @@ static void om_slave_on_config(const zw_sample_t *sample, void *ctx) {
 }
 
 om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, uint64_t now_ms, int *zw_rc) {
-    if (s == NULL || p == NULL || p->locator == NULL) {
+    if (s == NULL || p == NULL || p->session == NULL || (p->open_session && p->locator == NULL)) {
         return OM_ERR_ARG;
     }
     memset(s, 0, sizeof *s);
+    s->zs = p->session;
+    s->owner = p->open_session;
     OM_RETURN_IF_ERR(om_wheel_init(&s->wheel, p->wheel, p->config));
     om_wheel_set_stamp_check(&s->wheel, p->stamp_check);
     s->live_clock = p->live_clock;
@@ -113,43 +115,50 @@ om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, uint64_t now_m
 
     char key[ZW_MAX_KEY_LEN + 1];
     /* Declarations are recorded even while disconnected and re-sent on every (re)connect. */
-    zw_options_t opts;
-    zw_options_default(&opts);
-    opts.reconnect = true;
-    const int rc = zw_open(&s->zs, p->locator, &opts, now_ms);
-    if (zw_rc != NULL) {
-        *zw_rc = rc;
-    }
-    if (rc == ZW_ERR_ARG) {
-        return OM_ERR_ARG;
+    if (s->owner) {
+        zw_options_t opts;
+        zw_options_default(&opts);
+        opts.reconnect = true;
+        if (strncmp(p->locator, "serial/", 7u) == 0) {
+            opts.lease_ms = OM_SLAVE_SERIAL_LEASE_MS;
+        }
+        const int rc = zw_open(s->zs, p->locator, &opts, now_ms);
+        if (zw_rc != NULL) {
+            *zw_rc = rc;
+        }
+        if (rc == ZW_ERR_ARG || rc == ZW_ERR_UNSUPPORTED) {
+            return OM_ERR_ARG;
+        }
+    } else if (zw_rc != NULL) {
+        *zw_rc = zw_is_connected(s->zs) ? 0 : ZW_ERR_NOT_CONNECTED;
     }
     OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "setpoint"));
-    if (zw_declare_subscriber(&s->zs, key, om_slave_on_setpoint, s, &s->sub_setpoint) < 0) {
+    if (zw_declare_subscriber(s->zs, key, om_slave_on_setpoint, s, &s->sub_setpoint) < 0) {
         return OM_ERR_HAL;
     }
     OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "config"));
-    if (zw_declare_subscriber(&s->zs, key, om_slave_on_config, s, &s->sub_config) < 0) {
+    if (zw_declare_subscriber(s->zs, key, om_slave_on_config, s, &s->sub_config) < 0) {
         return OM_ERR_HAL;
     }
     OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "state"));
-    if (zw_declare_keyexpr(&s->zs, key, &s->state_kid) < 0) {
+    if (zw_declare_keyexpr(s->zs, key, &s->state_kid) < 0) {
         return OM_ERR_HAL;
     }
     OM_RETURN_IF_ERR(om_slave_make_key(s->alive_key, sizeof s->alive_key, p->prefix, p->robot, "wheel",
                                        p->wheel, "alive"));
-    s->connected = zw_is_connected(&s->zs);
-    s->link_lost_seen = zw_counters(&s->zs)->link_lost;
+    s->connected = zw_is_connected(s->zs);
+    s->link_lost_seen = zw_counters(s->zs)->link_lost;
     return OM_OK;
 }
 
 om_err_t om_slave_declare_alive(om_slave_t *s) {
-    return zw_declare_token(&s->zs, s->alive_key, &s->token) < 0 ? OM_ERR_HAL : OM_OK;
+    return zw_declare_token(s->zs, s->alive_key, &s->token) < 0 ? OM_ERR_HAL : OM_OK;
 }
 
 int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
-    const int rc = zw_poll(&s->zs, now_ms, timeout_ms);
-    const bool up = zw_is_connected(&s->zs);
-    const uint32_t lost = zw_counters(&s->zs)->link_lost;
+    const int rc = s->owner ? zw_poll(s->zs, now_ms, timeout_ms) : 0;
+    const bool up = zw_is_connected(s->zs);
+    const uint32_t lost = zw_counters(s->zs)->link_lost;
     if (lost != s->link_lost_seen || (s->connected && !up)) {
         /* Whatever the master said before is void: no replay, a restarted master may restart seq. */
         om_slave_lock(s);
@@ -157,21 +166,24 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         om_slave_unlock(s);
         s->sessions_lost++;
         s->link_lost_seen = lost;
-        om_hal_log(OM_LOG_WARN, "session lost (%d): setpoint forgotten, watchdog stage 1", rc);
+        om_hal_log(OM_LOG_WARN, "wheel %u: session lost (%d): setpoint forgotten, watchdog stage 1",
+                   (unsigned)s->wheel.wheel, rc);
     }
     if (up && !s->connected) {
-        om_hal_log(OM_LOG_INFO, "session open (qos %s)", zw_has_qos(&s->zs) ? "on" : "off");
+        if (s->owner) {
+            om_hal_log(OM_LOG_INFO, "session open (qos %s)", zw_has_qos(s->zs) ? "on" : "off");
+        }
         s->last_sample_ms = now_ms;
     }
     s->connected = up;
-    const uint32_t samples = zw_counters(&s->zs)->rx_samples;
+    const uint32_t samples = zw_counters(s->zs)->rx_samples;
     if (samples != s->rx_samples_seen) {
         s->rx_samples_seen = samples;
         s->last_sample_ms = now_ms;
-    } else if (up && s->silence_ms != 0u && now_ms - s->last_sample_ms >= s->silence_ms) {
+    } else if (s->owner && up && s->silence_ms != 0u && now_ms - s->last_sample_ms >= s->silence_ms) {
         om_hal_log(OM_LOG_WARN, "connected but no data for %u ms: opening a fresh session",
                    (unsigned)(now_ms - s->last_sample_ms));
-        zw_restart(&s->zs);
+        zw_restart(s->zs);
         s->silent_restarts++;
         s->last_sample_ms = now_ms;
     }
@@ -201,7 +213,8 @@ void om_slave_report(om_slave_t *s, int64_t now_ns) {
     }
     om_slave_unlock(s);
     if (mode != s->last_mode) {
-        om_hal_log(OM_LOG_INFO, "mode %s -> %s (faults 0x%04x)", om_mode_names[s->last_mode & 3u],
+        om_hal_log(OM_LOG_INFO, "wheel %u: mode %s -> %s (faults 0x%04x)", (unsigned)s->wheel.wheel,
+                   om_mode_names[s->last_mode & 3u],
                    om_mode_names[mode & 3u], (unsigned)faults);
         s->last_mode = mode;
     }
@@ -209,17 +222,19 @@ void om_slave_report(om_slave_t *s, int64_t now_ns) {
         uint8_t buf[OM_WHEEL_STATE_SIZE];
         if (om_wheel_state_pack(&st, buf, sizeof buf) == OM_WHEEL_STATE_SIZE) {
             /* Not connected: the report is dropped, as Zenoh drops unroutable data. */
-            const int rc = zw_put(&s->zs, zw_key_id(s->state_kid), buf, sizeof buf, NULL);
+            const int rc = zw_put(s->zs, zw_key_id(s->state_kid), buf, sizeof buf, NULL);
             (void)rc;
         }
     }
 }
 
 void om_slave_close(om_slave_t *s) {
-    if (zw_is_connected(&s->zs) && s->token != 0u) {
-        const int rc = zw_undeclare_token(&s->zs, s->token);
+    if (zw_is_connected(s->zs) && s->token != 0u) {
+        const int rc = zw_undeclare_token(s->zs, s->token);
         (void)rc; /* CLOSE removes it anyway */
     }
-    zw_close(&s->zs);
+    if (s->owner) {
+        zw_close(s->zs);
+    }
     s->connected = false;
 }

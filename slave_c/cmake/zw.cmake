@@ -4,6 +4,11 @@
 set(ZW_FRAG_BUF_SIZE 16384 CACHE STRING "zw: largest fragmented message received (bytes)")
 set(ZW_BATCH_SIZE 2048 CACHE STRING "zw: batch size proposed in INIT (bytes)")
 set(ZW_TX_BUF_SIZE 2048 CACHE STRING "zw: transmit buffer (bytes)")
+# A board of four wheels on one session: setpoint + config per wheel and the sim HAL's encoders
+# (12 subscribers), state + drive keys (8), one liveliness token per wheel (4).
+set(ZW_MAX_SUBSCRIBERS 12 CACHE STRING "zw: subscribers per session")
+set(ZW_MAX_KEYEXPRS 8 CACHE STRING "zw: declared key expressions per session")
+set(ZW_MAX_TOKENS 4 CACHE STRING "zw: liveliness tokens per session")
 
 set(ZW_CORE_SOURCES
   ${CMAKE_CURRENT_SOURCE_DIR}/src/zw_codec.c
@@ -19,7 +24,10 @@ target_compile_options(omni_zw PRIVATE ${OM_WARNINGS})
 # Sizes change sizeof(zw_session_t): every user must see the same values.
 target_compile_definitions(omni_zw PUBLIC ZW_FRAG_BUF_SIZE=${ZW_FRAG_BUF_SIZE}
                                           ZW_BATCH_SIZE=${ZW_BATCH_SIZE}
-                                          ZW_TX_BUF_SIZE=${ZW_TX_BUF_SIZE})
+                                          ZW_TX_BUF_SIZE=${ZW_TX_BUF_SIZE}
+                                          ZW_MAX_SUBSCRIBERS=${ZW_MAX_SUBSCRIBERS}
+                                          ZW_MAX_KEYEXPRS=${ZW_MAX_KEYEXPRS}
+                                          ZW_MAX_TOKENS=${ZW_MAX_TOKENS})
 
 add_library(omni_zw_posix STATIC ${CMAKE_CURRENT_SOURCE_DIR}/platform/posix/zw_platform_posix.c)
 target_link_libraries(omni_zw_posix PUBLIC omni_zw)

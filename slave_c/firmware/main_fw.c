@@ -28,6 +28,7 @@
 
 _Static_assert(OM_FW_WHEEL >= 1 && OM_FW_WHEEL <= 255, "wheel number 1..255");
 
+static zw_session_t g_zs;
 static om_slave_t g_slave;
 
 /* SysTick: one control step with the live counter, straight to the driver. */
@@ -35,14 +36,15 @@ static void control_tick(void) {
     uint32_t raw = 0;
     om_wheel_out_t out = {0.0f, false};
     const int64_t now = om_hal_now_ns();
-    if (om_hal_encoder_read(&raw) == OM_OK) {
+    if (om_hal_encoder_read(0u, &raw) == OM_OK) {
         om_wheel_step(&g_slave.wheel, now, raw, &out);
     }
-    om_wheel_set_hal_fault(&g_slave.wheel, om_hal_drive(out.duty, out.enabled) != OM_OK);
+    om_wheel_set_hal_fault(&g_slave.wheel, om_hal_drive(0u, out.duty, out.enabled) != OM_OK);
 }
 
 int main(void) {
-    if (om_hal_init((uint8_t)OM_FW_WHEEL) != OM_OK) {
+    const uint8_t wheels[1] = {(uint8_t)OM_FW_WHEEL};
+    if (om_hal_init(wheels, 1u) != OM_OK) {
         for (;;) {
         }
     }
@@ -53,7 +55,8 @@ int main(void) {
     cfg.encoder_bits = 16u;
 #endif
     const om_slave_params_t params = {
-        .prefix = OM_FW_PREFIX, .robot = OM_FW_ROBOT, .locator = OM_FW_ENDPOINT, .config = &cfg,
+        .prefix = OM_FW_PREFIX, .robot = OM_FW_ROBOT, .locator = OM_FW_ENDPOINT,
+        .session = &g_zs, .open_session = true, .config = &cfg,
         .wheel = (uint8_t)OM_FW_WHEEL, .stamp_check = false, .live_clock = true,
         .lock = om_board_lock, .unlock = om_board_unlock, .silence_ms = OM_SLAVE_SILENCE_MS_DEFAULT};
     int zrc = 0;

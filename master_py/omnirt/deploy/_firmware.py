@@ -104,8 +104,8 @@ def build_firmware(cfg_path: Path | str, wheel: int, out_dir: Path | str | None 
     if host in _WILDCARD_HOSTS:
         raise FirmwareError(f"{cfg.path}: the router endpoint {ep} is a wildcard address the board cannot "
                             "connect to; give --endpoint tcp/<address of the router seen from the board>:PORT")
-    if w.board not in BOARDS and not force:
-        raise FirmwareError(f"{cfg.path}: wheels[{wheel - 1}].board {w.board!r} has no port "
+    if w.port not in BOARDS and not force:
+        raise FirmwareError(f"{cfg.path}: wheels[{wheel - 1}].board {w.port!r} has no port "
                             f"(available: {', '.join(BOARDS)})")
     script = tools.build_firmware
     if not (script.is_file() and os.access(script, os.X_OK)):
@@ -125,4 +125,4 @@ def build_firmware(cfg_path: Path | str, wheel: int, out_dir: Path | str | None 
     elf, binf = _pick(out, ".elf", cfg.name, wheel), _pick(out, ".bin", cfg.name, wheel)
     if elf is None and binf is None:
         raise FirmwareError(f"build-firmware succeeded but left no .elf or .bin in {out}:\n{text}")
-    return FirmwareResult(elf, binf, _sizes(elf, binf), flash_commands(w.board, binf, elf), text)
+    return FirmwareResult(elf, binf, _sizes(elf, binf), flash_commands(w.port, binf, elf), text)

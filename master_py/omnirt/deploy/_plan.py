@@ -33,7 +33,8 @@ class ProcessSpec:
     name: str
     kind: str  # one of STOP_ORDER
     argv: tuple[str, ...]
-    wheel: int = 0  # wheel number for slaves
+    wheel: int = 0  # first wheel number for slaves
+    wheels: tuple[int, ...] = ()  # every wheel a slave process (a board) carries
 
 
 @dataclass(frozen=True)
@@ -73,8 +74,13 @@ def local_endpoint(endpoint: str) -> str:
 def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
               endpoint: str | None = None, router: str = "auto",
               external_router_up: bool = False) -> Plan:
-    """The processes for ``cfg``: [router], master, one slave per Linux wheel (every wheel with
-    ``sim``: the simulator stands in for the MCU boards too), [sim].
+    """The processes for ``cfg``: [router], master, [serial router], one slave process per Linux
+    board (every board with ``sim``: the simulator stands in for the MCU boards too), [sim].
+
+    A board on a serial link reaches the robot through the serial router (``omnirt router``
+    listening on the SBC's end of every such link, joined to the robot's router); under ``sim``
+    only Linux boards that name their own end of the line (``device``) use it, the stand-ins for
+    MCU boards join over TCP. A Linux board on a serial line takes its sim HAL over TCP.
 
     router: in client mode, "start" runs ``omnirt router`` on the connect endpoint, "external"
     uses one already running, "auto" starts one unless ``external_router_up``. Raises ValueError
@@ -102,14 +108,36 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     procs.append(ProcessSpec("master", "master",
                              (str(tools.omnirt), "master", "--robot", cfg_arg, "--endpoint",
                               ep if z.mode == "router" else connect)))
-    for w in cfg.wheels:
-        if w.host != "linux" and not sim:
+    serial_links: list[str] = []
+    slaves: list[ProcessSpec] = []
+    for b in cfg.boards:
+        on_serial = b.serial and (b.kind != "linux" or bool(b.device))
+        if on_serial and (not sim or b.kind == "linux"):
+            serial_links.append(b.link)
+        if b.kind != "linux" and not sim:
             continue  # firmware on its board connects by itself
-        argv = [str(tools.slave), "--robot", cfg.name, "--wheel", str(w.number), "--connect", connect,
+        if b.kind == "linux" and on_serial:
+            board_connect = f"serial/{b.device}#baudrate={b.baudrate}"
+        elif b.link.startswith("tcp/"):
+            board_connect = local_endpoint(b.link)
+        else:
+            board_connect = connect
+        wheel_arg = ["--wheel", str(b.wheels[0])] if len(b.wheels) == 1 else ["--wheels", ",".join(map(str, b.wheels))]
+        argv = [str(tools.slave), "--robot", cfg.name, *wheel_arg, "--connect", board_connect,
                 "--prefix", cfg.prefix, "--config", cfg_arg]
         if sim:
             argv += ["--hal", "sim"]
-        procs.append(ProcessSpec(f"slave-{w.number}", "slave", tuple(argv), wheel=w.number))
+            if board_connect != connect:
+                argv += ["--sim-connect", connect]
+        name = f"slave-{b.wheels[0]}" if b.implied else f"board-{b.name}"
+        slaves.append(ProcessSpec(name, "slave", tuple(argv), wheel=b.wheels[0], wheels=b.wheels))
+    if serial_links:
+        router_argv = [str(tools.python), "-m", "omnirt.router"]
+        for link in serial_links:
+            router_argv += ["--listen", link]
+        router_argv += ["--connect", connect]
+        procs.append(ProcessSpec("serial-router", "router", tuple(router_argv)))
+    procs.extend(slaves)
     if sim:
         procs.append(ProcessSpec("sim", "sim",
                                  (str(tools.omnirt), "sim", "--robot", cfg_arg, "--endpoint", connect)))

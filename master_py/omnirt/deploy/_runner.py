@@ -123,7 +123,8 @@ def _spawn(spec: ProcessSpec, run_dir: Path, *, append: bool) -> ProcRecord:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     st = _proc.spawn_detached(spec.argv, log, cwd=run_dir, env=env)
     return ProcRecord(name=spec.name, kind=spec.kind, argv=list(spec.argv), pid=st.pid, pgid=st.pgid,
-                      start_ticks=st.start_ticks, started_at=time.time(), log=str(log), wheel=spec.wheel)
+                      start_ticks=st.start_ticks, started_at=time.time(), log=str(log), wheel=spec.wheel,
+                      wheels=list(spec.wheels))
 
 
 def _log_tails(st: DeployState, names: Iterable[str], n: int = _TAIL_LINES) -> str:
@@ -155,7 +156,8 @@ def _all_healthy(n: int) -> Callable[[HealthSnapshot], bool]:
 
 
 def _slave_name(st: DeployState, wheel: int) -> str | None:
-    return next((p.name for p in st.processes if p.kind == "slave" and p.wheel == wheel), None)
+    return next((p.name for p in st.processes
+                 if p.kind == "slave" and (p.wheel == wheel or wheel in p.wheels)), None)
 
 
 def _wait_healthy(st: DeployState, timeout_s: float, log: Log, fresh_wheel: int = 0) -> None:
@@ -396,7 +398,7 @@ def restart(run_dir: Path | str, name: str, *, wait_healthy_s: float = DEFAULT_W
         deadline = time.monotonic() + grace_s
         while _proc.port_in_use(host, port) and time.monotonic() < deadline:
             time.sleep(0.05)
-    spec = ProcessSpec(old.name, old.kind, tuple(old.argv), old.wheel)
+    spec = ProcessSpec(old.name, old.kind, tuple(old.argv), old.wheel, tuple(old.wheels))
     new = _spawn(spec, rdir, append=True)
     st.processes[st.processes.index(old)] = new
     save_state(rdir, st)

@@ -32,6 +32,7 @@ class ProcRecord:
     started_at: float  # Unix time
     log: str
     wheel: int = 0
+    wheels: list[int] = field(default_factory=list)  # a board's wheels (empty: just ``wheel``)
 
 
 @dataclass

@@ -11,28 +11,47 @@
 #include "omni/om_slave.h"
 
 typedef struct {
-    zw_session_t *zs;
-    om_hal_sim_tick_cb_t cb;
-    void *ctx;
     uint32_t sub_id;
     uint32_t tick;
     uint32_t count;
-    uint32_t rx_bad;
     uint16_t drive_kid;
     uint8_t wheel;
     bool have_count;
+} om_hal_sim_slot_t;
+
+typedef struct {
+    zw_session_t *zs;
+    om_hal_sim_tick_cb_t cb;
+    void *ctx;
+    uint32_t rx_bad;
+    om_hal_sim_slot_t slot[OM_HAL_MAX_WHEELS];
+    uint8_t n;
+    char name[32];
     om_log_level_t log_level;
 } om_hal_sim_t;
 
-static om_hal_sim_t g_sim = {.log_level = OM_LOG_INFO};
+static om_hal_sim_t g_sim = {.log_level = OM_LOG_INFO, .name = "omnirt-slave"};
 
-om_err_t om_hal_init(uint8_t wheel) {
-    if (wheel == 0u) {
+om_err_t om_hal_init(const uint8_t *wheels, uint8_t n) {
+    if (wheels == NULL || n == 0u || n > OM_HAL_MAX_WHEELS) {
         return OM_ERR_HAL;
     }
-    g_sim.wheel = wheel;
-    g_sim.have_count = false;
+    size_t len = (size_t)snprintf(g_sim.name, sizeof g_sim.name, "omnirt-slave[");
+    for (uint8_t i = 0; i < n; i++) {
+        if (wheels[i] == 0u) {
+            return OM_ERR_HAL;
+        }
+        g_sim.slot[i] = (om_hal_sim_slot_t){.wheel = wheels[i]};
+        len += (size_t)snprintf(g_sim.name + len, sizeof g_sim.name - len, "%s%u", i ? "," : "",
+                                (unsigned)wheels[i]);
+    }
+    (void)snprintf(g_sim.name + len, sizeof g_sim.name - len, "]");
+    g_sim.n = n;
     return OM_OK;
+}
+
+const char *om_hal_sim_name(void) {
+    return g_sim.name;
 }
 
 int64_t om_hal_now_ns(void) {
@@ -46,21 +65,21 @@ uint64_t om_hal_now_us(void) {
 }
 
 static void om_hal_sim_on_encoder(const zw_sample_t *sample, void *ctx) {
-    (void)ctx;
+    om_hal_sim_slot_t *sl = ctx;
     if (sample->kind != ZW_SAMPLE_PUT) {
         return;
     }
     om_sim_encoder_t enc;
     if (om_sim_encoder_unpack(&enc, sample->payload, sample->payload_len) != OM_OK ||
-        enc.wheel != g_sim.wheel) {
+        enc.wheel != sl->wheel) {
         g_sim.rx_bad++;
         return;
     }
-    g_sim.tick = enc.tick;
-    g_sim.count = enc.count;
-    g_sim.have_count = true;
+    sl->tick = enc.tick;
+    sl->count = enc.count;
+    sl->have_count = true;
     if (g_sim.cb != NULL) {
-        g_sim.cb(&enc, g_sim.ctx);
+        g_sim.cb((uint8_t)(sl - g_sim.slot), &enc, g_sim.ctx);
     }
 }
 
@@ -70,47 +89,51 @@ om_err_t om_hal_sim_attach(zw_session_t *zs, const char *prefix, const char *rob
     g_sim.zs = zs;
     g_sim.cb = cb;
     g_sim.ctx = ctx;
-    OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, prefix, robot, "sim/wheel", g_sim.wheel, "encoder"));
-    if (zw_declare_subscriber(zs, key, om_hal_sim_on_encoder, NULL, &g_sim.sub_id) < 0) {
-        return OM_ERR_HAL;
-    }
-    OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, prefix, robot, "sim/wheel", g_sim.wheel, "drive"));
-    if (zw_declare_keyexpr(zs, key, &g_sim.drive_kid) < 0) {
-        return OM_ERR_HAL;
+    for (uint8_t i = 0; i < g_sim.n; i++) {
+        om_hal_sim_slot_t *sl = &g_sim.slot[i];
+        OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, prefix, robot, "sim/wheel", sl->wheel, "encoder"));
+        if (zw_declare_subscriber(zs, key, om_hal_sim_on_encoder, sl, &sl->sub_id) < 0) {
+            return OM_ERR_HAL;
+        }
+        OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, prefix, robot, "sim/wheel", sl->wheel, "drive"));
+        if (zw_declare_keyexpr(zs, key, &sl->drive_kid) < 0) {
+            return OM_ERR_HAL;
+        }
     }
     return OM_OK;
 }
 
-uint32_t om_hal_sim_tick(void) {
-    return g_sim.tick;
+uint32_t om_hal_sim_tick(uint8_t slot) {
+    return slot < g_sim.n ? g_sim.slot[slot].tick : 0u;
 }
 
 uint32_t om_hal_sim_rx_bad(void) {
     return g_sim.rx_bad;
 }
 
-om_err_t om_hal_drive(float duty, bool enabled) {
-    if (g_sim.zs == NULL) {
+om_err_t om_hal_drive(uint8_t slot, float duty, bool enabled) {
+    if (g_sim.zs == NULL || slot >= g_sim.n) {
         return OM_ERR_HAL;
     }
+    const om_hal_sim_slot_t *sl = &g_sim.slot[slot];
     if (!enabled || !(duty == duty)) {
         duty = 0.0f;
     }
     duty = duty > 1.0f ? 1.0f : (duty < -1.0f ? -1.0f : duty);
-    const om_sim_drive_t d = {.wheel = g_sim.wheel, .tick = g_sim.tick, .duty = duty,
+    const om_sim_drive_t d = {.wheel = sl->wheel, .tick = sl->tick, .duty = duty,
                               .enabled = enabled ? 1u : 0u};
     uint8_t buf[OM_SIM_DRIVE_SIZE];
     if (om_sim_drive_pack(&d, buf, sizeof buf) != OM_SIM_DRIVE_SIZE) {
         return OM_ERR_HAL;
     }
-    return zw_put(g_sim.zs, zw_key_id(g_sim.drive_kid), buf, sizeof buf, NULL) < 0 ? OM_ERR_HAL : OM_OK;
+    return zw_put(g_sim.zs, zw_key_id(sl->drive_kid), buf, sizeof buf, NULL) < 0 ? OM_ERR_HAL : OM_OK;
 }
 
-om_err_t om_hal_encoder_read(uint32_t *raw) {
-    if (!g_sim.have_count) {
+om_err_t om_hal_encoder_read(uint8_t slot, uint32_t *raw) {
+    if (slot >= g_sim.n || !g_sim.slot[slot].have_count) {
         return OM_ERR_HAL;
     }
-    *raw = g_sim.count;
+    *raw = g_sim.slot[slot].count;
     return OM_OK;
 }
 
@@ -129,7 +152,7 @@ void om_hal_log(om_log_level_t level, const char *fmt, ...) {
     (void)vsnprintf(line, sizeof line, fmt, ap);
     va_end(ap);
     const int64_t t = om_hal_now_ns();
-    (void)fprintf(stderr, "omnirt-slave[%u] %c %lld.%06lld %s\n", (unsigned)g_sim.wheel,
+    (void)fprintf(stderr, "%s %c %lld.%06lld %s\n", g_sim.name,
                   tag[(unsigned)level & 3u], (long long)(t / 1000000000LL),
                   (long long)((t / 1000) % 1000000), line);
 }

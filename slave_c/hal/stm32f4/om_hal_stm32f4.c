@@ -66,8 +66,11 @@ static void om_gpio_out(om_gpio_t *g, uint32_t pin) {
     g->MODER = (g->MODER & ~(3u << (2u * pin))) | (1u << (2u * pin));
 }
 
-om_err_t om_hal_init(uint8_t wheel) {
-    g_wheel = wheel;
+om_err_t om_hal_init(const uint8_t *wheels, uint8_t n) {
+    if (wheels == NULL || n != 1u) {
+        return OM_ERR_HAL; /* this board port drives one wheel */
+    }
+    g_wheel = wheels[0];
     OM_RCC->AHB1ENR |= OM_RCC_AHB1ENR_GPIOAEN | OM_RCC_AHB1ENR_GPIOBEN;
     OM_RCC->APB1ENR |= OM_RCC_APB1ENR_TIM2EN | OM_RCC_APB1ENR_TIM3EN | OM_RCC_APB1ENR_TIM4EN;
     (void)OM_RCC->APB1ENR; /* read back: the clock is on before the first register write */
@@ -133,7 +136,10 @@ uint64_t om_board_now_ms(void) {
     return (uint64_t)om_hal_now_ns() / 1000000u;
 }
 
-om_err_t om_hal_drive(float duty, bool enabled) {
+om_err_t om_hal_drive(uint8_t slot, float duty, bool enabled) {
+    if (slot != 0u) {
+        return OM_ERR_HAL;
+    }
     if (!enabled || !(duty == duty)) {
         OM_PWM_TIM->CCR1 = 0u;
         OM_GPIOB->BSRR = 1u << (OM_EN_PIN + 16u);
@@ -148,7 +154,10 @@ om_err_t om_hal_drive(float duty, bool enabled) {
     return OM_OK;
 }
 
-om_err_t om_hal_encoder_read(uint32_t *raw) {
+om_err_t om_hal_encoder_read(uint8_t slot, uint32_t *raw) {
+    if (slot != 0u) {
+        return OM_ERR_HAL;
+    }
     *raw = OM_ENC_TIM->CNT;
     return OM_OK;
 }

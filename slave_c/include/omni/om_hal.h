@@ -39,12 +39,16 @@ typedef enum {
     OM_LOG_DEBUG = 3,
 } om_log_level_t;
 
+/** Wheel slots a board (one HAL, one image or process) can carry. */
+#define OM_HAL_MAX_WHEELS 4u
+
 /**
- * Bring up clock, encoder counter and motor driver (driver disabled, duty 0).
- * @param wheel wheel number, 1-based (for log lines and sim keys)
+ * Bring up clock, encoder counters and motor drivers (drivers disabled, duty 0).
+ * @param wheels robot wheel numbers, 1-based, one per slot (for log lines and sim keys)
+ * @param n      slots in use, 1..OM_HAL_MAX_WHEELS (a board may have fewer: OM_ERR_HAL)
  * @return OM_OK or OM_ERR_HAL
  */
-OM_MUST_USE om_err_t om_hal_init(uint8_t wheel);
+OM_MUST_USE om_err_t om_hal_init(const uint8_t *wheels, uint8_t n);
 
 /** Monotonic time, ns since an arbitrary origin; never goes backwards. */
 int64_t om_hal_now_ns(void);
@@ -53,19 +57,20 @@ int64_t om_hal_now_ns(void);
 uint64_t om_hal_now_us(void);
 
 /**
- * Command the motor driver.
+ * Command slot's motor driver.
+ * @param slot    0-based slot given to om_hal_init
  * @param duty    [-1, 1], as the driver sees it (the core applied motor inversion); clamped
  * @param enabled false: driver off, motor coasts (duty is ignored and driven as 0)
  * @return OM_OK, or OM_ERR_HAL when the command could not be delivered
  */
-OM_MUST_USE om_err_t om_hal_drive(float duty, bool enabled);
+OM_MUST_USE om_err_t om_hal_drive(uint8_t slot, float duty, bool enabled);
 
 /**
- * Read the raw encoder counter (a 16-bit timer gives its 16 bits; the core unwraps).
+ * Read slot's raw encoder counter (a 16-bit timer gives its 16 bits; the core unwraps).
  * @param raw receives the counter value, counts
  * @return OM_OK, or OM_ERR_HAL when no reading is available (sim: no SimEncoder yet)
  */
-OM_MUST_USE om_err_t om_hal_encoder_read(uint32_t *raw);
+OM_MUST_USE om_err_t om_hal_encoder_read(uint8_t slot, uint32_t *raw);
 
 /** printf-style log line at the given level (stderr on Linux; a RAM ring on the board). */
 void om_hal_log(om_log_level_t level, const char *fmt, ...) OM_HAL_PRINTF(2, 3);

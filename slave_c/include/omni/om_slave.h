@@ -1,4 +1,5 @@
-/* om_slave.h - the slave app layer: one wheel core on one Zenoh client session.
+/* om_slave.h - the slave app layer: one wheel core on a Zenoh client session, which up to
+ * OM_HAL_MAX_WHEELS wheel slots of one board share (the first slot opens it).
  *
  * Glues zw (transport) and om_wheel (control core): subscribes to
  * <prefix>/<robot>/wheel/<n>/setpoint and .../config, publishes .../state at report_hz, holds the
@@ -25,7 +26,11 @@ extern "C" {
 typedef struct {
     const char *prefix;               /**< key prefix, e.g. "omni" */
     const char *robot;                /**< robot name */
-    const char *locator;              /**< "tcp/HOST:PORT" of the router (the master) */
+    const char *locator;              /**< "tcp/HOST:PORT" or "serial/DEVICE#baudrate=N" of the
+                                           router (open_session only) */
+    zw_session_t *session;            /**< the board's session (static storage: it is large) */
+    bool open_session;                /**< this slot opens the session and polls it; the board's
+                                           other slots only declare on it */
     const om_wheel_config_t *config;  /**< start-up configuration (config_id 0); NULL = defaults */
     uint8_t wheel;                    /**< 1-based */
     bool stamp_check;                 /**< setpoint stamps share our clock (om_wheel_set_stamp_check) */
@@ -44,9 +49,13 @@ typedef struct {
 /** Default om_slave_params_t.silence_ms: ten times the watchdog's disable time. */
 #define OM_SLAVE_SILENCE_MS_DEFAULT 5000u
 
-/** One slave. Large (holds the zw session buffers): give it static storage. */
+/** Default lease (ms) on a serial line, which gives no FIN: a dead link is noticed within it. */
+#define OM_SLAVE_SERIAL_LEASE_MS 1000u
+
+/** One wheel slot on a board's session. */
 typedef struct {
-    zw_session_t zs;
+    zw_session_t *zs;
+    bool owner; /* opened zs: polls it, restarts it when silent */
     om_wheel_t wheel;
     int64_t now_ns;
     uint32_t link_lost_seen;
@@ -75,8 +84,10 @@ OM_MUST_USE om_err_t om_slave_make_key(char *buf, size_t cap, const char *prefix
                                        const char *middle, uint8_t n, const char *leaf);
 
 /**
- * Initialise the wheel core and open the session (blocks at most zw's connect timeout).
- * A failed first connection is not fatal: zw keeps reconnecting from om_slave_poll.
+ * Initialise the wheel core and, with p->open_session, open p->session (blocks at most zw's
+ * connect timeout; a serial locator gets OM_SLAVE_SERIAL_LEASE_MS). A failed first connection
+ * is not fatal: zw keeps reconnecting from om_slave_poll. Without open_session the slot
+ * declares its keys on the board's session, opened by another slot.
  * @param now_ms monotonic ms (zw_plat_now_ms())
  * @return OM_OK; OM_ERR_ARG / om_cfg errors for bad params; OM_ERR_HAL when zw refuses a
  *         declaration; *zw_rc (if not NULL) receives zw_open's result for logging
@@ -92,9 +103,10 @@ OM_MUST_USE om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, ui
 OM_MUST_USE om_err_t om_slave_declare_alive(om_slave_t *s);
 
 /**
- * Drive the session: receive (callbacks apply setpoints/configs), keep-alive, reconnect; on a
- * lost session the core forgets its setpoint (om_wheel_session_lost).
- * @param timeout_ms longest wait for data
+ * Drive the session (the slot that opened it: receive, callbacks apply setpoints/configs,
+ * keep-alive, reconnect; the others only watch it); on a lost session the core forgets its
+ * setpoint (om_wheel_session_lost).
+ * @param timeout_ms longest wait for data (owner only)
  * @return zw_poll's result (informational: the slave keeps running)
  */
 int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms);
@@ -114,7 +126,7 @@ void om_slave_step(om_slave_t *s, int64_t now_ns, uint32_t raw, om_wheel_out_t *
  */
 void om_slave_report(om_slave_t *s, int64_t now_ns);
 
-/** Undeclare the token and close the session (CLOSE is sent). */
+/** Undeclare the token and (owner) close the session (CLOSE is sent). Close the owner last. */
 void om_slave_close(om_slave_t *s);
 
 #ifdef __cplusplus
