@@ -105,3 +105,111 @@ class Relay:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class SocketRelay:
+    """A stable pseudo-terminal for a serial line whose far end is a QEMU USART chardev (a unix
+    socket QEMU listens on, ``server=on,wait=off``): the router opens ``path`` and keeps it
+    across QEMU restarts, while the relay (re)connects to the socket whenever QEMU is up.
+    QEMU's own ``-serial pty`` path changes at every start; this one does not. Faults as in
+    Relay: flip_one('ab' guest→router | 'ba'), set_dropping."""
+
+    def __init__(self, sock_path: str) -> None:
+        import socket as _socket
+        self._socket_mod = _socket
+        self.sock_path = sock_path
+        self._master, self._slave = os.openpty()
+        for fd in (self._master, self._slave):
+            tty.setraw(fd)
+            attrs = termios.tcgetattr(fd)
+            attrs[3] &= ~termios.ECHO
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        self.path = os.ttyname(self._slave)
+        self.lock = threading.Lock()
+        self.bytes_ab = self.bytes_ba = 0
+        self.connects = 0
+        self.dropping = False
+        self.dropped = 0
+        self._flip = {"ab": 0, "ba": 0}
+        self.flipped = {"ab": 0, "ba": 0}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="qemu-relay", daemon=True)
+        self._thread.start()
+
+    def flip_one(self, direction: str) -> None:
+        with self.lock:
+            self._flip[direction] += 1
+
+    def set_dropping(self, on: bool) -> None:
+        with self.lock:
+            self.dropping = on
+
+    def counts(self) -> tuple[int, int]:
+        with self.lock:
+            return self.bytes_ab, self.bytes_ba
+
+    def _filter(self, data: bytes, direction: str) -> bytes:
+        with self.lock:
+            if self.dropping:
+                self.dropped += len(data)
+                return b""
+            out = bytearray(data)
+            if self._flip[direction] and out:
+                out[len(out) // 2] ^= 0x10
+                self._flip[direction] -= 1
+                self.flipped[direction] += 1
+            if direction == "ab":
+                self.bytes_ab += len(out)
+            else:
+                self.bytes_ba += len(out)
+            return bytes(out)
+
+    def _run(self) -> None:
+        sm = self._socket_mod
+        while not self._stop.is_set():
+            s = sm.socket(sm.AF_UNIX, sm.SOCK_STREAM)
+            try:
+                s.connect(self.sock_path)
+            except OSError:
+                s.close()
+                self._stop.wait(0.05)  # QEMU not up (yet): try again
+                continue
+            with self.lock:
+                self.connects += 1
+            try:
+                while not self._stop.is_set():
+                    ready, _, _ = select.select([s, self._master], [], [], 0.1)
+                    if s in ready:
+                        data = s.recv(65536)
+                        if not data:
+                            break  # QEMU went away
+                        out = self._filter(data, "ab")
+                        if out:
+                            os.write(self._master, out)
+                    if self._master in ready:
+                        try:
+                            data = os.read(self._master, 65536)
+                        except OSError:
+                            continue
+                        out = self._filter(data, "ba")
+                        if out:
+                            s.sendall(out)
+            except OSError:
+                pass
+            finally:
+                s.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+    def __enter__(self) -> "SocketRelay":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -110,7 +110,7 @@ def _cases(tmp: Path) -> list[tuple[str, list[str], str]]:
         ("router/listen", [*OMNIRT, "router", "--listen", "nonsense"], "nonsense"),
         ("demo/cpu", [*OMNIRT, "demo", "--robot", good, "--cpu", "999", "--run-dir", run_dir], "--cpu '999'"),
         ("omnirt/command", [*OMNIRT, "nosuch"], "unknown command"),
-        ("slave/none", [SLAVE], "--robot, --wheel and --connect are required"),
+        ("slave/none", [SLAVE], "--robot, --wheel (or --wheels) and --connect are required"),
         ("slave/wheel0", [SLAVE, "--robot", "seed", "--wheel", "0", "--connect", ep], "--wheel"),
         ("slave/wheel-not-in-file", [SLAVE, "--robot", "seed", "--wheel", "9", "--connect", ep, "--config", good],
          "wheel 9 is not in the robot file"),

@@ -21,7 +21,8 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
     "teleop": ("omnirt.teleop", "main", "drive with the keyboard or a gamepad (cmd/twist)"),
     "calibrate": ("omnirt.calibrate", "main", "check motor/encoder directions and wheel numbering, fix the config"),
     "monitor": ("omnirt.monitor", "main", "live monitoring in rerun"),
-    "router": ("omnirt.router", "main", "a bare Zenoh router for client-mode robots and fleets"),
+    "router": ("omnirt.router", "main", "a bare Zenoh router (serial/ locators: the serial router) for boards and fleets"),
+    "qemu-bridge": ("omnirt.qemu_bridge", "main", "join a firmware image's wheels in QEMU to the simulator"),
     "deploy": ("omnirt.deploy", "main", "start/stop/check the whole set (same as deploy/omnirt-deploy)"),
     "info": ("omnirt.cli", "info", "print what is installed"),
 }

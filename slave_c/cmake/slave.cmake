@@ -42,13 +42,19 @@ else()
 endif()
 
 # ---------------------------------------------------------------- STM32F4 firmware (cross build)
-# The image is built by slave_c/firmware/build-firmware (arm-none-eabi-gcc, settings baked in with
-# -D); this test keeps it building and linking wherever the toolchain is installed.
+# Images are built by slave_c/firmware/build-firmware (arm-none-eabi-gcc, -Werror, settings baked
+# in); these tests keep every board file building and linking wherever the toolchain is installed.
 find_program(OM_ARM_GCC arm-none-eabi-gcc)
 if(OM_ARM_GCC)
-  add_test(NAME firmware_stm32f4
-    COMMAND ${OM_SLAVE_DIR}/firmware/build-firmware --robot ci --wheel 1
-            --endpoint tcp/192.168.1.10:7447 --out ${CMAKE_BINARY_DIR}/firmware)
+  file(GLOB _om_boards RELATIVE ${OM_SLAVE_DIR}/boards ${OM_SLAVE_DIR}/boards/*.h)
+  foreach(_b ${_om_boards})
+    if(NOT _b MATCHES "^om_")
+      string(REGEX REPLACE "\\.h$" "" _b ${_b})
+      add_test(NAME firmware_${_b}
+        COMMAND ${OM_SLAVE_DIR}/firmware/build-firmware --board ${_b} --robot ci --wheels 1,2,3,4
+                --out ${CMAKE_BINARY_DIR}/firmware)
+    endif()
+  endforeach()
 else()
-  message(STATUS "arm-none-eabi-gcc not found: firmware test skipped")
+  message(STATUS "arm-none-eabi-gcc not found: firmware tests skipped")
 endif()

@@ -1,14 +1,17 @@
-/* main_fw.c - the wheel slave firmware (STM32F4 template).
+/* main_fw.c - the slave firmware for an STM32F4 board carrying one to four wheels.
  *
- * Baked settings (-D, from slave_c/firmware/build-firmware): OM_FW_ROBOT, OM_FW_WHEEL,
- * OM_FW_ENDPOINT ("tcp/A.B.C.D:PORT"), OM_FW_PREFIX, OM_FW_PID_HZ.
+ * Baked settings (slave_c/firmware/build-firmware writes them into om_fw_settings.h from the
+ * robot file): OM_FW_ROBOT, OM_FW_PREFIX, OM_FW_LINK ("serial/link#baudrate=N"), OM_FW_WHEELS
+ * ({1, 2, 3, 4}), OM_FW_NWHEELS, OM_FW_PID_HZ, OM_FW_CONFIGS (each wheel's WheelConfig from the
+ * robot file: the gains run before the master's push, which still updates them), OM_FW_SALT.
  *
- * The control step runs in the SysTick interrupt at OM_FW_PID_HZ, so a network stall (a 2 s
- * connect, a full TCP window) never delays the motor loop or the watchdog. The main loop runs the
- * Zenoh session and the state reports; setpoints and configs reach the core inside
+ * The control step of every slot runs in the SysTick interrupt at OM_FW_PID_HZ, so a link stall
+ * never delays a motor loop or its watchdog. The main loop runs the Zenoh session over the
+ * serial link and the state reports; setpoints and configs reach the cores inside
  * om_board_lock() critical sections (a few hundred cycles).
  */
 #include "om_board.h"
+#include "om_fw_settings.h"
 #include "omni/om_cfg.h"
 #include "omni/om_hal.h"
 #include "omni/om_slave.h"
@@ -16,63 +19,88 @@
 #ifndef OM_FW_ROBOT
 #error "OM_FW_ROBOT not set: build with slave_c/firmware/build-firmware"
 #endif
-#ifndef OM_FW_WHEEL
-#error "OM_FW_WHEEL not set"
-#endif
-#ifndef OM_FW_ENDPOINT
-#error "OM_FW_ENDPOINT not set"
-#endif
 #ifndef OM_FW_PREFIX
 #define OM_FW_PREFIX "omni"
 #endif
 
-_Static_assert(OM_FW_WHEEL >= 1 && OM_FW_WHEEL <= 255, "wheel number 1..255");
+_Static_assert(OM_FW_NWHEELS >= 1 && OM_FW_NWHEELS <= OM_BOARD_SLOTS, "the board has fewer wheel slots");
 
+static const uint8_t g_wheels[OM_FW_NWHEELS] = OM_FW_WHEELS;
+#ifdef OM_FW_CONFIGS
+static const om_wheel_config_t g_baked[OM_FW_NWHEELS] = OM_FW_CONFIGS;
+#endif
+static om_wheel_config_t g_configs[OM_FW_NWHEELS];
 static zw_session_t g_zs;
-static om_slave_t g_slave;
+static om_slave_t g_slave[OM_FW_NWHEELS];
 
-/* SysTick: one control step with the live counter, straight to the driver. */
+/* SysTick: one control step per slot with the live counter, straight to its driver. */
 static void control_tick(void) {
-    uint32_t raw = 0;
-    om_wheel_out_t out = {0.0f, false};
-    const int64_t now = om_hal_now_ns();
-    if (om_hal_encoder_read(0u, &raw) == OM_OK) {
-        om_wheel_step(&g_slave.wheel, now, raw, &out);
+    const int64_t now = om_board_now_ns();
+    for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
+        uint32_t raw = 0;
+        om_wheel_out_t out = {0.0f, false};
+        if (om_hal_encoder_read(i, &raw) == OM_OK) {
+            om_wheel_step(&g_slave[i].wheel, now, raw, &out);
+        }
+        om_wheel_set_hal_fault(&g_slave[i].wheel, om_hal_drive(i, out.duty, out.enabled) != OM_OK);
     }
-    om_wheel_set_hal_fault(&g_slave.wheel, om_hal_drive(0u, out.duty, out.enabled) != OM_OK);
+}
+
+static void halt(void) {
+    for (;;) {
+        __asm volatile("wfi");
+    }
 }
 
 int main(void) {
-    const uint8_t wheels[1] = {(uint8_t)OM_FW_WHEEL};
-    if (om_hal_init(wheels, 1u) != OM_OK) {
-        for (;;) {
-        }
+    om_board_init();
+    if (om_hal_init(g_wheels, OM_FW_NWHEELS) != OM_OK) {
+        halt();
     }
-    const bool net = om_board_net_init();
-    om_wheel_config_t cfg;
-    om_cfg_default(&cfg);
-#if OM_BOARD_ENCODER_BITS == 16
-    cfg.encoder_bits = 16u;
+    for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
+#ifdef OM_FW_CONFIGS
+        g_configs[i] = g_baked[i];
+#else
+        om_cfg_default(&g_configs[i]);
+        g_configs[i].encoder_bits = 32u; /* the HAL extends 16-bit timers */
 #endif
-    const om_slave_params_t params = {
-        .prefix = OM_FW_PREFIX, .robot = OM_FW_ROBOT, .locator = OM_FW_ENDPOINT,
-        .session = &g_zs, .open_session = true, .config = &cfg,
-        .wheel = (uint8_t)OM_FW_WHEEL, .stamp_check = false, .live_clock = true,
-        .lock = om_board_lock, .unlock = om_board_unlock, .silence_ms = OM_SLAVE_SILENCE_MS_DEFAULT};
+    }
     int zrc = 0;
-    if (om_slave_open(&g_slave, &params, om_board_now_ms(), &zrc) != OM_OK ||
-        om_slave_declare_alive(&g_slave) != OM_OK) {
-        om_hal_log(OM_LOG_ERROR, "bad baked settings: check OM_FW_* and key lengths");
-        for (;;) {
+    /* Slot 0 opens the session (at most zw's connect timeout, drivers off meanwhile); the other
+     * slots declare their keys on it. */
+    for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
+        const om_slave_params_t params = {
+            .prefix = OM_FW_PREFIX, .robot = OM_FW_ROBOT, .locator = OM_FW_LINK,
+            .session = &g_zs, .open_session = i == 0u, .config = &g_configs[i],
+            .wheel = g_wheels[i], .stamp_check = false, .live_clock = true,
+            .lock = om_board_lock, .unlock = om_board_unlock, .silence_ms = OM_SLAVE_SILENCE_MS_DEFAULT};
+        int rc = 0;
+        if (om_slave_open(&g_slave[i], &params, om_board_now_ms(), &rc) != OM_OK) {
+            om_hal_log(OM_LOG_ERROR, "bad baked settings: check OM_FW_* and key lengths");
+            halt();
+        }
+        if (i == 0u) {
+            zrc = rc;
         }
     }
-    om_hal_log(OM_LOG_INFO, "wheel %u of %s -> %s (%s)", (unsigned)OM_FW_WHEEL, OM_FW_ROBOT,
-               OM_FW_ENDPOINT, net ? (zrc == 0 ? "connected" : "retrying") : "no network in this build");
+    /* The tick runs from here on: a reconnect may block the main loop, never the motors. */
     om_board_set_tick(control_tick);
+    for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
+        if (om_slave_declare_alive(&g_slave[i]) != OM_OK) {
+            om_hal_log(OM_LOG_ERROR, "cannot declare wheel %u's token", (unsigned)g_wheels[i]);
+        }
+    }
+    om_hal_log(OM_LOG_INFO, "%s: %u wheels of %s on %s (%s)", OM_BOARD_NAME, (unsigned)OM_FW_NWHEELS,
+               OM_FW_ROBOT, OM_FW_LINK, zrc == 0 ? "connected" : "retrying");
     for (;;) {
-        om_board_net_poll();
-        (void)om_slave_poll(&g_slave, om_board_now_ms(), 0u);
-        om_slave_report(&g_slave, om_hal_now_ns());
-        __asm volatile("wfi"); /* until the next SysTick or Ethernet interrupt */
+        const uint64_t now_ms = om_board_now_ms();
+        for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
+            (void)om_slave_poll(&g_slave[i], now_ms, 0u);
+        }
+        const int64_t now = om_board_now_ns();
+        for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
+            om_slave_report(&g_slave[i], now);
+        }
+        __asm volatile("wfi"); /* until the next SysTick or USART interrupt */
     }
 }

@@ -1,4 +1,4 @@
-/* startup_stm32f4.c - vector table and reset handler for the STM32F405/407 (no vendor SDK).
+/* startup_stm32f4.c - vector table and reset handler for the STM32F4 parts (no vendor SDK).
  *
  * Copies .data from flash, zeroes .bss, turns the FPU on (the image is built hard-float) and
  * calls main(). Every interrupt not defined elsewhere lands in om_default_handler, which stops
@@ -30,10 +30,11 @@ OM_WEAK_HANDLER(SVC_Handler);
 OM_WEAK_HANDLER(DebugMon_Handler);
 OM_WEAK_HANDLER(PendSV_Handler);
 OM_WEAK_HANDLER(SysTick_Handler);
-OM_WEAK_HANDLER(ETH_IRQHandler);
+OM_WEAK_HANDLER(USART1_IRQHandler);
+OM_WEAK_HANDLER(USART2_IRQHandler);
+OM_WEAK_HANDLER(USART6_IRQHandler);
 
-#define OM_IRQ_COUNT 82 /* STM32F405/407: positions 0..81 (RM0090 table 61) */
-#define OM_IRQ_ETH 61
+#define OM_IRQ_COUNT 86 /* F405/407: 0..81 (RM0090 table 61); F446: 0..96, only 0..85 used here */
 
 typedef void (*om_vector_t)(void);
 
@@ -55,7 +56,9 @@ __attribute__((section(".isr_vector"), used)) const om_vector_t om_vectors[16 + 
     [14] = PendSV_Handler,
     [15] = SysTick_Handler,
     [16 ... 16 + OM_IRQ_COUNT - 1] = om_default_handler,
-    [16 + OM_IRQ_ETH] = ETH_IRQHandler,
+    [16 + OM_IRQ_USART1] = USART1_IRQHandler,
+    [16 + OM_IRQ_USART2] = USART2_IRQHandler,
+    [16 + OM_IRQ_USART6] = USART6_IRQHandler,
 };
 #pragma GCC diagnostic pop
 

@@ -1,15 +1,15 @@
-/* stm32f407.ld - memory map of the STM32F405/407 (RM0090 2.3): 1 MiB flash, 128 KiB SRAM1+2.
- * Smaller parts: shrink FLASH/RAM. No heap: nothing in omnirt allocates. */
+/* stm32f4.ld - the memory every supported part has (F401RE: 512 KiB flash, 96 KiB SRAM; F411CE
+ * and F446RE: 512/128; F405: 1024/128): an image that links here runs on all of them. No heap:
+ * nothing in omnirt allocates. */
 ENTRY(Reset_Handler)
 
 MEMORY
 {
-  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 1024K
-  RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 128K
-  CCM   (rw)  : ORIGIN = 0x10000000, LENGTH = 64K
+  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 512K
+  RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 96K
 }
 
-_stack_size = 8K;
+_stack_size = 4K;
 _estack = ORIGIN(RAM) + LENGTH(RAM);
 
 SECTIONS
