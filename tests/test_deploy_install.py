@@ -92,32 +92,45 @@ def test_install_badConfig_writesNothing(tmp_path: Path) -> None:
     assert not (tmp_path / "root").exists()
 
 
-def test_firmware_linuxWheel_refused(tmp_path: Path) -> None:
+def test_firmware_linuxBoard_refused(tmp_path: Path) -> None:
     r = _cli("firmware", ROBOTS / "seed-sim.toml", "--wheel", "1", "--out", tmp_path)
     assert r.returncode == 1
-    assert "wheels[0].host is 'linux'" in r.stderr and "--force" in r.stderr
+    assert "wheel 1 is a Linux process (omnirt-slave), not firmware" in r.stderr, r.stderr
 
 
-def test_firmware_wildcardEndpoint_needsBoardReachableAddress(tmp_path: Path) -> None:
-    r = _cli("firmware", ROBOTS / "seed.toml", "--wheel", "2", "--out", tmp_path)
+def _robot_with_board(tmp_path: Path, board: str) -> Path:
+    p = tmp_path / "r.toml"
+    p.write_text((ROBOTS / "seed.toml").read_text().split("[[boards]]")[0] + board +
+                 "\n[wheel_defaults]" + (ROBOTS / "seed.toml").read_text().split("[wheel_defaults]")[1])
+    return p
+
+
+def test_firmware_boardWithoutSerialLink_refusedWithTheReason(tmp_path: Path) -> None:
+    path = _robot_with_board(tmp_path, '[[boards]]\nname = "base"\nkind = "nucleo-f446re"\nwheels = [1, 2, 3, 4]\n'
+                                       'link = "tcp/192.168.7.1:7447"\n')
+    r = _cli("firmware", path, "--board", "base", "--out", tmp_path / "out")
     assert r.returncode == 1
-    assert "tcp/0.0.0.0:7447 is a wildcard address" in r.stderr and "--endpoint" in r.stderr
+    assert "is not a serial line" in r.stderr and "no working link" in r.stderr, r.stderr
+    assert not list((tmp_path / "out").glob("*.elf")) if (tmp_path / "out").exists() else True
 
 
-def test_firmware_wheelOutOfRange_refused(tmp_path: Path) -> None:
-    r = _cli("firmware", ROBOTS / "seed.toml", "--wheel", "5", "--endpoint", "tcp/10.0.0.1:7447")
+def test_firmware_unknownBoardOrWheel_refused(tmp_path: Path) -> None:
+    r = _cli("firmware", ROBOTS / "seed.toml", "--board", "front", "--out", tmp_path)
+    assert r.returncode == 1 and "has no board 'front' (its boards: base)" in r.stderr
+    r = _cli("firmware", ROBOTS / "seed.toml", "--wheel", "5", "--out", tmp_path)
     assert r.returncode == 1 and "wheels 1..4" in r.stderr
 
 
-@pytest.mark.parametrize("wheel", [1, 3])
-def test_firmware_mcuWheel_buildsImageAndReportsSize(tmp_path: Path, wheel: int) -> None:
-    r = _cli("firmware", ROBOTS / "seed.toml", "--wheel", str(wheel), "--endpoint", "tcp/192.168.7.1:7447",
-             "--out", tmp_path)
+@pytest.mark.parametrize("how", [("--board", "base"), ("--wheel", "3")])
+def test_firmware_board_buildsImageWithItsSettings_reportsSizeAndFlashing(tmp_path: Path, how: tuple[str, str]) -> None:
+    r = _cli("firmware", ROBOTS / "seed.toml", *how, "--out", tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
-    bins = list(tmp_path.glob("*.bin"))
-    elfs = list(tmp_path.glob("*.elf"))
-    assert bins and elfs
-    assert bins[0].stat().st_size > 1000
+    binf, elf = tmp_path / "omnirt-fw-seed-base.bin", tmp_path / "omnirt-fw-seed-base.elf"
+    assert binf.stat().st_size > 1000 and elf.is_file()
     assert "size    " in r.stdout and "flash " in r.stdout
-    assert f"st-flash --reset write {bins[0] if len(bins) == 1 else ''}" in r.stdout
+    assert f"st-flash --reset write {binf} 0x08000000" in r.stdout
     assert "openocd -f interface/stlink.cfg -f target/stm32f4x.cfg" in r.stdout
+    settings = (tmp_path / "omnirt-fw-seed-base.include" / "om_fw_settings.h").read_text()
+    assert '#define OM_FW_LINK "serial/link#baudrate=921600"' in settings
+    assert "#define OM_FW_WHEELS {1,2,3,4}" in settings and ".kp = 0.08f" in settings
+    assert ".encoder_bits = 32u" in settings  # the HAL extends 16-bit timers

@@ -25,7 +25,7 @@ from typing import Any
 import zenoh
 
 from . import messages as M
-from .config import ConfigError, RobotConfig, check_endpoint, load_robot
+from .config import BOARD_KINDS, ConfigError, RobotConfig, check_endpoint, load_robot
 from .control import ControlCore
 from .odometry import Odometry, WheelRates
 from .supervisor import Supervisor
@@ -45,6 +45,8 @@ def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
     a slave's echo tells whether it runs exactly this configuration."""
     w = cfg.wheels[number - 1]
     p = cfg.pid
+    # Firmware boards extend 16-bit encoder timers to 32 bits themselves.
+    bits = 32 if cfg.board_of(number).kind in BOARD_KINDS and cfg.board_of(number).kind != "linux" else w.encoder_bits
     flags = (M.CONFIG_INVERT_MOTOR if w.invert_motor else 0) | (M.CONFIG_INVERT_ENCODER if w.invert_encoder else 0)
     if cfg.timeouts.setpoint_ramp_pid:
         flags |= M.CONFIG_WATCHDOG_PID_RAMP
@@ -53,7 +55,7 @@ def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
         i_limit=p.i_limit, duty_limit=p.duty_limit, accel_limit=p.accel_limit, max_speed=w.max_speed,
         counts_per_rev=w.counts_per_rev, speed_filter_hz=p.speed_filter_hz,
         ramp_ms=cfg.timeouts.setpoint_ramp_ms, disable_ms=cfg.timeouts.setpoint_disable_ms,
-        report_hz=cfg.report_hz_of(number), flags=flags, encoder_bits=w.encoder_bits,
+        report_hz=cfg.report_hz_of(number), flags=flags, encoder_bits=bits,
         stall_duty=p.stall_duty, stall_ms=p.stall_ms,
     )
     msg.config_id = (zlib.crc32(msg.encode() + bytes([number])) & 0x7FFFFFFF) or 1

@@ -265,6 +265,7 @@ class WheelState:
     rx_bad_version: u32, 1. messages dropped for an unknown version
     rx_bad_value: u32, 1. messages dropped for a non-finite or out-of-range value
     rx_stale: u32, 1. setpoints dropped as old (sequence not newer)
+    setpoint_age_ms: u16, ms. age of the newest accepted setpoint at the measurement, on the slave's clock (65535: none, or older)
     """
 
     wheel: int = 0
@@ -286,23 +287,24 @@ class WheelState:
     rx_bad_version: int = 0
     rx_bad_value: int = 0
     rx_stale: int = 0
+    setpoint_age_ms: int = 0
 
     VERSION: ClassVar[int] = 1
-    SIZE: ClassVar[int] = 75
-    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BBIqIfffffqHBIIhIIII")
-    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt8", "UInt32", "Int64", "UInt32", "Float32", "Float32", "Float32", "Float32", "Float32", "Int64", "UInt16", "UInt8", "UInt32", "UInt32", "Int16", "UInt32", "UInt32", "UInt32", "UInt32")
-    FIELDS: ClassVar[tuple[str, ...]] = ('wheel', 'seq', 'stamp_ns', 'setpoint_seq', 'omega_setpoint', 'omega_target', 'omega_measured', 'duty', 'integrator', 'position', 'faults', 'mode', 'config_id', 'config_refused_id', 'config_error', 'rx_bad_length', 'rx_bad_version', 'rx_bad_value', 'rx_stale',)
+    SIZE: ClassVar[int] = 77
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BBIqIfffffqHBIIhIIIIH")
+    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt8", "UInt32", "Int64", "UInt32", "Float32", "Float32", "Float32", "Float32", "Float32", "Int64", "UInt16", "UInt8", "UInt32", "UInt32", "Int16", "UInt32", "UInt32", "UInt32", "UInt32", "UInt16")
+    FIELDS: ClassVar[tuple[str, ...]] = ('wheel', 'seq', 'stamp_ns', 'setpoint_seq', 'omega_setpoint', 'omega_target', 'omega_measured', 'duty', 'integrator', 'position', 'faults', 'mode', 'config_id', 'config_refused_id', 'config_error', 'rx_bad_length', 'rx_bad_version', 'rx_bad_value', 'rx_stale', 'setpoint_age_ms',)
 
     def encode(self) -> bytes:
         try:
-            return self.STRUCT.pack(1, self.wheel, self.seq, self.stamp_ns, self.setpoint_seq, self.omega_setpoint, self.omega_target, self.omega_measured, self.duty, self.integrator, self.position, self.faults, self.mode, self.config_id, self.config_refused_id, self.config_error, self.rx_bad_length, self.rx_bad_version, self.rx_bad_value, self.rx_stale)
+            return self.STRUCT.pack(1, self.wheel, self.seq, self.stamp_ns, self.setpoint_seq, self.omega_setpoint, self.omega_target, self.omega_measured, self.duty, self.integrator, self.position, self.faults, self.mode, self.config_id, self.config_refused_id, self.config_error, self.rx_bad_length, self.rx_bad_version, self.rx_bad_value, self.rx_stale, self.setpoint_age_ms)
         except (struct.error, OverflowError, TypeError) as e:
             raise EncodeError(f"WheelState: {e} in {self!r}") from None
 
     @classmethod
     def decode(cls, data: Buffer) -> WheelState:
-        if len(data) != 75:
-            raise BadLength("WheelState", "(payload)", f"length {len(data)}, expected 75")
+        if len(data) != 77:
+            raise BadLength("WheelState", "(payload)", f"length {len(data)}, expected 77")
         v = cls.STRUCT.unpack(data)
         if v[0] != 1:
             raise BadVersion("WheelState", "version", f"version {v[0]}, expected 1")
@@ -311,7 +313,7 @@ class WheelState:
         _finite("WheelState", "omega_measured", v[7])
         _finite("WheelState", "duty", v[8])
         _finite("WheelState", "integrator", v[9])
-        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19])
+        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19], v[20])
 
 
 @dataclass(slots=True)

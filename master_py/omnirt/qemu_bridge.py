@@ -1,26 +1,28 @@
 """``omnirt qemu-bridge``: the wheels of a firmware image running in QEMU, joined to the simulator.
 
 QEMU's netduinoplus2 has no encoder mode, PWM or GPIO, so the QEMU board's wheel HAL
-(slave_c/hal/stm32f4/om_hal_qemu.c) sends each slot's drive over a second USART and takes its
-encoder count back. This bridge is the host end of that USART (QEMU's unix-socket chardev): it
-publishes every drive as the wheel's SimDrive and sends the newest SimEncoder count of every
-slot at ``--rate`` (QEMU hands a guest USART about 10-15 kB/s: four wheels at 200 Hz are 6.4 kB/s).
-It reconnects whenever QEMU restarts. Realtime simulator only: a lockstep tick cannot wait on
-an emulated UART.
+(slave_c/hal/stm32f4/om_hal_qemu.c) sends each slot's drive over a second USART at every
+control step and takes its encoder count back. This bridge is the host end of that USART
+(QEMU's unix-socket chardev): it publishes every drive as the wheel's SimDrive, and sends every slot's newest SimEncoder count
+at ``--rate``. The firmware steps a slot once per count, on the time the count arrived, so the
+speed estimate divides by when the counts were taken, not by its own ticks. Four wheels at
+200 Hz are 3.8 kB/s host to guest and 2.8 kB/s back; QEMU hands a guest USART about 10-15 kB/s. It reconnects whenever QEMU restarts.
+Realtime simulator only: a lockstep tick cannot wait on an emulated UART.
 
-Frames (little-endian, 8 bytes, sync byte and XOR check; a bad frame is dropped and counted):
-  guest -> host  0xA5 slot duty:i16(x32767) enabled:u8 seq:u8 0x00 xor
-  host -> guest  0x5A slot count:u32 0x00 xor
+One frame a control step each way with every slot in it (little-endian; sync byte first, CRC-8
+with polynomial 0x07 last; a bad frame is counted and the reader moves on to the next sync):
+  guest -> host  0xA5 n seq:u8 guest_bad:u8 enabled_bits:u8 duty:i16(x32767)[n] crc
+  host -> guest  0x5A n count:u32[n] crc
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import select
 import socket
 import struct
 import sys
-import threading
 import time
 
 import zenoh
@@ -30,7 +32,7 @@ from ._signals import stop_on_signals
 from .config import ConfigError, load_robot
 from .zconf import client_config
 
-__all__ = ["main", "encode_count", "decode_drive", "FrameReader"]
+__all__ = ["main", "encode_counts", "decode_drives", "drive_frame_size", "crc8", "FrameReader"]
 
 log = logging.getLogger("omnirt.qemu_bridge")
 
@@ -39,51 +41,65 @@ SYNC_COUNT = 0x5A
 FRAME = 8
 
 
-def _xor(b: bytes) -> int:
-    x = 0
-    for c in b:
-        x ^= c
-    return x
+def crc8(b: bytes) -> int:
+    """CRC-8, polynomial 0x07, init 0, no reflection (the firmware's om_crc8)."""
+    c = 0
+    for x in b:
+        c ^= x
+        for _ in range(8):
+            c = ((c << 1) ^ 0x07) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+    return c
 
 
-def encode_count(slot: int, count: int) -> bytes:
-    body = struct.pack("<BBIB", SYNC_COUNT, slot, count & 0xFFFFFFFF, 0)
-    return body + bytes([_xor(body)])
+def encode_counts(counts: list[int]) -> bytes:
+    body = struct.pack(f"<BB{len(counts)}I", SYNC_COUNT, len(counts), *(c & 0xFFFFFFFF for c in counts))
+    return body + bytes([crc8(body)])
 
 
-def decode_drive(frame: bytes) -> tuple[int, float, bool] | None:
-    """(slot, duty, enabled) of a whole drive frame, or None when it is not a good one."""
-    if len(frame) != FRAME or frame[0] != SYNC_DRIVE or _xor(frame[:-1]) != frame[-1] or frame[4] > 1:
+def drive_frame_size(n: int) -> int:
+    return 5 + 2 * n + 1
+
+
+def decode_drives(frame: bytes, n: int) -> list[tuple[float, bool]] | None:
+    """Each slot's (duty, enabled) of a whole drive frame for n slots, or None when it is not a
+    good one."""
+    if (len(frame) != drive_frame_size(n) or frame[0] != SYNC_DRIVE or frame[1] != n
+            or crc8(frame[:-1]) != frame[-1]):
         return None
-    slot, duty, enabled = struct.unpack_from("<BhB", frame, 1)
-    return slot, max(-1.0, min(1.0, duty / 32767.0)), bool(enabled)
+    bits = frame[4]
+    duties = struct.unpack_from(f"<{n}h", frame, 5)
+    return [(max(-1.0, min(1.0, d / 32767.0)), bool(bits >> i & 1)) for i, d in enumerate(duties)]
 
 
 class FrameReader:
     """Cuts the guest's byte stream into drive frames, resynchronising on the sync byte."""
 
-    def __init__(self) -> None:
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.size = drive_frame_size(n)
         self.buf = bytearray()
         self.bad = 0
+        self.guest_bad = 0  # what the guest says it refused (low 8 bits)
 
-    def feed(self, data: bytes) -> list[tuple[int, float, bool]]:
+    def feed(self, data: bytes) -> list[list[tuple[float, bool]]]:
         self.buf += data
-        out: list[tuple[int, float, bool]] = []
+        out: list[list[tuple[float, bool]]] = []
         while True:
             i = self.buf.find(SYNC_DRIVE)
             if i < 0:
                 self.buf.clear()
                 return out
             del self.buf[:i]
-            if len(self.buf) < FRAME:
+            if len(self.buf) < self.size:
                 return out
-            d = decode_drive(bytes(self.buf[:FRAME]))
+            d = decode_drives(bytes(self.buf[:self.size]), self.n)
             if d is None:
                 self.bad += 1
                 del self.buf[:1]
                 continue
             out.append(d)
-            del self.buf[:FRAME]
+            self.guest_bad = self.buf[3]
+            del self.buf[:self.size]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,7 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--board", required=True, help="the [[boards]] name the image was built for")
     ap.add_argument("--socket", required=True, help="QEMU's chardev socket of the sim USART (USART2)")
     ap.add_argument("--connect", help="router to join (default: the robot file's)")
-    ap.add_argument("--rate", type=float, default=200.0, help="encoder frames per wheel per second (default 200)")
+    ap.add_argument("--rate", type=float, default=200.0,
+                    help="count frames per second (default 200; the firmware steps once per count)")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level, stream=sys.stderr,
@@ -115,31 +132,36 @@ def main(argv: list[str] | None = None) -> int:
     counts = [0] * len(wheels)
     ticks = [0] * len(wheels)
     have = [False] * len(wheels)
-    lock = threading.Lock()
     connect = args.connect or cfg.zenoh.slave_endpoint()
     with stop_on_signals() as stop:
         session = zenoh.open(client_config(connect, 30.0))
-        subs = []
+        subs: list[zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]] = []
         pubs = [session.declare_publisher(cfg.key("sim", "wheel", n, "drive")) for n in wheels]
 
-        def on_encoder(slot: int):  # type: ignore[no-untyped-def]
-            def cb(sample: zenoh.Sample) -> None:
+        # The simulator publishes every wheel's count at its tick (1 kHz); the bridge needs the
+        # newest one at --rate. A one-deep ring per wheel keeps it in Zenoh's own threads: no
+        # Python callback per sample (4000 a second would be most of a core).
+        for n in wheels:
+            subs.append(session.declare_subscriber(cfg.key("sim", "wheel", n, "encoder"), zenoh.handlers.RingChannel(1)))
+
+        def take_counts() -> None:
+            for slot, sub in enumerate(subs):
+                sample = sub.try_recv()
+                if sample is None:
+                    continue
                 try:
                     e = M.SimEncoder.decode(sample.payload.to_bytes())
                 except M.DecodeError:
-                    return
-                if e.wheel != wheels[slot]:
-                    return
-                with lock:
+                    continue
+                if e.wheel == wheels[slot]:
                     counts[slot], ticks[slot], have[slot] = e.count, e.tick, True
-            return cb
 
-        for i, n in enumerate(wheels):
-            subs.append(session.declare_subscriber(cfg.key("sim", "wheel", n, "encoder"), on_encoder(i)))
-        reader = FrameReader()
+        reader = FrameReader(len(wheels))
         drives = 0
-        log.info("board %s (wheels %s) on %s, %.0f encoder frames/s per wheel, router %s",
-                 board.name, ",".join(map(str, wheels)), args.socket, args.rate, connect)
+        guest_bad_seen = 0
+        skipped = 0
+        log.info("board %s (wheels %s) on %s, router %s", board.name, ",".join(map(str, wheels)), args.socket,
+                 connect)
         try:
             while not stop.is_set():
                 s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -150,40 +172,41 @@ def main(argv: list[str] | None = None) -> int:
                     stop.wait(0.05)  # QEMU not up (yet)
                     continue
                 log.info("QEMU's sim USART connected")
-                s.settimeout(0.0)
+                # Blocking sends (a partial frame would desynchronise the guest's reader); reads
+                # only when select says there is something.
+                s.setblocking(True)
                 period = 1.0 / args.rate
                 nxt = time.monotonic()
                 try:
                     while not stop.is_set():
                         now = time.monotonic()
                         if now >= nxt:
-                            with lock:
-                                frames = b"".join(encode_count(i, counts[i]) for i in range(len(wheels)) if have[i])
-                            if frames:
-                                s.sendall(frames)
+                            take_counts()
+                            frame = encode_counts(counts) if all(have) else b""
+                            # Not taking bytes (the guest busy): skip this one, the next is newer.
+                            if frame and select.select([], [s], [], 0)[1]:
+                                s.sendall(frame)
+                            elif frame:
+                                skipped += 1
                             nxt = max(nxt + period, now)
-                        try:
-                            data = s.recv(4096)
-                            if not data:
-                                break
-                        except BlockingIOError:
-                            data = b""
-                        for slot, duty, enabled in reader.feed(data):
-                            if slot >= len(wheels):
-                                reader.bad += 1
-                                continue
-                            with lock:
-                                tick = ticks[slot]
-                            pubs[slot].put(M.SimDrive(wheel=wheels[slot], tick=tick, duty=duty,
-                                                      enabled=1 if enabled else 0).encode())
-                            drives += 1
-                        if not data:
-                            stop.wait(min(0.001, max(0.0, nxt - time.monotonic())))
+                        ready, _, _ = select.select([s], [], [], max(0.0, min(0.001, nxt - time.monotonic())))
+                        data = s.recv(4096) if ready else b""
+                        if ready and not data:
+                            break
+                        for frame_drives in reader.feed(data):
+                            for slot, (duty, enabled) in enumerate(frame_drives):
+                                pubs[slot].put(M.SimDrive(wheel=wheels[slot], tick=ticks[slot], duty=duty,
+                                                          enabled=1 if enabled else 0).encode())
+                                drives += 1
+                        if reader.guest_bad != guest_bad_seen:
+                            guest_bad_seen = reader.guest_bad
+                            log.warning("the firmware refused %d count frames so far (mod 256)", guest_bad_seen)
                 except OSError as e:
                     log.warning("QEMU's sim USART: %s", e)
                 finally:
                     s.close()
-                log.info("QEMU's sim USART closed (%d drives, %d bad frames so far)", drives, reader.bad)
+                log.info("QEMU's sim USART closed (%d drives, %d bad frames, %d count frames skipped so far)",
+                         drives, reader.bad, skipped)
         finally:
             for x in subs:
                 x.undeclare()  # type: ignore[no-untyped-call]

@@ -207,7 +207,9 @@ void om_slave_report(om_slave_t *s, int64_t now_ns) {
     om_slave_lock(s);
     const uint8_t mode = s->wheel.mode;
     const uint16_t faults = s->wheel.faults;
-    const bool due = om_wheel_report_due(&s->wheel, now_ns);
+    /* A mode change (running, watchdog stage 1, disabled) is reported at once, off the report
+     * schedule: what the watchdog did is seen on the slave's clock, not a report period later. */
+    const bool due = om_wheel_report_due(&s->wheel, now_ns) || mode != s->last_mode;
     if (due) {
         om_wheel_report(&s->wheel, &st);
     }

@@ -33,16 +33,43 @@ static om_wheel_config_t g_configs[OM_FW_NWHEELS];
 static zw_session_t g_zs;
 static om_slave_t g_slave[OM_FW_NWHEELS];
 
-/* SysTick: one control step per slot with the live counter, straight to its driver. */
+static int64_t g_last_step_ns = -1;
+#if OM_BOARD_QEMU
+static int64_t g_count_time[OM_FW_NWHEELS];
+static om_wheel_out_t g_out[OM_FW_NWHEELS];
+#endif
+
+/* SysTick: one control step per slot with the live counter, straight to its driver. A tick that
+ * comes less than half a period after the last step is a timer catching up (QEMU holds the
+ * emulated CPU while a USART transmits, then delivers the missed ticks at once): stepping on it
+ * would divide a count change by almost no time. It is skipped; the drive stays as it was. */
 static void control_tick(void) {
     const int64_t now = om_board_now_ns();
+    if (g_last_step_ns >= 0 && now - g_last_step_ns < (int64_t)(500000000u / OM_FW_PID_HZ)) {
+        return;
+    }
+    g_last_step_ns = now;
     for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
         uint32_t raw = 0;
+#if OM_BOARD_QEMU
+        /* The simulator's count arrives over a USART when the host answers: step on the time it
+         * arrived, once per count (a tick with no new count re-sends the last drive, which is
+         * also what asks the host for the next count). */
+        if (om_hal_encoder_read(i, &raw) == OM_OK) {
+            const int64_t t = om_hal_qemu_count_time(i);
+            if (t != g_count_time[i]) {
+                g_count_time[i] = t;
+                om_wheel_step(&g_slave[i].wheel, t, raw, &g_out[i]);
+            }
+        }
+        om_wheel_set_hal_fault(&g_slave[i].wheel, om_hal_drive(i, g_out[i].duty, g_out[i].enabled) != OM_OK);
+#else
         om_wheel_out_t out = {0.0f, false};
         if (om_hal_encoder_read(i, &raw) == OM_OK) {
             om_wheel_step(&g_slave[i].wheel, now, raw, &out);
         }
         om_wheel_set_hal_fault(&g_slave[i].wheel, om_hal_drive(i, out.duty, out.enabled) != OM_OK);
+#endif
     }
 }
 

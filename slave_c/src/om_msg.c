@@ -145,6 +145,7 @@ int om_wheel_state_pack(const om_wheel_state_t *m, uint8_t *buf, size_t cap) {
     put_u32(buf + 63, m->rx_bad_version);
     put_u32(buf + 67, m->rx_bad_value);
     put_u32(buf + 71, m->rx_stale);
+    put_u16(buf + 75, m->setpoint_age_ms);
     return OM_WHEEL_STATE_SIZE;
 }
 
@@ -177,6 +178,7 @@ om_err_t om_wheel_state_unpack(om_wheel_state_t *out, const uint8_t *buf, size_t
     v.rx_bad_version = get_u32(buf + 63);
     v.rx_bad_value = get_u32(buf + 67);
     v.rx_stale = get_u32(buf + 71);
+    v.setpoint_age_ms = get_u16(buf + 75);
     *out = v;
     return OM_OK;
 }

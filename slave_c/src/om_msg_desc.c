@@ -67,6 +67,7 @@ static const om_field_desc_t wheel_state_fields[] = {
     {"rx_bad_version", OM_T_U32, offsetof(om_wheel_state_t, rx_bad_version)},
     {"rx_bad_value", OM_T_U32, offsetof(om_wheel_state_t, rx_bad_value)},
     {"rx_stale", OM_T_U32, offsetof(om_wheel_state_t, rx_stale)},
+    {"setpoint_age_ms", OM_T_U16, offsetof(om_wheel_state_t, setpoint_age_ms)},
 };
 static int wheel_state_pack(const void *m, uint8_t *buf, size_t cap) {
     return om_wheel_state_pack((const om_wheel_state_t *)m, buf, cap);
@@ -189,7 +190,7 @@ const om_msg_desc_t om_msg_descs[OM_MSG_COUNT] = {
     {"Twist", OM_TWIST_SIZE, sizeof(om_twist_t), 6, twist_fields, twist_pack, twist_unpack},
     {"Polar", OM_POLAR_SIZE, sizeof(om_polar_t), 6, polar_fields, polar_pack, polar_unpack},
     {"WheelSetpoint", OM_WHEEL_SETPOINT_SIZE, sizeof(om_wheel_setpoint_t), 4, wheel_setpoint_fields, wheel_setpoint_pack, wheel_setpoint_unpack},
-    {"WheelState", OM_WHEEL_STATE_SIZE, sizeof(om_wheel_state_t), 19, wheel_state_fields, wheel_state_pack, wheel_state_unpack},
+    {"WheelState", OM_WHEEL_STATE_SIZE, sizeof(om_wheel_state_t), 20, wheel_state_fields, wheel_state_pack, wheel_state_unpack},
     {"WheelConfig", OM_WHEEL_CONFIG_SIZE, sizeof(om_wheel_config_t), 20, wheel_config_fields, wheel_config_pack, wheel_config_unpack},
     {"Odometry", OM_ODOMETRY_SIZE, sizeof(om_odometry_t), 9, odometry_fields, odometry_pack, odometry_unpack},
     {"Status", OM_STATUS_SIZE, sizeof(om_status_t), 15, status_fields, status_pack, status_unpack},

@@ -301,6 +301,8 @@ void om_wheel_report(om_wheel_t *w, om_wheel_state_t *st) {
     st->rx_bad_version = w->rx_bad_version;
     st->rx_bad_value = w->rx_bad_value;
     st->rx_stale = w->rx_stale;
+    const int64_t age_ms = (w->now_ns - w->sp_fresh_ns) / 1000000;
+    st->setpoint_age_ms = (!w->armed || age_ms < 0 || age_ms >= 65535) ? 65535u : (uint16_t)age_ms;
 }
 
 const om_wheel_config_t *om_wheel_config(const om_wheel_t *w) {

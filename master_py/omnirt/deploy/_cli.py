@@ -107,14 +107,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also a router unit (default: when the config is in client mode)")
     g.add_argument("--no-router", dest="router", action="store_false")
 
-    p = sub.add_parser("firmware", help="build one wheel's MCU firmware and print how to flash it")
+    p = sub.add_parser("firmware", help="build one board's MCU firmware and print its size and how to flash it")
     p.add_argument("config", metavar="ROBOT.toml")
-    p.add_argument("--wheel", type=int, required=True, metavar="N")
-    p.add_argument("--out", type=Path, metavar="DIR", help="default: build-firmware/<robot>/wheel-<N>")
-    p.add_argument("--endpoint", metavar="tcp/HOST:PORT", help="router address the board connects to")
-    p.add_argument("--force", action="store_true", help="build even for a wheel whose host is not mcu")
-    p.add_argument("--lwip", type=Path, metavar="DIR", help="lwIP tree for the real network stack "
-                   "(default $OMNIRT_LWIP; without it a stub network build)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--board", metavar="NAME", help="the [[boards]] name")
+    g.add_argument("--wheel", type=int, metavar="N", help="the board that carries wheel N")
+    p.add_argument("--out", type=Path, metavar="DIR", help="default: build/firmware/<robot>/<board>")
     return ap
 
 
@@ -217,10 +215,12 @@ def main(argv: list[str] | None = None) -> int:
                 print(note)
             return EXIT_OK
         if args.cmd == "firmware":
-            fw = build_firmware(args.config, args.wheel, args.out, args.endpoint, args.force, lwip=args.lwip)
+            fw = build_firmware(args.config, board=args.board, wheel=args.wheel, out_dir=args.out)
             if fw.output:
                 print(fw.output)
-            print(f"\nimage   {fw.bin or '-'}\nelf     {fw.elf or '-'}")
+            print(f"\nboard   {fw.board.name} ({fw.board.kind}), wheels {','.join(map(str, fw.board.wheels))}, "
+                  f"link {fw.board.link}")
+            print(f"image   {fw.bin}\nelf     {fw.elf}")
             if fw.sizes:
                 flash = fw.sizes.get("text", 0) + fw.sizes.get("data", 0)
                 ram = fw.sizes.get("data", 0) + fw.sizes.get("bss", 0)

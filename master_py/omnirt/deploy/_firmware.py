@@ -1,128 +1,138 @@
-"""MCU slave firmware for one wheel: build it with the wheel's settings baked in (via
-slave_c/firmware/build-firmware), measure it, and say how to flash it."""
+"""MCU firmware for one board of a robot: build it with the board's wheels, link and gains
+baked in (via slave_c/firmware/build-firmware), measure it, and say how to flash it."""
 
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import RobotConfig, load_robot
+from ..config import BoardConfig, RobotConfig, load_robot
+from ..master import wheel_config_message
 from ._paths import Tools, repo_root
-from ._plan import parse_endpoint
 
-__all__ = ["FirmwareError", "FirmwareResult", "BOARDS", "build_firmware", "flash_commands"]
-
-_WILDCARD_HOSTS = ("0.0.0.0", "::")
+__all__ = ["FirmwareError", "FirmwareResult", "FLASHING", "build_firmware", "flash_commands", "configs_header",
+           "pick_board"]
 
 
 class FirmwareError(RuntimeError):
-    """The wheel cannot get firmware, or the build failed."""
+    """The board cannot get firmware, or the build failed."""
 
 
-@dataclass(frozen=True)
-class Board:
-    flash_base: int
-    openocd_target: str
-    openocd_interface: str = "interface/stlink.cfg"
-
-
-BOARDS: dict[str, Board] = {
-    "stm32f4": Board(flash_base=0x0800_0000, openocd_target="target/stm32f4x.cfg"),
-}
+# How each board kind is flashed: (st-link/openocd | dfu | qemu).
+FLASHING = {"nucleo-f446re": "stlink", "nucleo-f401re": "stlink", "blackpill-f411": "dfu",
+            "qemu-netduinoplus2": "qemu"}
 
 
 @dataclass(frozen=True)
 class FirmwareResult:
-    elf: Path | None
-    bin: Path | None
+    board: BoardConfig
+    elf: Path
+    bin: Path
     sizes: dict[str, int]  # text, data, bss (bytes; from arm-none-eabi-size), bin
     flash: tuple[str, ...]
     output: str  # what build-firmware printed
 
 
-def flash_commands(board: str, bin_path: Path | None, elf_path: Path | None) -> tuple[str, ...]:
-    b = BOARDS.get(board)
-    if b is None:
-        return (f"(no flashing recipe for board {board!r}; use the board's vendor tool)",)
-    out = []
-    if bin_path is not None:
-        out.append(f"st-flash --reset write {bin_path} 0x{b.flash_base:08x}")
-    if elf_path is not None:
-        out.append(f'openocd -f {b.openocd_interface} -f {b.openocd_target} '
-                   f'-c "program {elf_path} verify reset exit"')
-    return tuple(out)
+def flash_commands(kind: str, bin_path: Path, elf_path: Path) -> tuple[str, ...]:
+    how = FLASHING.get(kind)
+    if how == "stlink":
+        return (f"st-flash --reset write {bin_path} 0x08000000",
+                f'openocd -f interface/stlink.cfg -f target/stm32f4x.cfg -c "program {elf_path} verify reset exit"')
+    if how == "dfu":
+        return ("hold BOOT0, tap NRST, release BOOT0 (the ROM's USB DFU), then:",
+                f"dfu-util -a 0 -s 0x08000000:leave -D {bin_path}")
+    if how == "qemu":
+        return (f"qemu-system-arm -M netduinoplus2 -nographic -monitor none -kernel {elf_path} "
+                "-chardev socket,id=u1,path=link.sock,server=on,wait=off -serial chardev:u1 "
+                "-chardev socket,id=u2,path=sim.sock,server=on,wait=off -serial chardev:u2",)
+    return (f"(no flashing recipe for {kind!r})",)
 
 
-def _sizes(elf: Path | None, binf: Path | None) -> dict[str, int]:
+def pick_board(cfg: RobotConfig, board: str | None, wheel: int | None) -> BoardConfig:
+    """The board named ``board``, or the one that carries ``wheel``."""
+    if board is not None:
+        b = next((x for x in cfg.boards if x.name == board), None)
+        if b is None:
+            raise FirmwareError(f"--board: {cfg.path} has no board {board!r} "
+                                f"(its boards: {', '.join(x.name for x in cfg.boards)})")
+        return b
+    if wheel is None:
+        raise FirmwareError("give --board NAME (a [[boards]] name) or --wheel N")
+    if not 1 <= wheel <= len(cfg.wheels):
+        raise FirmwareError(f"--wheel: {cfg.path} has wheels 1..{len(cfg.wheels)}, got {wheel}")
+    return cfg.board_of(wheel)
+
+
+def _c_float(v: float) -> str:
+    return f"{float(v)!r}f".replace("inf", "INFINITY")
+
+
+def configs_header(cfg: RobotConfig, b: BoardConfig) -> str:
+    """OM_FW_CONFIGS: each wheel's WheelConfig as the master would push it (same config_id, so
+    a board that runs the file's gains needs no push), with 32-bit encoders (the HAL extends
+    16-bit timers)."""
+    rows = []
+    for n in b.wheels:
+        m = wheel_config_message(cfg, n)
+        fields = []
+        for name in m.FIELDS:
+            v = getattr(m, name)
+            fields.append(f".{name} = {_c_float(v) if isinstance(v, float) else str(int(v)) + 'u'}")
+        rows.append("    {" + ", ".join(fields) + "}")
+    return "#define OM_FW_CONFIGS \\\n  { \\\n" + ", \\\n".join(rows) + " \\\n  }\n"
+
+
+def _sizes(elf: Path, binf: Path) -> dict[str, int]:
     sizes: dict[str, int] = {}
     tool = shutil.which("arm-none-eabi-size")
-    if elf is not None and tool:
+    if tool:
         r = subprocess.run([tool, str(elf)], capture_output=True, text=True, check=False)
         rows = r.stdout.strip().splitlines()
         if r.returncode == 0 and len(rows) >= 2:
-            head, vals = rows[0].split(), rows[1].split()
-            for k, v in zip(head, vals):
+            for k, v in zip(rows[0].split(), rows[1].split()):
                 if k in ("text", "data", "bss") and v.isdigit():
                     sizes[k] = int(v)
-    if binf is not None:
-        sizes["bin"] = binf.stat().st_size
+    sizes["bin"] = binf.stat().st_size
     return sizes
 
 
-def _pick(out: Path, suffix: str, robot: str, wheel: int) -> Path | None:
-    named = out / f"omnirt-fw-{robot}-w{wheel}{suffix}"  # build-firmware's naming
-    if named.is_file():
-        return named
-    found = sorted(out.glob(f"*{suffix}"), key=lambda p: p.stat().st_mtime, reverse=True)
-    exact = [p for p in found if re.search(rf"(^|\D){wheel}(\D|$)", p.stem)]
-    best = exact or found
-    return best[0] if best else None
-
-
-def build_firmware(cfg_path: Path | str, wheel: int, out_dir: Path | str | None = None,
-                   endpoint: str | None = None, force: bool = False,
-                   tools: Tools | None = None, lwip: Path | str | None = None) -> FirmwareResult:
-    """Build wheel ``wheel``'s firmware with its robot name, wheel number, key prefix, router
-    endpoint, PID rate and encoder width baked in. endpoint: the router address the board
-    connects to (default: the config's; a wildcard listen address needs this). lwip: the lwIP
-    tree for a real network stack (default ``$OMNIRT_LWIP``; without it the stub build).
-    Raises ConfigError, FirmwareError."""
+def build_firmware(cfg_path: Path | str, board: str | None = None, wheel: int | None = None,
+                   out_dir: Path | str | None = None, tools: Tools | None = None) -> FirmwareResult:
+    """Build the image of ``board`` (or of the board carrying ``wheel``): robot name, key prefix,
+    its wheels, its serial link's baud rate, PID rate and every wheel's gains baked in. Images
+    go to build/firmware/<robot>/<board>/ (git ignores build/). Raises ConfigError,
+    FirmwareError (a Linux board, a board with no serial link, a failed build)."""
     cfg: RobotConfig = load_robot(cfg_path)
     tools = tools or Tools.default()
-    if not 1 <= wheel <= len(cfg.wheels):
-        raise FirmwareError(f"--wheel: {cfg.path} has wheels 1..{len(cfg.wheels)}, got {wheel}")
-    w = cfg.wheels[wheel - 1]
-    if w.host != "mcu" and not force:
-        raise FirmwareError(f"{cfg.path}: wheels[{wheel - 1}].host is {w.host!r}: wheel {wheel} ({w.name}) "
-                            "runs as a Linux slave, not firmware (set host = \"mcu\", or --force)")
-    ep = endpoint or cfg.zenoh.slave_endpoint()
-    host, _ = parse_endpoint(ep, "--endpoint" if endpoint else "zenoh endpoint")
-    if host in _WILDCARD_HOSTS:
-        raise FirmwareError(f"{cfg.path}: the router endpoint {ep} is a wildcard address the board cannot "
-                            "connect to; give --endpoint tcp/<address of the router seen from the board>:PORT")
-    if w.port not in BOARDS and not force:
-        raise FirmwareError(f"{cfg.path}: wheels[{wheel - 1}].board {w.port!r} has no port "
-                            f"(available: {', '.join(BOARDS)})")
+    b = pick_board(cfg, board, wheel)
+    where = f"{cfg.path}: board {b.name!r}" if not b.implied else f"{cfg.path}: wheel {b.wheels[0]}"
+    if b.kind == "linux":
+        raise FirmwareError(f"{where} is a Linux process (omnirt-slave), not firmware")
+    if b.kind not in FLASHING:
+        raise FirmwareError(f"{where} is a {b.kind!r} board, which has no board file; add a [[boards]] table "
+                            f"naming its kind ({', '.join(FLASHING)}) and its serial link")
+    if not b.serial:
+        raise FirmwareError(f"{where}: its link {b.link or '(none)'} is not a serial line, and these boards have "
+                            "no network: the image would have no working link (link = \"serial//dev/ttyACM0#baudrate=921600\")")
     script = tools.build_firmware
     if not (script.is_file() and os.access(script, os.X_OK)):
-        raise FirmwareError(f"{script} is not there yet: the MCU port (slave_c/firmware) is not part of "
-                            "this checkout, so no firmware can be built")
-    out = Path(out_dir) if out_dir is not None else repo_root() / "build-firmware" / cfg.name / f"wheel-{wheel}"
+        raise FirmwareError(f"{script} is missing from this checkout")
+    out = Path(out_dir) if out_dir is not None else repo_root() / "build" / "firmware" / cfg.name / b.name
     out.mkdir(parents=True, exist_ok=True)
-    argv = [str(script), "--robot", cfg.name, "--wheel", str(wheel), "--endpoint", ep, "--out", str(out),
-            "--prefix", cfg.prefix, "--pid-hz", str(cfg.rates.pid_hz), "--encoder-bits", str(w.encoder_bits)]
-    lwip = lwip if lwip is not None else os.environ.get("OMNIRT_LWIP")
-    if lwip:
-        argv += ["--lwip", str(lwip)]
+    header = out / "om_fw_configs.h"
+    header.write_text(configs_header(cfg, b))
+    argv = [str(script), "--board", b.kind, "--name", b.name, "--robot", cfg.name, "--prefix", cfg.prefix,
+            "--wheels", ",".join(map(str, b.wheels)), "--link", f"serial/link#baudrate={b.baudrate}",
+            "--pid-hz", str(cfg.rates.pid_hz), "--configs", str(header), "--out", str(out)]
     r = subprocess.run(argv, capture_output=True, text=True, check=False)
     text = (r.stdout + r.stderr).strip()
     if r.returncode != 0:
         raise FirmwareError(f"{' '.join(argv)} failed (exit {r.returncode}):\n{text}")
-    elf, binf = _pick(out, ".elf", cfg.name, wheel), _pick(out, ".bin", cfg.name, wheel)
-    if elf is None and binf is None:
-        raise FirmwareError(f"build-firmware succeeded but left no .elf or .bin in {out}:\n{text}")
-    return FirmwareResult(elf, binf, _sizes(elf, binf), flash_commands(w.port, binf, elf), text)
+    elf = out / f"omnirt-fw-{cfg.name}-{b.name}.elf"
+    binf = out / f"omnirt-fw-{cfg.name}-{b.name}.bin"
+    if not (elf.is_file() and binf.is_file()):
+        raise FirmwareError(f"build-firmware succeeded but left no {elf.name} / {binf.name} in {out}:\n{text}")
+    return FirmwareResult(b, elf, binf, _sizes(elf, binf), flash_commands(b.kind, binf, elf), text)

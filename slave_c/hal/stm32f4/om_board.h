@@ -72,6 +72,11 @@ void om_board_entropy_stir(uint32_t x);
  *  byte arrival times, build salt. For session ids, not for secrets. */
 uint32_t om_board_entropy(void);
 
+#if OM_BOARD_QEMU
+/** QEMU wheel HAL: board time (ns) the slot's newest count arrived, -1 before the first. */
+int64_t om_hal_qemu_count_time(uint8_t slot);
+#endif
+
 /** The log ring (read it with a debugger: `x/s om_board_log_ring`). */
 extern char om_board_log_ring[1024];
 

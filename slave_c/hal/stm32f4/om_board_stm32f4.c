@@ -103,13 +103,18 @@ void om_board_set_tick(om_board_tick_fn_t fn) {
 }
 
 int64_t om_board_now_ns(void) {
-    uint32_t hi, lo, val;
-    do { /* a consistent triple: retry if the interrupt ticked in between */
+    uint32_t hi, lo, val, pend1, pend2;
+    do { /* a consistent reading: retry if the tick count or the pending wrap changed meanwhile */
         hi = g_ticks_hi;
         lo = g_ticks;
+        pend1 = OM_SCB_ICSR & OM_SCB_ICSR_PENDSTSET;
         val = OM_SYSTICK->VAL;
-    } while (hi != g_ticks_hi || lo != g_ticks);
-    const uint64_t ticks = ((uint64_t)hi << 32) | lo;
+        pend2 = OM_SCB_ICSR & OM_SCB_ICSR_PENDSTSET;
+    } while (hi != g_ticks_hi || lo != g_ticks || pend1 != pend2);
+    /* The counter wrapped but its interrupt has not run yet (we are in an interrupt of the same
+     * priority, or it is masked): the reload already counts, the tick not yet. Without this,
+     * time read from another interrupt would step back by a period. */
+    const uint64_t ticks = (((uint64_t)hi << 32) | lo) + (pend2 != 0u ? 1u : 0u);
     const uint64_t cycles = (uint64_t)(OM_SYSTICK_LOAD - (val & 0xFFFFFFu));
     return (int64_t)(ticks * (1000000000u / OM_FW_PID_HZ) + cycles * 1000000000u / OM_BOARD_SYSCLK_HZ);
 }

@@ -13,6 +13,7 @@ typedef struct {
     volatile uint32_t rx_head, rx_tail; /* head: the interrupt writes; tail: the reader */
     volatile uint32_t tx_head, tx_tail; /* head: the writer; tail: the interrupt */
     volatile uint32_t overruns;
+    volatile int64_t rx_time;
     bool open;
 } om_uart_port_t;
 
@@ -107,6 +108,11 @@ size_t om_uart_rx_pending(uint8_t usart) {
     return p == NULL ? 0u : (size_t)(p->rx_head - p->rx_tail);
 }
 
+int64_t om_uart_rx_time(uint8_t usart) {
+    const om_uart_port_t *p = om_port(usart);
+    return p == NULL ? 0 : p->rx_time;
+}
+
 uint32_t om_uart_overruns(uint8_t usart) {
     const om_uart_port_t *p = om_port(usart);
     return p == NULL ? 0u : p->overruns;
@@ -130,6 +136,7 @@ static void om_uart_isr(om_uart_port_t *p) {
             p->overruns++;
         }
         om_board_entropy_stir(b);
+        p->rx_time = om_board_now_ns();
     }
     if ((sr & OM_USART_SR_TXE) != 0u && (r->CR1 & OM_USART_CR1_TXEIE) != 0u) {
         const uint32_t tail = p->tx_tail;

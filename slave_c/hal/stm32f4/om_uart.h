@@ -34,6 +34,9 @@ size_t om_uart_read(uint8_t usart, uint8_t *p, size_t cap);
 /** Bytes received but not read yet. */
 size_t om_uart_rx_pending(uint8_t usart);
 
+/** Board time (ns) at which the newest received byte arrived (0: none yet). */
+int64_t om_uart_rx_time(uint8_t usart);
+
 /** Receive overruns (hardware ORE, or the ring full: the byte is lost). */
 uint32_t om_uart_overruns(uint8_t usart);
 

@@ -64,6 +64,8 @@ typedef struct { /* ARMv7-M C1.8 */
 #define OM_DWT ((om_dwt_t *)0xE0001000u)
 #define OM_NVIC_ISER ((OM_REG *)0xE000E100u)
 #define OM_SCB_CPACR (*(OM_REG *)0xE000ED88u) /* coprocessor access: FPU enable */
+#define OM_SCB_ICSR (*(OM_REG *)0xE000ED04u)  /* interrupt control and state */
+#define OM_SCB_ICSR_PENDSTSET (1u << 26)      /* SysTick pending */
 #define OM_DEMCR (*(OM_REG *)0xE000EDFCu)     /* debug: TRCENA for the DWT cycle counter */
 #define OM_UID ((const volatile uint32_t *)0x1FFF7A10u) /* 96-bit unique id: not on QEMU */
 

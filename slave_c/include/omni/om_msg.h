@@ -39,7 +39,7 @@ extern "C" {
 #define OM_STATUS_STOPPED 2u /* Status.state */
 #define OM_STATUS_FAULT 3u /* Status.state */
 
-#define OM_MSG_MAX_SIZE 75 /* largest message, bytes */
+#define OM_MSG_MAX_SIZE 77 /* largest message, bytes */
 
 /* Twist: Wanted chassis velocity, body or field frame (cmd/twist). */
 #define OM_TWIST_VERSION 1
@@ -92,7 +92,7 @@ OM_MUST_USE om_err_t om_wheel_setpoint_unpack(om_wheel_setpoint_t *out, const ui
 
 /* WheelState: What slave n measured and did (wheel/<n>/state). */
 #define OM_WHEEL_STATE_VERSION 1
-#define OM_WHEEL_STATE_SIZE 75
+#define OM_WHEEL_STATE_SIZE 77
 typedef struct {
     uint8_t wheel; /* 1: wheel number, 1-based */
     uint32_t seq; /* 1: report sequence number */
@@ -113,6 +113,7 @@ typedef struct {
     uint32_t rx_bad_version; /* 1: messages dropped for an unknown version */
     uint32_t rx_bad_value; /* 1: messages dropped for a non-finite or out-of-range value */
     uint32_t rx_stale; /* 1: setpoints dropped as old (sequence not newer) */
+    uint16_t setpoint_age_ms; /* ms: age of the newest accepted setpoint at the measurement, on the slave's clock (65535: none, or older) */
 } om_wheel_state_t;
 
 /* Write *m to buf (cap >= OM_WHEEL_STATE_SIZE). Returns OM_WHEEL_STATE_SIZE or OM_ERR_ARG/OM_ERR_BUFFER. */
