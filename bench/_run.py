@@ -8,9 +8,12 @@ Every comparison is against a baseline measured in the same run, on the same mac
   2. master loop period/jitter at 100 Hz and 1 kHz, realtime (monotonic), telemetry on, four real
      C slaves on the realtime sim (Status.loop_period_us / loop_jitter_us);
   3. lockstep real-time factor, sim + four C slaves, without and with the master participant;
-  4. slave firmware flash/RAM (slave_c/firmware/build-firmware) and instructions per control
-     step (bench/slave_step, callgrind);
-  5. CPU use of master, one slave and sim at the default rates (realtime, /proc utime+stime).
+  4. firmware flash/RAM per board file (slave_c/firmware/build-firmware), the QEMU image's
+     session open time after reset, and instructions per control step (bench/slave_step,
+     callgrind);
+  5. CPU use of master, one slave and sim at the default rates (realtime, /proc utime+stime);
+  6. the serial link (bench/_serial.py): echo over a pty vs TCP through the serial router, and
+     the line's load for four wheels at 100 Hz and 50 Hz against 115200 and 921600 baud.
 Options: --quick (shorter runs), --skip-firmware, --skip-step.
 """
 
@@ -36,6 +39,7 @@ sys.path[:0] = [str(ROOT / "bench"), str(ROOT / "tests")]
 
 import zenoh  # noqa: E402
 
+import _serial  # noqa: E402
 import _zenoh_rtt as rtt  # noqa: E402
 from _cpus import set_affinity  # noqa: E402
 from omnirt import deploy  # noqa: E402
@@ -227,17 +231,68 @@ def firmware() -> None:
     if not shutil.which("arm-none-eabi-gcc"):
         row("slave firmware (STM32F4)", "arm-none-eabi-gcc not installed", "")
         return
+    boards = sorted(p.stem for p in (ROOT / "slave_c" / "boards").glob("*.h") if not p.stem.startswith("om_"))
     with tempfile.TemporaryDirectory() as out:
-        r = subprocess.run([str(bf), "--robot", "seed", "--wheel", "1", "--endpoint", "tcp/192.168.1.10:7447",
-                            "--out", out], capture_output=True, text=True, cwd=ROOT, check=False)
-        elf = next(Path(out).glob("*.elf"), None)
-        if r.returncode != 0 or elf is None:
-            row("slave firmware (STM32F4)", f"build failed: {r.stderr.strip()[-200:]}", "")
-            return
-        sz = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True).stdout
-    text, data, bss = (int(x) for x in sz.splitlines()[1].split()[:3])
-    row("slave firmware STM32F4 (-Os, newlib-nano, lwIP stub): flash (text+data) / RAM (data+bss, 8 KiB stack incl.)",
-        f"{(text + data) / 1024:.1f} KiB / {(data + bss) / 1024:.1f} KiB", "(goals: zw core ≤ 16 KB flash)")
+        for board in boards:
+            r = subprocess.run([str(bf), "--board", board, "--robot", "seed", "--wheels", "1,2,3,4", "--out", out],
+                               capture_output=True, text=True, cwd=ROOT, check=False)
+            elf = Path(out) / f"omnirt-fw-seed-{board}.elf"
+            if r.returncode != 0 or not elf.is_file():
+                row(f"firmware {board}", f"build failed: {r.stderr.strip()[-200:]}", "")
+                continue
+            sz = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True).stdout
+            text, data, bss = (int(x) for x in sz.splitlines()[1].split()[:3])
+            row(f"firmware {board}, four wheels on a UART (-Os, newlib-nano): flash (text+data) / RAM (data+bss, 4 KiB stack incl.)",
+                f"{(text + data) / 1000:.1f} KB / {(data + bss) / 1000:.1f} KB", "(goals ≤ 48 KB / ≤ 24 KB)")
+
+
+def qemu_session_open(tmp: Path, n: int) -> None:
+    """From qemu-system-arm's start to the firmware's four liveliness tokens at the router, n times."""
+    from omnirt.router import serial_router_binary
+    from serial_relay import SocketRelay
+    qemu = shutil.which("qemu-system-arm")
+    bf = ROOT / "slave_c" / "firmware" / "build-firmware"
+    if qemu is None or not shutil.which("arm-none-eabi-gcc") or not serial_router_binary().exists():
+        row("QEMU: session open after reset", "qemu-system-arm, arm-none-eabi-gcc or the serial router missing", "")
+        return
+    work = tmp / "qemu-open"
+    work.mkdir()
+    subprocess.run([str(bf), "--board", "qemu-netduinoplus2", "--robot", "bench", "--wheels", "1,2,3,4",
+                    "--out", str(work)], capture_output=True, text=True, check=True)
+    elf = work / "omnirt-fw-bench-qemu-netduinoplus2.elf"
+    port = rtt.free_port()
+    times: list[float] = []
+    with SocketRelay(str(work / "link.sock")) as relay:
+        router = rtt.spawn([str(serial_router_binary()), "--listen", f"serial/{relay.path}#baudrate=921600",
+                            "--listen", f"tcp/127.0.0.1:{port}"])
+        try:
+            s = zenoh.open(client_config(f"tcp/127.0.0.1:{port}", 20))
+            up: list[float] = []
+            tok = s.liveliness().declare_subscriber(
+                "omni/bench/wheel/*/alive",
+                lambda smp: up.append(time.monotonic()) if smp.kind == zenoh.SampleKind.PUT else None)
+            for _ in range(n):
+                (work / "link.sock").unlink(missing_ok=True)
+                up.clear()
+                t0 = time.monotonic()
+                q = rtt.spawn([qemu, "-M", "netduinoplus2", "-nographic", "-monitor", "none", "-kernel", str(elf),
+                               "-chardev", f"socket,id=u1,path={work / 'link.sock'},server=on,wait=off", "-serial", "chardev:u1",
+                               "-chardev", "null,id=u2", "-serial", "chardev:u2"])
+                while len(up) < 4 and time.monotonic() - t0 < 20:
+                    time.sleep(0.005)  # a measuring loop: the tokens' arrival times are what counts
+                if len(up) >= 4:
+                    times.append((max(up[:4]) - t0) * 1e3)
+                rtt.stop(q)
+                time.sleep(1.5)  # the router's lease (1 s) drops the old link before the next boot
+            tok.undeclare()
+            s.close()
+        finally:
+            rtt.stop(router)
+    if times:
+        row("QEMU: qemu-system-arm started → the firmware's four tokens at the serial router (median / max)",
+            f"{statistics.median(times):.0f} / {max(times):.0f} ms over {len(times)} boots", "(goal ≤ 3000 ms to driving)")
+    else:
+        row("QEMU: session open after reset", "no session opened", "")
 
 
 def slave_step() -> None:
@@ -283,6 +338,9 @@ def main() -> int:
         ]
         if not args.skip_firmware:
             steps.append(("firmware", firmware))
+            steps.append(("qemu session open", lambda: qemu_session_open(tmp, 2 if q else 5)))
+        steps.append(("serial echo", lambda: _serial.echo_serial_vs_tcp(row, 500 if q else 2500)))
+        steps.append(("serial line load", lambda: _serial.line_load(row, tmp, 2 if q else 5)))
         if not args.skip_step:
             steps.append(("slave step", slave_step))
         for name, fn in steps:

@@ -15,35 +15,36 @@ import threading
 import tty
 
 
-class Relay:
-    """``a_path``: the board's end; ``b_path``: the router's end."""
+def _raw_pty() -> tuple[int, int]:
+    """A pseudo-terminal pair (master, slave), both ends raw with no echo."""
+    m, sl = os.openpty()
+    for fd in (m, sl):
+        tty.setraw(fd)
+        attrs = termios.tcgetattr(fd)
+        attrs[3] &= ~termios.ECHO
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+    return m, sl
+
+
+class _LineFaults:
+    """What the two relays share: the byte counts each way, a flipped byte, a dead line.
+    Directions: 'ab' board → router, 'ba' router → board."""
 
     def __init__(self) -> None:
-        self._a_master, self._a_slave = os.openpty()
-        self._b_master, self._b_slave = os.openpty()
-        for fd in (self._a_slave, self._b_slave, self._a_master, self._b_master):
-            tty.setraw(fd)
-            attrs = termios.tcgetattr(fd)
-            attrs[3] &= ~termios.ECHO
-            termios.tcsetattr(fd, termios.TCSANOW, attrs)
-        self.a_path = os.ttyname(self._a_slave)
-        self.b_path = os.ttyname(self._b_slave)
         self.lock = threading.Lock()
-        self.bytes_ab = self.bytes_ba = 0  # a→b (board to router), b→a
+        self.bytes_ab = self.bytes_ba = 0
         self.dropping = False
         self.dropped = 0
         self._flip = {"ab": 0, "ba": 0}  # bytes to corrupt, per direction
         self.flipped = {"ab": 0, "ba": 0}
-        self._stop_r, self._stop_w = os.pipe()
-        self._thread = threading.Thread(target=self._run, name="serial-relay", daemon=True)
-        self._thread.start()
 
     def flip_one(self, direction: str) -> None:
-        """Corrupt the next byte going ``direction`` ('ab' board→router, 'ba' router→board)."""
+        """Corrupt the next byte going ``direction``."""
         with self.lock:
             self._flip[direction] += 1
 
     def set_dropping(self, on: bool) -> None:
+        """Discard every byte both ways while on (a pulled cable: nothing is buffered)."""
         with self.lock:
             self.dropping = on
 
@@ -51,24 +52,43 @@ class Relay:
         with self.lock:
             return self.bytes_ab, self.bytes_ba
 
-    def _move(self, src: int, dst: int, direction: str) -> None:
-        try:
-            data = bytearray(os.read(src, 65536))
-        except OSError:  # the other side has the pty closed right now: nothing to read
-            return
+    def _filter(self, data: bytes, direction: str) -> bytes:
+        """What of ``data`` crosses the line: nothing while dropping, else counted, perhaps with
+        one byte flipped."""
         with self.lock:
             if self.dropping:
                 self.dropped += len(data)
-                return
-            if self._flip[direction] and data:
-                i = len(data) // 2
-                data[i] ^= 0x10
+                return b""
+            out = bytearray(data)
+            if self._flip[direction] and out:
+                out[len(out) // 2] ^= 0x10
                 self._flip[direction] -= 1
                 self.flipped[direction] += 1
             if direction == "ab":
-                self.bytes_ab += len(data)
+                self.bytes_ab += len(out)
             else:
-                self.bytes_ba += len(data)
+                self.bytes_ba += len(out)
+            return bytes(out)
+
+
+class Relay(_LineFaults):
+    """``a_path``: the board's end; ``b_path``: the router's end."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._a_master, self._a_slave = _raw_pty()
+        self._b_master, self._b_slave = _raw_pty()
+        self.a_path = os.ttyname(self._a_slave)
+        self.b_path = os.ttyname(self._b_slave)
+        self._stop_r, self._stop_w = os.pipe()
+        self._thread = threading.Thread(target=self._run, name="serial-relay", daemon=True)
+        self._thread.start()
+
+    def _move(self, src: int, dst: int, direction: str) -> None:
+        try:
+            data = self._filter(os.read(src, 65536), direction)
+        except OSError:  # the other side has the pty closed right now: nothing to read
+            return
         view = memoryview(data)
         while view:
             try:
@@ -107,7 +127,7 @@ class Relay:
         self.close()
 
 
-class SocketRelay:
+class SocketRelay(_LineFaults):
     """A stable pseudo-terminal for a serial line whose far end is a QEMU USART chardev (a unix
     socket QEMU listens on, ``server=on,wait=off``): the router opens ``path`` and keeps it
     across QEMU restarts, while the relay (re)connects to the socket whenever QEMU is up.
@@ -115,54 +135,16 @@ class SocketRelay:
     Relay: flip_one('ab' guest→router | 'ba'), set_dropping."""
 
     def __init__(self, sock_path: str) -> None:
+        super().__init__()
         import socket as _socket
         self._socket_mod = _socket
         self.sock_path = sock_path
-        self._master, self._slave = os.openpty()
-        for fd in (self._master, self._slave):
-            tty.setraw(fd)
-            attrs = termios.tcgetattr(fd)
-            attrs[3] &= ~termios.ECHO
-            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        self._master, self._slave = _raw_pty()
         self.path = os.ttyname(self._slave)
-        self.lock = threading.Lock()
-        self.bytes_ab = self.bytes_ba = 0
         self.connects = 0
-        self.dropping = False
-        self.dropped = 0
-        self._flip = {"ab": 0, "ba": 0}
-        self.flipped = {"ab": 0, "ba": 0}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="qemu-relay", daemon=True)
         self._thread.start()
-
-    def flip_one(self, direction: str) -> None:
-        with self.lock:
-            self._flip[direction] += 1
-
-    def set_dropping(self, on: bool) -> None:
-        with self.lock:
-            self.dropping = on
-
-    def counts(self) -> tuple[int, int]:
-        with self.lock:
-            return self.bytes_ab, self.bytes_ba
-
-    def _filter(self, data: bytes, direction: str) -> bytes:
-        with self.lock:
-            if self.dropping:
-                self.dropped += len(data)
-                return b""
-            out = bytearray(data)
-            if self._flip[direction] and out:
-                out[len(out) // 2] ^= 0x10
-                self._flip[direction] -= 1
-                self.flipped[direction] += 1
-            if direction == "ab":
-                self.bytes_ab += len(out)
-            else:
-                self.bytes_ba += len(out)
-            return bytes(out)
 
     def _run(self) -> None:
         sm = self._socket_mod

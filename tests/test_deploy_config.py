@@ -142,17 +142,22 @@ def _tools() -> Tools:
 def test_plan_routerMode_masterListensSlavesConnectToLoopback() -> None:
     cfg = load_robot(ROBOTS / "seed.toml")
     plan = make_plan(cfg, ROBOTS / "seed.toml", _tools(), sim=True)
-    assert [p.name for p in plan.processes] == ["master", "slave-1", "slave-2", "slave-3", "slave-4", "sim"]
+    # The Nucleo carrying all four wheels is stood in for by one Linux board process over TCP.
+    assert [p.name for p in plan.processes] == ["master", "board-base", "sim"]
     assert plan.endpoint == "tcp/0.0.0.0:7447" and plan.connect == "tcp/127.0.0.1:7447"
     slave = plan.processes[1].argv
     assert slave[slave.index("--connect") + 1] == "tcp/127.0.0.1:7447"
+    assert slave[slave.index("--wheels") + 1] == "1,2,3,4"
     assert "--hal" in slave and plan.owns_port
 
 
 def test_plan_mcuWheelsWithoutSim_noLinuxSlaves() -> None:
     cfg = load_robot(ROBOTS / "seed.toml")
     plan = make_plan(cfg, ROBOTS / "seed.toml", _tools(), sim=False)
-    assert [p.name for p in plan.processes] == ["master"]
+    # The board's firmware joins through the serial router on its link.
+    assert [p.name for p in plan.processes] == ["master", "serial-router"]
+    router = plan.processes[1].argv
+    assert router[router.index("--listen") + 1] == "serial//dev/ttyACM0#baudrate=921600"
 
 
 def test_plan_clientMode_startsRouterUnlessOneListens() -> None:

@@ -59,7 +59,7 @@ ALL = sorted(m.MESSAGES)
 
 
 def test_schema_lists_every_design_message() -> None:
-    assert set(ALL) == {"Twist", "Polar", "WheelSetpoint", "WheelState", "WheelConfig", "Odometry",
+    assert set(ALL) == {"Twist", "Polar", "WheelSetpoint", "WheelState", "WheelTest", "WheelConfig", "Odometry",
                         "Status", "SimEncoder", "SimDrive", "Clock"}
 
 

@@ -56,7 +56,13 @@ def robot(tmp_path_factory: pytest.TempPathFactory, relay: Relay) -> Iterator[Ri
         yield rig
 
 
+@pytest.mark.realtime
 def test_serialBoard_drivesTheFigureEight_rmsAgainstTruth(robot: Rig, relay: Relay) -> None:
+    """Lockstep, but the serial hop is outside the barrier: the simulator waits for every
+    wheel's drive of a tick, not for the master's setpoint of that period to have crossed the
+    pty relay and the serial router. On a quiet machine that takes a fraction of a tick (0.44 cm
+    RMS); with both cores busy it can take many, and the path suffers (21 cm seen while a cargo
+    build ran): hence marked realtime."""
     s = robot.session
     assert s is not None
     ab0, ba0 = relay.counts()

@@ -181,9 +181,13 @@ def test_slave_setpoints_in_states_out(slave: tuple[Peer, Procs]) -> None:
     assert st.position == pytest.approx(peer.plant.pos, abs=500)
     assert st.config_id == 0 and st.config_refused_id == 0 and st.config_error == 0
     assert (st.rx_bad_length, st.rx_bad_version, st.rx_bad_value, st.rx_stale) == (0, 0, 0, 0)
-    # report_hz 100 in sim time: stamps on tick boundaries, 10 ms apart, sequence without gaps
+    # report_hz 100 in sim time: stamps on tick boundaries, 10 ms apart, sequence without gaps;
+    # a mode change is reported at once besides (here: idle -> running)
     states = [s for s in peer.states.items]  # type: ignore[attr-defined]
-    stamps = [s.stamp_ns for s in states]
+    changes = [b for a, b in zip(states, states[1:]) if b.mode != a.mode]
+    assert changes[0].mode == m.MODE_RUNNING and changes[0].setpoint_age_ms <= 1, changes
+    regular = [s for s in states[1:] if s not in changes]
+    stamps = [s.stamp_ns for s in regular]
     assert all(b - a == 10 * DT_NS for a, b in zip(stamps[1:], stamps[2:]))
     assert [s.seq for s in states] == list(range(states[0].seq, states[0].seq + len(states)))
 
@@ -230,8 +234,12 @@ def test_slave_watchdog_stops_when_setpoints_go_silent(slave: tuple[Peer, Procs]
     st = peer.sync_state()
     assert st.mode == m.MODE_DISABLED
     assert st.faults & m.FAULT_WATCHDOG_DISABLE and st.faults & m.FAULT_WATCHDOG_RAMP
-    ramping = [s for s in peer.states.items if s.mode == m.MODE_RAMPING]  # type: ignore[attr-defined]
-    assert ramping and all((last_sp_tick + 200) * DT_NS <= s.stamp_ns < first_off * DT_NS for s in ramping)
+    ramping = [s for s in peer.states.items  # type: ignore[attr-defined]
+               if s.mode == m.MODE_RAMPING and s.stamp_ns >= start * DT_NS]  # this test's, not earlier ones'
+    # reported at once, at the transition (one tick early, as above), the slave's own age of its
+    # setpoint saying why: ramp_ms
+    assert ramping[0].setpoint_age_ms == 200, ramping[0]
+    assert ramping and all((last_sp_tick + 199) * DT_NS <= s.stamp_ns < first_off * DT_NS for s in ramping)
     # recovery: a fresh setpoint alone keeps it latched; with CLEAR_FAULTS it runs again
     peer.run(20, omega=5.0)
     assert not peer.tick().enabled
@@ -256,7 +264,9 @@ def test_slave_watchdog_pidRampFlag_rampsUnderThePidInstead(slave: tuple[Peer, P
     assert all(d.enabled for d in stage1.values())
     assert any(d.duty < 0.0 for d in stage1.values())
     assert not all(d.duty == 0.0 for k, d in stage1.items() if k - last_sp_tick < 230)
-    ramping = [s for s in peer.states.items if s.mode == m.MODE_RAMPING]  # type: ignore[attr-defined]
+    ramping = [s for s in peer.states.items  # type: ignore[attr-defined]
+               if s.mode == m.MODE_RAMPING and s.stamp_ns >= start * DT_NS]  # this test's, not earlier ones'
+    print([(x.stamp_ns // DT_NS, x.mode, x.setpoint_age_ms) for x in peer.states.items if x.stamp_ns >= (start + 150) * DT_NS][:12], start, last_sp_tick)  # DEBUG
     assert ramping and ramping[0].omega_target > 0.0  # the target slews to 0 at accel_limit
     assert not drives[max(drives)].enabled  # still disabled at disable_ms
 

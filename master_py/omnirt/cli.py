@@ -20,6 +20,7 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
     "drive": ("omnirt.drive", "main", "follow a path (square, circle, figure8 or a CSV file)"),
     "teleop": ("omnirt.teleop", "main", "drive with the keyboard or a gamepad (cmd/twist)"),
     "calibrate": ("omnirt.calibrate", "main", "check motor/encoder directions and wheel numbering, fix the config"),
+    "wheel-test": ("omnirt.wheel_test", "main", "spin one wheel (open or closed loop) and print what its encoder saw"),
     "monitor": ("omnirt.monitor", "main", "live monitoring in rerun"),
     "router": ("omnirt.router", "main", "a bare Zenoh router (serial/ locators: the serial router) for boards and fleets"),
     "qemu-bridge": ("omnirt.qemu_bridge", "main", "join a firmware image's wheels in QEMU to the simulator"),

@@ -23,6 +23,7 @@ __all__ = [
     "Polar",
     "WheelSetpoint",
     "WheelState",
+    "WheelTest",
     "WheelConfig",
     "Odometry",
     "Status",
@@ -39,6 +40,7 @@ __all__ = [
     "MODE_RUNNING",
     "MODE_RAMPING",
     "MODE_DISABLED",
+    "MODE_TEST",
     "SETPOINT_ENABLE",
     "SETPOINT_CLEAR_FAULTS",
     "CONFIG_INVERT_MOTOR",
@@ -64,6 +66,7 @@ MODE_IDLE = 0  # no setpoint yet, or disabled by the master: motor off
 MODE_RUNNING = 1  # closing the loop on a fresh setpoint
 MODE_RAMPING = 2  # watchdog stage 1: duty 0 with the driver on (brake), or the target ramping to 0 under the PID
 MODE_DISABLED = 3  # watchdog stage 2 or a latched fault: motor disabled
+MODE_TEST = 4  # open-loop motor test (WheelTest): duty as asked, no master commanding
 SETPOINT_ENABLE = 0x1  # WheelSetpoint.flags: drive the motor
 SETPOINT_CLEAR_FAULTS = 0x2  # WheelSetpoint.flags: clear latched faults
 CONFIG_INVERT_MOTOR = 0x1  # WheelConfig.flags: motor wired backwards
@@ -257,7 +260,7 @@ class WheelState:
     integrator: f32, 1. PID integral term, in duty units
     position: i64, counts. accumulated encoder count (wrap removed, inversion applied)
     faults: u16, bits. FAULT_* bits, see om_msg.h / messages.py
-    mode: u8, enum. 0 idle, 1 running, 2 stopping (watchdog stage 1), 3 disabled
+    mode: u8, enum. 0 idle, 1 running, 2 stopping (watchdog stage 1), 3 disabled, 4 open-loop test
     config_id: u32, 1. id of the running WheelConfig (0 = built-in defaults)
     config_refused_id: u32, 1. id of the last refused WheelConfig (0 = none)
     config_error: i16, code. why it was refused: negative om_err code, 0 = none
@@ -314,6 +317,42 @@ class WheelState:
         _finite("WheelState", "duty", v[8])
         _finite("WheelState", "integrator", v[9])
         return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19], v[20])
+
+
+@dataclass(slots=True)
+class WheelTest:
+    """Open-loop motor test of slave n (wheel/<n>/test, from omnirt wheel-test): the motor at duty for duration_ms; refused while a master commands the wheel, ended by its first setpoint.
+
+    seq: u32, 1. sequence number; a test older than the last one taken is dropped
+    duty: f32, 1. motor command in [-0.5, 0.5] and within duty_limit, positive = forward (the slave applies the inversion)
+    duration_ms: u16, ms. how long, 1..2000; a newer test replaces it (keep sending to keep it going)
+    """
+
+    seq: int = 0
+    duty: float = 0.0
+    duration_ms: int = 0
+
+    VERSION: ClassVar[int] = 1
+    SIZE: ClassVar[int] = 11
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIfH")
+    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Float32", "UInt16")
+    FIELDS: ClassVar[tuple[str, ...]] = ('seq', 'duty', 'duration_ms',)
+
+    def encode(self) -> bytes:
+        try:
+            return self.STRUCT.pack(1, self.seq, self.duty, self.duration_ms)
+        except (struct.error, OverflowError, TypeError) as e:
+            raise EncodeError(f"WheelTest: {e} in {self!r}") from None
+
+    @classmethod
+    def decode(cls, data: Buffer) -> WheelTest:
+        if len(data) != 11:
+            raise BadLength("WheelTest", "(payload)", f"length {len(data)}, expected 11")
+        v = cls.STRUCT.unpack(data)
+        if v[0] != 1:
+            raise BadVersion("WheelTest", "version", f"version {v[0]}, expected 1")
+        _finite("WheelTest", "duty", v[2])
+        return cls(v[1], v[2], v[3])
 
 
 @dataclass(slots=True)
@@ -631,6 +670,7 @@ MESSAGES: dict[str, type] = {
     "Polar": Polar,
     "WheelSetpoint": WheelSetpoint,
     "WheelState": WheelState,
+    "WheelTest": WheelTest,
     "WheelConfig": WheelConfig,
     "Odometry": Odometry,
     "Status": Status,

@@ -5,7 +5,7 @@
 
 #include "omni/om_hal.h"
 
-static const char *const om_mode_names[] = {"idle", "running", "ramping", "disabled"};
+static const char *const om_mode_names[] = {"idle", "running", "ramping", "disabled", "testing", "?", "?", "?"};
 
 static bool om_slave_append(char *buf, size_t cap, size_t *len, const char *s) {
     const size_t n = strlen(s);
@@ -72,6 +72,26 @@ static void om_slave_on_setpoint(const zw_sample_t *sample, void *ctx) {
     om_slave_unlock(s);
 }
 
+static void om_slave_on_test(const zw_sample_t *sample, void *ctx) {
+    om_slave_t *s = ctx;
+    if (sample->kind != ZW_SAMPLE_PUT) {
+        return;
+    }
+    const int64_t t = om_slave_rx_time(s);
+    om_slave_lock(s);
+    const om_err_t rc = om_wheel_test_rx(&s->wheel, t, sample->payload, sample->payload_len);
+    const uint8_t mode = s->wheel.mode;
+    om_slave_unlock(s);
+    if (rc == OM_ERR_ARG && !s->test_refusal_logged) {
+        om_hal_log(OM_LOG_WARN, "wheel %u: motor test refused: %s", (unsigned)s->wheel.wheel,
+                   mode == OM_MODE_RUNNING ? "a master is commanding the wheel" :
+                   mode == OM_MODE_DISABLED ? "the wheel is disabled (a fault or the watchdog)" : "an old test");
+        s->test_refusal_logged = true;
+    } else if (rc == OM_OK) {
+        s->test_refusal_logged = false;
+    }
+}
+
 static void om_slave_on_config(const zw_sample_t *sample, void *ctx) {
     om_slave_t *s = ctx;
     if (sample->kind != ZW_SAMPLE_PUT) {
@@ -121,6 +141,7 @@ om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, uint64_t now_m
         opts.reconnect = true;
         if (strncmp(p->locator, "serial/", 7u) == 0) {
             opts.lease_ms = OM_SLAVE_SERIAL_LEASE_MS;
+            opts.reconnect_max_ms = 500u; /* a line back after a cut: the session within a second */
         }
         const int rc = zw_open(s->zs, p->locator, &opts, now_ms);
         if (zw_rc != NULL) {
@@ -138,6 +159,10 @@ om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, uint64_t now_m
     }
     OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "config"));
     if (zw_declare_subscriber(s->zs, key, om_slave_on_config, s, &s->sub_config) < 0) {
+        return OM_ERR_HAL;
+    }
+    OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "test"));
+    if (zw_declare_subscriber(s->zs, key, om_slave_on_test, s, &s->sub_test) < 0) {
         return OM_ERR_HAL;
     }
     OM_RETURN_IF_ERR(om_slave_make_key(key, sizeof key, p->prefix, p->robot, "wheel", p->wheel, "state"));
@@ -216,8 +241,8 @@ void om_slave_report(om_slave_t *s, int64_t now_ns) {
     om_slave_unlock(s);
     if (mode != s->last_mode) {
         om_hal_log(OM_LOG_INFO, "wheel %u: mode %s -> %s (faults 0x%04x)", (unsigned)s->wheel.wheel,
-                   om_mode_names[s->last_mode & 3u],
-                   om_mode_names[mode & 3u], (unsigned)faults);
+                   om_mode_names[s->last_mode & 7u],
+                   om_mode_names[mode & 7u], (unsigned)faults);
         s->last_mode = mode;
     }
     if (due) {

@@ -183,6 +183,29 @@ om_err_t om_wheel_state_unpack(om_wheel_state_t *out, const uint8_t *buf, size_t
     return OM_OK;
 }
 
+int om_wheel_test_pack(const om_wheel_test_t *m, uint8_t *buf, size_t cap) {
+    if (m == NULL || buf == NULL) { return OM_ERR_ARG; }
+    if (cap < OM_WHEEL_TEST_SIZE) { return OM_ERR_BUFFER; }
+    put_u8(buf, OM_WHEEL_TEST_VERSION);
+    put_u32(buf + 1, m->seq);
+    put_f32(buf + 5, m->duty);
+    put_u16(buf + 9, m->duration_ms);
+    return OM_WHEEL_TEST_SIZE;
+}
+
+om_err_t om_wheel_test_unpack(om_wheel_test_t *out, const uint8_t *buf, size_t len) {
+    if (out == NULL || (buf == NULL && len > 0)) { return OM_ERR_ARG; }
+    if (len != OM_WHEEL_TEST_SIZE) { return OM_ERR_MSG_LENGTH; }
+    if (get_u8(buf) != OM_WHEEL_TEST_VERSION) { return OM_ERR_MSG_VERSION; }
+    om_wheel_test_t v;
+    v.seq = get_u32(buf + 1);
+    v.duty = get_f32(buf + 5);
+    if (!isfinite(v.duty)) { return OM_ERR_MSG_VALUE; }
+    v.duration_ms = get_u16(buf + 9);
+    *out = v;
+    return OM_OK;
+}
+
 int om_wheel_config_pack(const om_wheel_config_t *m, uint8_t *buf, size_t cap) {
     if (m == NULL || buf == NULL) { return OM_ERR_ARG; }
     if (cap < OM_WHEEL_CONFIG_SIZE) { return OM_ERR_BUFFER; }

@@ -76,6 +76,18 @@ static om_err_t wheel_state_unpack(void *out, const uint8_t *buf, size_t len) {
     return om_wheel_state_unpack((om_wheel_state_t *)out, buf, len);
 }
 
+static const om_field_desc_t wheel_test_fields[] = {
+    {"seq", OM_T_U32, offsetof(om_wheel_test_t, seq)},
+    {"duty", OM_T_F32, offsetof(om_wheel_test_t, duty)},
+    {"duration_ms", OM_T_U16, offsetof(om_wheel_test_t, duration_ms)},
+};
+static int wheel_test_pack(const void *m, uint8_t *buf, size_t cap) {
+    return om_wheel_test_pack((const om_wheel_test_t *)m, buf, cap);
+}
+static om_err_t wheel_test_unpack(void *out, const uint8_t *buf, size_t len) {
+    return om_wheel_test_unpack((om_wheel_test_t *)out, buf, len);
+}
+
 static const om_field_desc_t wheel_config_fields[] = {
     {"config_id", OM_T_U32, offsetof(om_wheel_config_t, config_id)},
     {"kp", OM_T_F32, offsetof(om_wheel_config_t, kp)},
@@ -191,6 +203,7 @@ const om_msg_desc_t om_msg_descs[OM_MSG_COUNT] = {
     {"Polar", OM_POLAR_SIZE, sizeof(om_polar_t), 6, polar_fields, polar_pack, polar_unpack},
     {"WheelSetpoint", OM_WHEEL_SETPOINT_SIZE, sizeof(om_wheel_setpoint_t), 4, wheel_setpoint_fields, wheel_setpoint_pack, wheel_setpoint_unpack},
     {"WheelState", OM_WHEEL_STATE_SIZE, sizeof(om_wheel_state_t), 20, wheel_state_fields, wheel_state_pack, wheel_state_unpack},
+    {"WheelTest", OM_WHEEL_TEST_SIZE, sizeof(om_wheel_test_t), 3, wheel_test_fields, wheel_test_pack, wheel_test_unpack},
     {"WheelConfig", OM_WHEEL_CONFIG_SIZE, sizeof(om_wheel_config_t), 20, wheel_config_fields, wheel_config_pack, wheel_config_unpack},
     {"Odometry", OM_ODOMETRY_SIZE, sizeof(om_odometry_t), 9, odometry_fields, odometry_pack, odometry_unpack},
     {"Status", OM_STATUS_SIZE, sizeof(om_status_t), 15, status_fields, status_pack, status_unpack},

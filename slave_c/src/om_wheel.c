@@ -172,6 +172,37 @@ om_err_t om_wheel_config_rx(om_wheel_t *w, const uint8_t *buf, size_t len, const
     return om_wheel_config_apply(w, &cfg, bad_field);
 }
 
+om_err_t om_wheel_test_rx(om_wheel_t *w, int64_t now_ns, const uint8_t *buf, size_t len) {
+    om_wheel_test_t t;
+    const om_err_t rc = om_wheel_test_unpack(&t, buf, len);
+    if (rc == OM_ERR_MSG_LENGTH) {
+        w->rx_bad_length++;
+        return rc;
+    }
+    if (rc == OM_ERR_MSG_VERSION) {
+        w->rx_bad_version++;
+        return rc;
+    }
+    if (rc != OM_OK) {
+        w->rx_bad_value++;
+        return rc;
+    }
+    const float lim = w->cfg.duty_limit < OM_WHEEL_TEST_DUTY_MAX ? w->cfg.duty_limit : OM_WHEEL_TEST_DUTY_MAX;
+    if (!(t.duty >= -lim && t.duty <= lim) || t.duration_ms == 0u || t.duration_ms > OM_WHEEL_TEST_MS_MAX) {
+        w->rx_bad_value++;
+        return OM_ERR_SETPOINT_RANGE;
+    }
+    if (w->mode == OM_MODE_RUNNING || w->mode == OM_MODE_DISABLED ||
+        (w->test_seq_known && (int32_t)(t.seq - w->test_seq) <= 0)) {
+        return OM_ERR_ARG;
+    }
+    w->test_seq = t.seq;
+    w->test_seq_known = true;
+    w->test_duty = t.duty;
+    w->test_until_ns = now_ns + (int64_t)t.duration_ms * OM_NS_PER_MS;
+    return OM_OK;
+}
+
 void om_wheel_session_lost(om_wheel_t *w) {
     w->sp_valid = false;
     w->sp_omega = 0.0f;
@@ -187,7 +218,7 @@ void om_wheel_set_hal_fault(om_wheel_t *w, bool fault) {
 }
 
 static bool om_wheel_driving(uint8_t mode) {
-    return mode == OM_MODE_RUNNING || mode == OM_MODE_RAMPING;
+    return mode == OM_MODE_RUNNING || mode == OM_MODE_RAMPING || mode == OM_MODE_TEST;
 }
 
 /* Whether the velocity loop runs in this mode: stage 1 brakes with duty 0 unless configured to ramp. */
@@ -240,6 +271,13 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
         mode = om_wheel_driving(prev) ? OM_MODE_RAMPING : OM_MODE_IDLE;
     }
 
+    /* An open-loop test runs while nothing else drives the wheel; a master's setpoint ends it. */
+    if (mode == OM_MODE_RUNNING) {
+        w->test_until_ns = 0;
+    } else if (mode != OM_MODE_DISABLED && w->test_until_ns != 0 && w->now_ns < w->test_until_ns) {
+        mode = OM_MODE_TEST;
+    }
+
     float duty = 0.0f;
     const bool pid_on = om_wheel_pid_runs(w, mode);
     if (pid_on) {
@@ -254,10 +292,14 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
         w->target = om_pid_slew(w->target, goal, w->cfg.accel_limit, dt_s);
         duty = om_pid_update(&w->pid, &w->pid_p, w->target, w->enc.omega, dt_s);
     } else {
-        /* Off, or stage 1 braking: duty 0 with the driver still on shorts the motor (slow decay). */
+        /* Off, or stage 1 braking: duty 0 with the driver still on shorts the motor (slow decay);
+         * or the open-loop test's duty. */
         w->target = 0.0f;
         if (w->pid_on) {
             om_pid_reset(&w->pid);
+        }
+        if (mode == OM_MODE_TEST) {
+            duty = w->test_duty;
         }
     }
     w->pid_on = pid_on;

@@ -408,7 +408,7 @@ static zw_result_t handshake(zw_session_t *s) {
 
 /* Serial: open the link itself (the connecting side sends I, the listener answers I|A).
  * An R answers an I that found the router's old link still up: the router dropped it, so the
- * next I opens a fresh one. An I that got no answer is repeated after 300, 600, 1200 ms...
+ * next I opens a fresh one. An I that got no answer is repeated after 300 ms, then every 600 ms
  * (a slow peer's late I|A to an earlier I is passed over later). */
 static zw_result_t ser_link_open(zw_session_t *s, uint64_t deadline) {
     zw_ser_rx_init(&s->ser, s->rx_buf, sizeof(s->rx_buf));
@@ -417,7 +417,7 @@ static zw_result_t ser_link_open(zw_session_t *s, uint64_t deadline) {
     for (;;) {
         ZW_RETURN_IF_ERR(ser_write(s, ZW_SER_HDR_I, NULL, 0u, s->opts.send_timeout_ms));
         const uint64_t retry = min_u64(zw_plat_now_ms() + wait_ms, deadline);
-        wait_ms *= 2u;
+        wait_ms = wait_ms < 600u ? 2u * wait_ms : 600u; /* a slow peer's answer, or a line that came back */
         for (;;) {
             uint64_t now = zw_plat_now_ms();
             if (now >= retry) {
@@ -1006,7 +1006,11 @@ zw_result_t zw_poll(zw_session_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         }
     }
     const uint32_t ka = s->opts.lease_ms / 4u;
-    if (now_ms - s->last_rx_ms > s->peer_lease_ms) {
+    /* A serial line gives no FIN: a router that dropped the link (a corrupted frame ends it on
+     * its side, silently) just stops sending. Its keep-alives come every lease/4, so three of
+     * them missed is a dead line: the fresh session starts a quarter lease sooner. */
+    const uint32_t dead_ms = s->serial ? s->peer_lease_ms - s->peer_lease_ms / 4u : s->peer_lease_ms;
+    if (now_ms - s->last_rx_ms > dead_ms) {
         link_drop(s);
         schedule_retry(s);
         return ZW_ERR_LEASE;
@@ -1020,7 +1024,7 @@ zw_result_t zw_poll(zw_session_t *s, uint64_t now_ms, uint32_t timeout_ms) {
     }
     uint64_t wait = timeout_ms;
     wait = min_u64(wait, ka - (now_ms - s->last_tx_ms));
-    wait = min_u64(wait, s->peer_lease_ms - (now_ms - s->last_rx_ms) + 1u);
+    wait = min_u64(wait, dead_ms - (now_ms - s->last_rx_ms) + 1u);
     zw_result_t rc = pump_rx(s, (uint32_t)wait);
     if (rc < 0 && s->state != ZW_STATE_CONNECTED) {
         schedule_retry(s);

@@ -423,8 +423,92 @@ void test_om_wheel_report_Sequence_IncrementsPerReport(void) {
     TEST_ASSERT_EQUAL_UINT32(2u, state().seq);
 }
 
+static om_err_t send_test(uint32_t seq, float duty, uint16_t ms) {
+    om_wheel_test_t t = {.seq = seq, .duty = duty, .duration_ms = ms};
+    uint8_t buf[OM_WHEEL_TEST_SIZE];
+    TEST_ASSERT_EQUAL_INT(OM_WHEEL_TEST_SIZE, om_wheel_test_pack(&t, buf, sizeof buf));
+    return om_wheel_test_rx(&w, now, buf, sizeof buf);
+}
+
+void test_om_wheel_test_rx_NoMaster_RunsTheDutyForItsDurationThenStops(void) {
+    TEST_ASSERT_EQUAL_INT(OM_OK, send_test(1, 0.25f, 100));
+    const double p0 = plant_pos;
+    for (int i = 0; i < 99; i++) {
+        tick();
+        TEST_ASSERT_EQUAL_UINT8(OM_MODE_TEST, w.mode);
+        TEST_ASSERT_TRUE(out.enabled);
+        TEST_ASSERT_EQUAL_FLOAT(0.25f, out.duty);
+    }
+    TEST_ASSERT_TRUE(plant_pos > p0 + 100.0); /* the wheel turned forward */
+    tick();
+    tick();
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_IDLE, w.mode);
+    TEST_ASSERT_FALSE(out.enabled);
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_IDLE, state().mode);
+}
+
+void test_om_wheel_test_rx_InvertMotor_DriverSeesNegatedDuty(void) {
+    om_wheel_config_t c;
+    om_cfg_default(&c);
+    c.config_id = 9u;
+    c.flags = OM_CONFIG_INVERT_MOTOR;
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_config_apply(&w, &c, NULL));
+    TEST_ASSERT_EQUAL_INT(OM_OK, send_test(1, 0.2f, 50));
+    tick();
+    TEST_ASSERT_EQUAL_FLOAT(-0.2f, out.duty);
+}
+
+void test_om_wheel_test_rx_MasterCommanding_RefusedAndItsSetpointEndsATest(void) {
+    uint32_t seq = 0;
+    TEST_ASSERT_EQUAL_INT(OM_OK, send_test(1, 0.3f, 1000));
+    tick();
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_TEST, w.mode);
+    run(20, &seq, 5.0f, OM_SETPOINT_ENABLE); /* a master arrives: its setpoint wins at once */
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_RUNNING, w.mode);
+    TEST_ASSERT_EQUAL_INT(OM_ERR_ARG, send_test(2, 0.3f, 1000));
+    run(20, &seq, 5.0f, OM_SETPOINT_ENABLE);
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_RUNNING, w.mode);
+}
+
+void test_om_wheel_test_rx_OutOfRangeOrOld_Refused(void) {
+    TEST_ASSERT_EQUAL_INT(OM_ERR_SETPOINT_RANGE, send_test(1, 0.6f, 100));
+    TEST_ASSERT_EQUAL_INT(OM_ERR_SETPOINT_RANGE, send_test(1, -0.51f, 100));
+    TEST_ASSERT_EQUAL_INT(OM_ERR_SETPOINT_RANGE, send_test(1, 0.2f, 0));
+    TEST_ASSERT_EQUAL_INT(OM_ERR_SETPOINT_RANGE, send_test(1, 0.2f, 2001));
+    TEST_ASSERT_EQUAL_UINT32(4u, state().rx_bad_value);
+    TEST_ASSERT_EQUAL_INT(OM_OK, send_test(5, 0.2f, 100));
+    TEST_ASSERT_EQUAL_INT(OM_ERR_ARG, send_test(5, 0.2f, 100)); /* not newer */
+    TEST_ASSERT_EQUAL_INT(OM_ERR_ARG, send_test(3, 0.2f, 100));
+    tick();
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_TEST, w.mode);
+}
+
+void test_om_wheel_test_rx_StalledEncoder_DisablesAsForAnyDrive(void) {
+    om_wheel_config_t c;
+    om_cfg_default(&c);
+    c.config_id = 9u;
+    c.stall_duty = 0.3f; /* the test's 0.5 is above it */
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_config_apply(&w, &c, NULL));
+    plant_stuck = true;
+    for (uint32_t k = 1; k <= 5 && w.mode != OM_MODE_DISABLED; k++) { /* keep it going past stall_ms */
+        TEST_ASSERT_EQUAL_INT(OM_OK, send_test(k, 0.5f, 200));
+        for (int i = 0; i < 100; i++) {
+            tick();
+        }
+    }
+    TEST_ASSERT_EQUAL_UINT8(OM_MODE_DISABLED, w.mode);
+    TEST_ASSERT_TRUE((state().faults & OM_FAULT_ENCODER_STALL) != 0u);
+    TEST_ASSERT_FALSE(out.enabled);
+    TEST_ASSERT_EQUAL_INT(OM_ERR_ARG, send_test(9, 0.2f, 100)); /* disabled: no test */
+}
+
 int main(void) {
     UNITY_BEGIN();
+    RUN_TEST(test_om_wheel_test_rx_NoMaster_RunsTheDutyForItsDurationThenStops);
+    RUN_TEST(test_om_wheel_test_rx_InvertMotor_DriverSeesNegatedDuty);
+    RUN_TEST(test_om_wheel_test_rx_MasterCommanding_RefusedAndItsSetpointEndsATest);
+    RUN_TEST(test_om_wheel_test_rx_OutOfRangeOrOld_Refused);
+    RUN_TEST(test_om_wheel_test_rx_StalledEncoder_DisablesAsForAnyDrive);
     RUN_TEST(test_om_wheel_step_NoSetpoint_IdleMotorOff);
     RUN_TEST(test_om_wheel_step_FreshSetpoints_TracksSetpoint);
     RUN_TEST(test_om_wheel_step_SetpointsStop_BrakeAtRampThenDisableInTimeOrder);

@@ -27,6 +27,7 @@ extern "C" {
 #define OM_MODE_RUNNING 1u /* closing the loop on a fresh setpoint */
 #define OM_MODE_RAMPING 2u /* watchdog stage 1: duty 0 with the driver on (brake), or the target ramping to 0 under the PID */
 #define OM_MODE_DISABLED 3u /* watchdog stage 2 or a latched fault: motor disabled */
+#define OM_MODE_TEST 4u /* open-loop motor test (WheelTest): duty as asked, no master commanding */
 #define OM_SETPOINT_ENABLE 0x1u /* WheelSetpoint.flags: drive the motor */
 #define OM_SETPOINT_CLEAR_FAULTS 0x2u /* WheelSetpoint.flags: clear latched faults */
 #define OM_CONFIG_INVERT_MOTOR 0x1u /* WheelConfig.flags: motor wired backwards */
@@ -105,7 +106,7 @@ typedef struct {
     float integrator; /* 1: PID integral term, in duty units */
     int64_t position; /* counts: accumulated encoder count (wrap removed, inversion applied) */
     uint16_t faults; /* bits: FAULT_* bits, see om_msg.h / messages.py */
-    uint8_t mode; /* enum: 0 idle, 1 running, 2 stopping (watchdog stage 1), 3 disabled */
+    uint8_t mode; /* enum: 0 idle, 1 running, 2 stopping (watchdog stage 1), 3 disabled, 4 open-loop test */
     uint32_t config_id; /* 1: id of the running WheelConfig (0 = built-in defaults) */
     uint32_t config_refused_id; /* 1: id of the last refused WheelConfig (0 = none) */
     int16_t config_error; /* code: why it was refused: negative om_err code, 0 = none */
@@ -120,6 +121,20 @@ typedef struct {
 OM_MUST_USE int om_wheel_state_pack(const om_wheel_state_t *m, uint8_t *buf, size_t cap);
 /* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
 OM_MUST_USE om_err_t om_wheel_state_unpack(om_wheel_state_t *out, const uint8_t *buf, size_t len);
+
+/* WheelTest: Open-loop motor test of slave n (wheel/<n>/test, from omnirt wheel-test): the motor at duty for duration_ms; refused while a master commands the wheel, ended by its first setpoint. */
+#define OM_WHEEL_TEST_VERSION 1
+#define OM_WHEEL_TEST_SIZE 11
+typedef struct {
+    uint32_t seq; /* 1: sequence number; a test older than the last one taken is dropped */
+    float duty; /* 1: motor command in [-0.5, 0.5] and within duty_limit, positive = forward (the slave applies the inversion) */
+    uint16_t duration_ms; /* ms: how long, 1..2000; a newer test replaces it (keep sending to keep it going) */
+} om_wheel_test_t;
+
+/* Write *m to buf (cap >= OM_WHEEL_TEST_SIZE). Returns OM_WHEEL_TEST_SIZE or OM_ERR_ARG/OM_ERR_BUFFER. */
+OM_MUST_USE int om_wheel_test_pack(const om_wheel_test_t *m, uint8_t *buf, size_t cap);
+/* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
+OM_MUST_USE om_err_t om_wheel_test_unpack(om_wheel_test_t *out, const uint8_t *buf, size_t len);
 
 /* WheelConfig: Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. */
 #define OM_WHEEL_CONFIG_VERSION 1
@@ -259,7 +274,7 @@ typedef struct {
     int (*pack)(const void *m, uint8_t *buf, size_t cap);
     om_err_t (*unpack)(void *out, const uint8_t *buf, size_t len);
 } om_msg_desc_t;
-#define OM_MSG_COUNT 10
+#define OM_MSG_COUNT 11
 extern const om_msg_desc_t om_msg_descs[OM_MSG_COUNT];
 /* The descriptor of the message called name ("Twist"...), or NULL. */
 const om_msg_desc_t *om_msg_desc_find(const char *name);

@@ -61,6 +61,8 @@ typedef struct {
     uint32_t link_lost_seen;
     uint32_t sub_setpoint;
     uint32_t sub_config;
+    uint32_t sub_test;
+    bool test_refusal_logged;
     uint32_t token; /* 0 = not declared */
     uint32_t sessions_lost;
     uint32_t silence_ms;

@@ -78,6 +78,12 @@ typedef struct {
     uint8_t wheel;
     uint16_t faults;
 
+    /* open-loop test (WheelTest) */
+    int64_t test_until_ns; /* the test runs while now < this (0: none) */
+    float test_duty;
+    uint32_t test_seq;
+    bool test_seq_known;
+
     /* report */
     uint32_t report_seq;
     uint32_t config_refused_id;
@@ -106,6 +112,21 @@ void om_wheel_set_stamp_check(om_wheel_t *w, bool on);
  *         dropped (and counted)
  */
 om_err_t om_wheel_setpoint_rx(om_wheel_t *w, int64_t now_ns, const uint8_t *buf, size_t len);
+
+/** Largest |duty| a WheelTest may ask for (and never above the configuration's duty_limit). */
+#define OM_WHEEL_TEST_DUTY_MAX 0.5f
+/** Longest WheelTest (ms); a tool keeps a test going by sending the next one in time. */
+#define OM_WHEEL_TEST_MS_MAX 2000u
+
+/**
+ * Take a WheelTest payload (open-loop motor test) received at slave time now_ns: the motor runs
+ * at its duty for duration_ms (mode OM_MODE_TEST) unless a master commands the wheel.
+ * @return OM_OK; OM_ERR_MSG_* for a bad payload (counted as rx_bad_*); OM_ERR_SETPOINT_RANGE for
+ *         a duty or duration out of range (rx_bad_value); OM_ERR_ARG when the wheel is running
+ *         on a master's fresh setpoint, disabled by a fault, or the test is older than the last
+ *         (nothing changes: a test never fights a master)
+ */
+OM_MUST_USE om_err_t om_wheel_test_rx(om_wheel_t *w, int64_t now_ns, const uint8_t *buf, size_t len);
 
 /** Apply an already decoded setpoint (same rules and counters as om_wheel_setpoint_rx). */
 om_err_t om_wheel_setpoint_apply(om_wheel_t *w, int64_t now_ns, const om_wheel_setpoint_t *sp);
