@@ -75,11 +75,15 @@ def test_install_clientModeRobot_hasRouterUnit(tmp_path: Path) -> None:
     _verify(sorted(unit_dir.iterdir()))
 
 
-def test_install_mcuRobot_noSlaveUnits(tmp_path: Path) -> None:
+def test_install_mcuRobot_noSlaveUnits_aSerialRouterForItsBoard(tmp_path: Path) -> None:
     r = _cli("install", ROBOTS / "seed.toml", "--root", tmp_path, "--user", "root")
     assert r.returncode == 0, r.stderr
     unit_dir = tmp_path / "etc" / "systemd" / "system"
-    assert sorted(p.name for p in unit_dir.iterdir()) == ["omnirt-master-seed.service", "omnirt-seed.target"]
+    assert sorted(p.name for p in unit_dir.iterdir()) == [
+        "omnirt-master-seed.service", "omnirt-seed.target", "omnirt-serial-router-seed.service"]
+    unit = (unit_dir / "omnirt-serial-router-seed.service").read_text()
+    assert "-m omnirt.router --listen serial//dev/ttyACM0#baudrate=921600 --connect tcp/127.0.0.1:7447" in unit
+    assert "After=omnirt-master-seed.service" in unit
     _verify(sorted(unit_dir.iterdir()))
 
 

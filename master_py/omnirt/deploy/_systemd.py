@@ -38,6 +38,8 @@ def unit_names(cfg: RobotConfig, router: bool) -> dict[str, str]:
     if router:
         names["router"] = f"omnirt-router-{r}.service"
     names["master"] = f"omnirt-master-{r}.service"
+    if any(b.serial and b.kind != "linux" for b in cfg.boards):
+        names["serial-router"] = f"omnirt-serial-router-{r}.service"
     for w in cfg.wheels:
         if w.host == "linux":
             names[f"slave-{w.number}"] = f"omnirt-slave-{r}-{w.number}.service"
@@ -92,6 +94,17 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
     units[names["master"]] = _service(
         f"omnirt master of robot {cfg.name}", target, net + upstream, net + upstream,
         [str(tools.omnirt), "master", "--robot", str(config_path)], user)
+    if "serial-router" in names:
+        # The boards' serial lines, joined to the master's router (omnirt router runs the serial
+        # router binary for serial locators).
+        argv = [str(tools.python), "-m", "omnirt.router"]
+        for b in cfg.boards:
+            if b.serial and b.kind != "linux":
+                argv += ["--listen", b.link]
+        argv += ["--connect", connect]
+        dep = [names["master"]] + upstream
+        units[names["serial-router"]] = _service(
+            f"omnirt serial router of robot {cfg.name} (its boards' serial lines)", target, dep, dep, argv, user)
     for w in cfg.wheels:
         if w.host != "linux":
             continue
