@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 
 from conftest import Procs
@@ -26,6 +27,9 @@ from omnirt.zconf import client_config
 from rig import BUILD, free_port
 from test_faults_kit import (Report, TeleopStream, assert_all_alive, driving, realtime_robot, slave_log_events,
                              wait_wall, watch_wheel)
+
+# Real time (a delaying proxy on wall-clock time, the realtime robot): judged apart under load (tests/soak/under-load).
+pytestmark = pytest.mark.realtime
 
 VICTIM = 2
 SHORT_S = 0.05  # well inside the 200 ms ramp time: nothing may change

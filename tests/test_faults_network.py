@@ -37,6 +37,9 @@ from rig import BUILD, Series, free_port
 from test_faults_kit import (Report, TeleopStream, assert_all_alive, driving, driving_since, realtime_robot,
                              slave_log_events, wait_wall, watch_wheel)
 
+# Real time (network cuts and losses on wall-clock time, the realtime robot): judged apart under load (tests/soak/under-load).
+pytestmark = pytest.mark.realtime
+
 VICTIM = 2
 
 
