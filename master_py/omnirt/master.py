@@ -46,7 +46,8 @@ def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
     w = cfg.wheels[number - 1]
     p = cfg.pid
     # Firmware boards extend 16-bit encoder timers to 32 bits themselves.
-    bits = 32 if cfg.board_of(number).kind in BOARD_KINDS and cfg.board_of(number).kind != "linux" else w.encoder_bits
+    kind = cfg.board_of(number).kind
+    bits = 32 if kind in BOARD_KINDS and kind != "linux" else w.encoder_bits
     flags = (M.CONFIG_INVERT_MOTOR if w.invert_motor else 0) | (M.CONFIG_INVERT_ENCODER if w.invert_encoder else 0)
     if cfg.timeouts.setpoint_ramp_pid:
         flags |= M.CONFIG_WATCHDOG_PID_RAMP

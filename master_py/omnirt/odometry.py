@@ -103,11 +103,7 @@ class Odometry:
                 f"wheel position deltas must have {self._n} entries (one per wheel), "
                 f"got {len(deltas)}"
             )
-        dx = dy = dth = 0.0
-        for (a, b, c), s in zip(self._cols, deltas):
-            dx += a * s
-            dy += b * s
-            dth += c * s
+        dx, dy, dth = self._forward(deltas)
         if not math.isfinite(dx + dy + dth):
             raise ValueError(f"wheel position deltas must be finite numbers, got {list(deltas)!r}")
         if dt is not None and not (math.isfinite(dt) and dt > 0.0):
@@ -141,12 +137,16 @@ class Odometry:
             raise ValueError(
                 f"wheel rates must have {self._n} entries (one per wheel), got {len(wheel_rates_rad_s)}"
             )
-        vx = vy = om = 0.0
-        for (a, b, c), w in zip(self._cols, wheel_rates_rad_s):
-            vx += a * w
-            vy += b * w
-            om += c * w
-        return ChassisSpeeds(vx, vy, om)
+        return ChassisSpeeds(*self._forward(wheel_rates_rad_s))
+
+    def _forward(self, per_wheel: Sequence[float]) -> tuple[float, float, float]:
+        """The forward map: per-wheel values (rotations or speeds) to (x, y, theta) of the body."""
+        x = y = th = 0.0
+        for (a, b, c), v in zip(self._cols, per_wheel):
+            x += a * v
+            y += b * v
+            th += c * v
+        return x, y, th
 
 
 class WheelRates:

@@ -21,6 +21,7 @@ import math
 import sys
 import threading
 import time
+from typing import Any, Callable
 
 import zenoh
 
@@ -107,29 +108,20 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
     status: list[M.Status] = []
     clock: list[int] = []
 
-    def on_state(sample: zenoh.Sample) -> None:
-        try:
-            st = M.WheelState.decode(sample.payload.to_bytes())
-        except M.DecodeError:
-            return
-        with lock:
-            states.append(st)
+    def keep(into: list[Any], decode: Callable[[bytes], Any]) -> Callable[[zenoh.Sample], None]:
+        """A callback appending each payload that decodes (anything else is dropped)."""
+        def cb(sample: zenoh.Sample) -> None:
+            try:
+                msg = decode(sample.payload.to_bytes())
+            except M.DecodeError:
+                return
+            with lock:
+                into.append(msg)
+        return cb
 
-    def on_status(sample: zenoh.Sample) -> None:
-        try:
-            s = M.Status.decode(sample.payload.to_bytes())
-        except M.DecodeError:
-            return
-        with lock:
-            status.append(s)
-
-    def on_clock(sample: zenoh.Sample) -> None:
-        try:
-            c = M.Clock.decode(sample.payload.to_bytes())
-        except M.DecodeError:
-            return
-        with lock:
-            clock.append(c.stamp_ns)
+    on_state = keep(states, M.WheelState.decode)
+    on_status = keep(status, M.Status.decode)
+    on_clock = keep(clock, lambda b: M.Clock.decode(b).stamp_ns)
 
     subs = [session.declare_subscriber(cfg.key("wheel", n, "state"), on_state),
             session.declare_subscriber(cfg.key("status"), on_status),
