@@ -53,10 +53,18 @@ class Field:
     unit: str
     doc: str
     finite: bool
+    base: str = ""  # a slot field: the array it belongs to in C (name = base_<slot>)
+    slot: int = 0   # 1-based slot number, 0 for a plain field
+    slots: int = 0  # the array's length
 
     @property
     def is_float(self) -> bool:
         return TYPES[self.type][4]
+
+    @property
+    def c_ref(self) -> str:
+        """The C struct member: slot fields are arrays in C, flat on the wire and in Python."""
+        return f"{self.base}[{self.slot - 1}]" if self.slot else self.name
 
 
 @dataclass(frozen=True)
@@ -94,6 +102,14 @@ def load() -> tuple[list[Message], list[tuple[str, int, str]]]:
                 raise SystemExit(f"{SCHEMA}: {name}.{f['name']}: unknown type {f['type']!r}")
             if f["name"] == "version":
                 raise SystemExit(f"{SCHEMA}: {name}: 'version' is implicit")
+            slots = int(f.get("slots", 0))
+            if slots:
+                # One field per wheel slot of a board, name_1 .. name_<slots>: flat on the wire,
+                # the same tuple zenoh.ext writes, and plain scalars in both codecs.
+                for k in range(1, slots + 1):
+                    fields.append(Field(f"{f['name']}_{k}", f["type"], f["unit"], f"{f['doc']} (slot {k})",
+                                        bool(f.get("finite", True)), f["name"], k, slots))
+                continue
             fields.append(Field(f["name"], f["type"], f["unit"], f["doc"], bool(f.get("finite", True))))
         msgs.append(Message(name, int(body["version"]), str(body["doc"]), tuple(fields)))
     return msgs, consts
@@ -253,7 +269,13 @@ def gen_h(msgs: list[Message], consts: list[tuple[str, int, str]]) -> str:
         w(f"#define OM_{up}_SIZE {m.size}")
         w("typedef struct {")
         for f in m.fields:
-            w(f"    {TYPES[f.type][2]} {f.name}; /* {f.unit}: {f.doc} */")
+            if f.slot > 1:
+                continue
+            if f.slot == 1:
+                doc = f.doc.removesuffix(" (slot 1)")
+                w(f"    {TYPES[f.type][2]} {f.base}[{f.slots}]; /* {f.unit}: {doc}; per slot */")
+            else:
+                w(f"    {TYPES[f.type][2]} {f.name}; /* {f.unit}: {f.doc} */")
         w(f"}} om_{m.snake}_t;")
         w("")
         w(f"/* Write *m to buf (cap >= OM_{up}_SIZE). Returns OM_{up}_SIZE or OM_ERR_ARG/OM_ERR_BUFFER. */")
@@ -350,7 +372,7 @@ def gen_c(msgs: list[Message]) -> str:
         off = 1
         for f in m.fields:
             cast = CAST_IN.get(f.type, "")
-            w(f"    {PUT[f.type]}(buf + {off}, {cast}m->{f.name});")
+            w(f"    {PUT[f.type]}(buf + {off}, {cast}m->{f.c_ref});")
             off += TYPES[f.type][1]
         w(f"    return OM_{up}_SIZE;")
         w("}")
@@ -365,9 +387,9 @@ def gen_c(msgs: list[Message]) -> str:
             getter = f"{GET[f.type]}(buf + {off})"
             if f.type in ("i16", "i32", "i64"):
                 getter = f"as_{f.type}({getter})"
-            w(f"    v.{f.name} = {getter};")
+            w(f"    v.{f.c_ref} = {getter};")
             if f.is_float and f.finite:
-                w(f"    if (!isfinite(v.{f.name})) {{ return OM_ERR_MSG_VALUE; }}")
+                w(f"    if (!isfinite(v.{f.c_ref})) {{ return OM_ERR_MSG_VALUE; }}")
             off += TYPES[f.type][1]
         w("    *out = v;")
         w("    return OM_OK;")
@@ -390,7 +412,7 @@ def gen_desc_c(msgs: list[Message]) -> str:
     for m in msgs:
         w(f"static const om_field_desc_t {m.snake}_fields[] = {{")
         for f in m.fields:
-            w(f'    {{"{f.name}", {tname[f.type]}, offsetof(om_{m.snake}_t, {f.name})}},')
+            w(f'    {{"{f.name}", {tname[f.type]}, offsetof(om_{m.snake}_t, {f.c_ref})}},')
         w("};")
         w(f"static int {m.snake}_pack(const void *m, uint8_t *buf, size_t cap) {{")
         w(f"    return om_{m.snake}_pack((const om_{m.snake}_t *)m, buf, cap);")

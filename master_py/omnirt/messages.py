@@ -23,6 +23,8 @@ __all__ = [
     "Polar",
     "WheelSetpoint",
     "WheelState",
+    "BoardSetpoint",
+    "BoardState",
     "WheelTest",
     "WheelConfig",
     "Odometry",
@@ -30,6 +32,8 @@ __all__ = [
     "SimEncoder",
     "SimDrive",
     "Clock",
+    "BOARD_SLOTS",
+    "BOARD_SLOW_REPORT_MS",
     "FAULT_WATCHDOG_RAMP",
     "FAULT_WATCHDOG_DISABLE",
     "FAULT_ENCODER_STALL",
@@ -56,6 +60,8 @@ __all__ = [
 
 Buffer = Union[bytes, bytearray, memoryview]
 
+BOARD_SLOTS = 4  # wheel slots in BoardSetpoint and BoardState
+BOARD_SLOW_REPORT_MS = 500  # a board on Board* messages sends each wheel's full WheelState this often (and at its report_hz in MODE_TEST)
 FAULT_WATCHDOG_RAMP = 0x1  # setpoint older than ramp_ms: watchdog stage 1, the wheel is being stopped
 FAULT_WATCHDOG_DISABLE = 0x2  # setpoint older than disable_ms: motor disabled (latched until a fresh setpoint with bit1)
 FAULT_ENCODER_STALL = 0x4  # driven above stall_duty but the encoder did not move for stall_ms (latched)
@@ -317,6 +323,160 @@ class WheelState:
         _finite("WheelState", "duty", v[8])
         _finite("WheelState", "integrator", v[9])
         return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19], v[20])
+
+
+@dataclass(slots=True)
+class BoardSetpoint:
+    """Wanted speeds of every wheel of one board in one message, master -> board (board/<name>/setpoint): a board on a slow serial line takes this instead of one WheelSetpoint per wheel.
+
+    seq: u32, 1. master's setpoint sequence number (the one WheelSetpoint carries); a slot applies only newer ones
+    stamp_ns: i64, ns. master's clock when published
+    wheel_1: u8, 1. wheel number this slot carries, 0 = unused; a board drops the message if it does not match its own (slot 1)
+    wheel_2: u8, 1. wheel number this slot carries, 0 = unused; a board drops the message if it does not match its own (slot 2)
+    wheel_3: u8, 1. wheel number this slot carries, 0 = unused; a board drops the message if it does not match its own (slot 3)
+    wheel_4: u8, 1. wheel number this slot carries, 0 = unused; a board drops the message if it does not match its own (slot 4)
+    flags_1: u8, bits. WheelSetpoint.flags of this wheel (slot 1)
+    flags_2: u8, bits. WheelSetpoint.flags of this wheel (slot 2)
+    flags_3: u8, bits. WheelSetpoint.flags of this wheel (slot 3)
+    flags_4: u8, bits. WheelSetpoint.flags of this wheel (slot 4)
+    omega_1: f32, rad/s. wheel angular speed, as WheelSetpoint.omega (slot 1)
+    omega_2: f32, rad/s. wheel angular speed, as WheelSetpoint.omega (slot 2)
+    omega_3: f32, rad/s. wheel angular speed, as WheelSetpoint.omega (slot 3)
+    omega_4: f32, rad/s. wheel angular speed, as WheelSetpoint.omega (slot 4)
+    """
+
+    seq: int = 0
+    stamp_ns: int = 0
+    wheel_1: int = 0
+    wheel_2: int = 0
+    wheel_3: int = 0
+    wheel_4: int = 0
+    flags_1: int = 0
+    flags_2: int = 0
+    flags_3: int = 0
+    flags_4: int = 0
+    omega_1: float = 0.0
+    omega_2: float = 0.0
+    omega_3: float = 0.0
+    omega_4: float = 0.0
+
+    VERSION: ClassVar[int] = 1
+    SIZE: ClassVar[int] = 37
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIqBBBBBBBBffff")
+    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Int64", "UInt8", "UInt8", "UInt8", "UInt8", "UInt8", "UInt8", "UInt8", "UInt8", "Float32", "Float32", "Float32", "Float32")
+    FIELDS: ClassVar[tuple[str, ...]] = ('seq', 'stamp_ns', 'wheel_1', 'wheel_2', 'wheel_3', 'wheel_4', 'flags_1', 'flags_2', 'flags_3', 'flags_4', 'omega_1', 'omega_2', 'omega_3', 'omega_4',)
+
+    def encode(self) -> bytes:
+        try:
+            return self.STRUCT.pack(1, self.seq, self.stamp_ns, self.wheel_1, self.wheel_2, self.wheel_3, self.wheel_4, self.flags_1, self.flags_2, self.flags_3, self.flags_4, self.omega_1, self.omega_2, self.omega_3, self.omega_4)
+        except (struct.error, OverflowError, TypeError) as e:
+            raise EncodeError(f"BoardSetpoint: {e} in {self!r}") from None
+
+    @classmethod
+    def decode(cls, data: Buffer) -> BoardSetpoint:
+        if len(data) != 37:
+            raise BadLength("BoardSetpoint", "(payload)", f"length {len(data)}, expected 37")
+        v = cls.STRUCT.unpack(data)
+        if v[0] != 1:
+            raise BadVersion("BoardSetpoint", "version", f"version {v[0]}, expected 1")
+        _finite("BoardSetpoint", "omega_1", v[11])
+        _finite("BoardSetpoint", "omega_2", v[12])
+        _finite("BoardSetpoint", "omega_3", v[13])
+        _finite("BoardSetpoint", "omega_4", v[14])
+        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14])
+
+
+@dataclass(slots=True)
+class BoardState:
+    """The fast part of every wheel's state of one board in one message (board/<name>/state, at the board's report_hz); each wheel's full WheelState then comes at BOARD_SLOW_REPORT_MS.
+
+    seq: u32, 1. report sequence number of the board
+    stamp_ns: i64, ns. board's clock at the measurement
+    setpoint_seq: u32, 1. sequence number of the last setpoint slot 1 applied
+    setpoint_age_ms: u16, ms. age of slot 1's newest accepted setpoint (65535: none, or older)
+    wheel_1: u8, 1. wheel number of this slot, 0 = unused (slot 1)
+    wheel_2: u8, 1. wheel number of this slot, 0 = unused (slot 2)
+    wheel_3: u8, 1. wheel number of this slot, 0 = unused (slot 3)
+    wheel_4: u8, 1. wheel number of this slot, 0 = unused (slot 4)
+    position_1: i32, counts. WheelState.position, low 32 bits (the receiver unwraps it) (slot 1)
+    position_2: i32, counts. WheelState.position, low 32 bits (the receiver unwraps it) (slot 2)
+    position_3: i32, counts. WheelState.position, low 32 bits (the receiver unwraps it) (slot 3)
+    position_4: i32, counts. WheelState.position, low 32 bits (the receiver unwraps it) (slot 4)
+    omega_measured_1: f32, rad/s. estimated wheel speed (slot 1)
+    omega_measured_2: f32, rad/s. estimated wheel speed (slot 2)
+    omega_measured_3: f32, rad/s. estimated wheel speed (slot 3)
+    omega_measured_4: f32, rad/s. estimated wheel speed (slot 4)
+    duty_1: f32, 1. motor command in [-1, 1], positive = forward (slot 1)
+    duty_2: f32, 1. motor command in [-1, 1], positive = forward (slot 2)
+    duty_3: f32, 1. motor command in [-1, 1], positive = forward (slot 3)
+    duty_4: f32, 1. motor command in [-1, 1], positive = forward (slot 4)
+    faults_1: u16, bits. FAULT_* bits (slot 1)
+    faults_2: u16, bits. FAULT_* bits (slot 2)
+    faults_3: u16, bits. FAULT_* bits (slot 3)
+    faults_4: u16, bits. FAULT_* bits (slot 4)
+    mode_1: u8, enum. MODE_* (slot 1)
+    mode_2: u8, enum. MODE_* (slot 2)
+    mode_3: u8, enum. MODE_* (slot 3)
+    mode_4: u8, enum. MODE_* (slot 4)
+    """
+
+    seq: int = 0
+    stamp_ns: int = 0
+    setpoint_seq: int = 0
+    setpoint_age_ms: int = 0
+    wheel_1: int = 0
+    wheel_2: int = 0
+    wheel_3: int = 0
+    wheel_4: int = 0
+    position_1: int = 0
+    position_2: int = 0
+    position_3: int = 0
+    position_4: int = 0
+    omega_measured_1: float = 0.0
+    omega_measured_2: float = 0.0
+    omega_measured_3: float = 0.0
+    omega_measured_4: float = 0.0
+    duty_1: float = 0.0
+    duty_2: float = 0.0
+    duty_3: float = 0.0
+    duty_4: float = 0.0
+    faults_1: int = 0
+    faults_2: int = 0
+    faults_3: int = 0
+    faults_4: int = 0
+    mode_1: int = 0
+    mode_2: int = 0
+    mode_3: int = 0
+    mode_4: int = 0
+
+    VERSION: ClassVar[int] = 1
+    SIZE: ClassVar[int] = 83
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIqIHBBBBiiiiffffffffHHHHBBBB")
+    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Int64", "UInt32", "UInt16", "UInt8", "UInt8", "UInt8", "UInt8", "Int32", "Int32", "Int32", "Int32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "UInt16", "UInt16", "UInt16", "UInt16", "UInt8", "UInt8", "UInt8", "UInt8")
+    FIELDS: ClassVar[tuple[str, ...]] = ('seq', 'stamp_ns', 'setpoint_seq', 'setpoint_age_ms', 'wheel_1', 'wheel_2', 'wheel_3', 'wheel_4', 'position_1', 'position_2', 'position_3', 'position_4', 'omega_measured_1', 'omega_measured_2', 'omega_measured_3', 'omega_measured_4', 'duty_1', 'duty_2', 'duty_3', 'duty_4', 'faults_1', 'faults_2', 'faults_3', 'faults_4', 'mode_1', 'mode_2', 'mode_3', 'mode_4',)
+
+    def encode(self) -> bytes:
+        try:
+            return self.STRUCT.pack(1, self.seq, self.stamp_ns, self.setpoint_seq, self.setpoint_age_ms, self.wheel_1, self.wheel_2, self.wheel_3, self.wheel_4, self.position_1, self.position_2, self.position_3, self.position_4, self.omega_measured_1, self.omega_measured_2, self.omega_measured_3, self.omega_measured_4, self.duty_1, self.duty_2, self.duty_3, self.duty_4, self.faults_1, self.faults_2, self.faults_3, self.faults_4, self.mode_1, self.mode_2, self.mode_3, self.mode_4)
+        except (struct.error, OverflowError, TypeError) as e:
+            raise EncodeError(f"BoardState: {e} in {self!r}") from None
+
+    @classmethod
+    def decode(cls, data: Buffer) -> BoardState:
+        if len(data) != 83:
+            raise BadLength("BoardState", "(payload)", f"length {len(data)}, expected 83")
+        v = cls.STRUCT.unpack(data)
+        if v[0] != 1:
+            raise BadVersion("BoardState", "version", f"version {v[0]}, expected 1")
+        _finite("BoardState", "omega_measured_1", v[13])
+        _finite("BoardState", "omega_measured_2", v[14])
+        _finite("BoardState", "omega_measured_3", v[15])
+        _finite("BoardState", "omega_measured_4", v[16])
+        _finite("BoardState", "duty_1", v[17])
+        _finite("BoardState", "duty_2", v[18])
+        _finite("BoardState", "duty_3", v[19])
+        _finite("BoardState", "duty_4", v[20])
+        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28])
 
 
 @dataclass(slots=True)
@@ -670,6 +830,8 @@ MESSAGES: dict[str, type] = {
     "Polar": Polar,
     "WheelSetpoint": WheelSetpoint,
     "WheelState": WheelState,
+    "BoardSetpoint": BoardSetpoint,
+    "BoardState": BoardState,
     "WheelTest": WheelTest,
     "WheelConfig": WheelConfig,
     "Odometry": Odometry,

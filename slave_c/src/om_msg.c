@@ -32,6 +32,7 @@ static double get_f64(const uint8_t *p) { uint64_t u = get_u64(p); double v; mem
 
 /* Two's complement reinterpretation without implementation-defined conversions. */
 static int16_t as_i16(uint16_t u) { int16_t v; memcpy(&v, &u, 2); return v; }
+static int32_t as_i32(uint32_t u) { int32_t v; memcpy(&v, &u, 4); return v; }
 static int64_t as_i64(uint64_t u) { int64_t v; memcpy(&v, &u, 8); return v; }
 
 int om_twist_pack(const om_twist_t *m, uint8_t *buf, size_t cap) {
@@ -179,6 +180,134 @@ om_err_t om_wheel_state_unpack(om_wheel_state_t *out, const uint8_t *buf, size_t
     v.rx_bad_value = get_u32(buf + 67);
     v.rx_stale = get_u32(buf + 71);
     v.setpoint_age_ms = get_u16(buf + 75);
+    *out = v;
+    return OM_OK;
+}
+
+int om_board_setpoint_pack(const om_board_setpoint_t *m, uint8_t *buf, size_t cap) {
+    if (m == NULL || buf == NULL) { return OM_ERR_ARG; }
+    if (cap < OM_BOARD_SETPOINT_SIZE) { return OM_ERR_BUFFER; }
+    put_u8(buf, OM_BOARD_SETPOINT_VERSION);
+    put_u32(buf + 1, m->seq);
+    put_u64(buf + 5, (uint64_t)m->stamp_ns);
+    put_u8(buf + 13, m->wheel[0]);
+    put_u8(buf + 14, m->wheel[1]);
+    put_u8(buf + 15, m->wheel[2]);
+    put_u8(buf + 16, m->wheel[3]);
+    put_u8(buf + 17, m->flags[0]);
+    put_u8(buf + 18, m->flags[1]);
+    put_u8(buf + 19, m->flags[2]);
+    put_u8(buf + 20, m->flags[3]);
+    put_f32(buf + 21, m->omega[0]);
+    put_f32(buf + 25, m->omega[1]);
+    put_f32(buf + 29, m->omega[2]);
+    put_f32(buf + 33, m->omega[3]);
+    return OM_BOARD_SETPOINT_SIZE;
+}
+
+om_err_t om_board_setpoint_unpack(om_board_setpoint_t *out, const uint8_t *buf, size_t len) {
+    if (out == NULL || (buf == NULL && len > 0)) { return OM_ERR_ARG; }
+    if (len != OM_BOARD_SETPOINT_SIZE) { return OM_ERR_MSG_LENGTH; }
+    if (get_u8(buf) != OM_BOARD_SETPOINT_VERSION) { return OM_ERR_MSG_VERSION; }
+    om_board_setpoint_t v;
+    v.seq = get_u32(buf + 1);
+    v.stamp_ns = as_i64(get_u64(buf + 5));
+    v.wheel[0] = get_u8(buf + 13);
+    v.wheel[1] = get_u8(buf + 14);
+    v.wheel[2] = get_u8(buf + 15);
+    v.wheel[3] = get_u8(buf + 16);
+    v.flags[0] = get_u8(buf + 17);
+    v.flags[1] = get_u8(buf + 18);
+    v.flags[2] = get_u8(buf + 19);
+    v.flags[3] = get_u8(buf + 20);
+    v.omega[0] = get_f32(buf + 21);
+    if (!isfinite(v.omega[0])) { return OM_ERR_MSG_VALUE; }
+    v.omega[1] = get_f32(buf + 25);
+    if (!isfinite(v.omega[1])) { return OM_ERR_MSG_VALUE; }
+    v.omega[2] = get_f32(buf + 29);
+    if (!isfinite(v.omega[2])) { return OM_ERR_MSG_VALUE; }
+    v.omega[3] = get_f32(buf + 33);
+    if (!isfinite(v.omega[3])) { return OM_ERR_MSG_VALUE; }
+    *out = v;
+    return OM_OK;
+}
+
+int om_board_state_pack(const om_board_state_t *m, uint8_t *buf, size_t cap) {
+    if (m == NULL || buf == NULL) { return OM_ERR_ARG; }
+    if (cap < OM_BOARD_STATE_SIZE) { return OM_ERR_BUFFER; }
+    put_u8(buf, OM_BOARD_STATE_VERSION);
+    put_u32(buf + 1, m->seq);
+    put_u64(buf + 5, (uint64_t)m->stamp_ns);
+    put_u32(buf + 13, m->setpoint_seq);
+    put_u16(buf + 17, m->setpoint_age_ms);
+    put_u8(buf + 19, m->wheel[0]);
+    put_u8(buf + 20, m->wheel[1]);
+    put_u8(buf + 21, m->wheel[2]);
+    put_u8(buf + 22, m->wheel[3]);
+    put_u32(buf + 23, (uint32_t)m->position[0]);
+    put_u32(buf + 27, (uint32_t)m->position[1]);
+    put_u32(buf + 31, (uint32_t)m->position[2]);
+    put_u32(buf + 35, (uint32_t)m->position[3]);
+    put_f32(buf + 39, m->omega_measured[0]);
+    put_f32(buf + 43, m->omega_measured[1]);
+    put_f32(buf + 47, m->omega_measured[2]);
+    put_f32(buf + 51, m->omega_measured[3]);
+    put_f32(buf + 55, m->duty[0]);
+    put_f32(buf + 59, m->duty[1]);
+    put_f32(buf + 63, m->duty[2]);
+    put_f32(buf + 67, m->duty[3]);
+    put_u16(buf + 71, m->faults[0]);
+    put_u16(buf + 73, m->faults[1]);
+    put_u16(buf + 75, m->faults[2]);
+    put_u16(buf + 77, m->faults[3]);
+    put_u8(buf + 79, m->mode[0]);
+    put_u8(buf + 80, m->mode[1]);
+    put_u8(buf + 81, m->mode[2]);
+    put_u8(buf + 82, m->mode[3]);
+    return OM_BOARD_STATE_SIZE;
+}
+
+om_err_t om_board_state_unpack(om_board_state_t *out, const uint8_t *buf, size_t len) {
+    if (out == NULL || (buf == NULL && len > 0)) { return OM_ERR_ARG; }
+    if (len != OM_BOARD_STATE_SIZE) { return OM_ERR_MSG_LENGTH; }
+    if (get_u8(buf) != OM_BOARD_STATE_VERSION) { return OM_ERR_MSG_VERSION; }
+    om_board_state_t v;
+    v.seq = get_u32(buf + 1);
+    v.stamp_ns = as_i64(get_u64(buf + 5));
+    v.setpoint_seq = get_u32(buf + 13);
+    v.setpoint_age_ms = get_u16(buf + 17);
+    v.wheel[0] = get_u8(buf + 19);
+    v.wheel[1] = get_u8(buf + 20);
+    v.wheel[2] = get_u8(buf + 21);
+    v.wheel[3] = get_u8(buf + 22);
+    v.position[0] = as_i32(get_u32(buf + 23));
+    v.position[1] = as_i32(get_u32(buf + 27));
+    v.position[2] = as_i32(get_u32(buf + 31));
+    v.position[3] = as_i32(get_u32(buf + 35));
+    v.omega_measured[0] = get_f32(buf + 39);
+    if (!isfinite(v.omega_measured[0])) { return OM_ERR_MSG_VALUE; }
+    v.omega_measured[1] = get_f32(buf + 43);
+    if (!isfinite(v.omega_measured[1])) { return OM_ERR_MSG_VALUE; }
+    v.omega_measured[2] = get_f32(buf + 47);
+    if (!isfinite(v.omega_measured[2])) { return OM_ERR_MSG_VALUE; }
+    v.omega_measured[3] = get_f32(buf + 51);
+    if (!isfinite(v.omega_measured[3])) { return OM_ERR_MSG_VALUE; }
+    v.duty[0] = get_f32(buf + 55);
+    if (!isfinite(v.duty[0])) { return OM_ERR_MSG_VALUE; }
+    v.duty[1] = get_f32(buf + 59);
+    if (!isfinite(v.duty[1])) { return OM_ERR_MSG_VALUE; }
+    v.duty[2] = get_f32(buf + 63);
+    if (!isfinite(v.duty[2])) { return OM_ERR_MSG_VALUE; }
+    v.duty[3] = get_f32(buf + 67);
+    if (!isfinite(v.duty[3])) { return OM_ERR_MSG_VALUE; }
+    v.faults[0] = get_u16(buf + 71);
+    v.faults[1] = get_u16(buf + 73);
+    v.faults[2] = get_u16(buf + 75);
+    v.faults[3] = get_u16(buf + 77);
+    v.mode[0] = get_u8(buf + 79);
+    v.mode[1] = get_u8(buf + 80);
+    v.mode[2] = get_u8(buf + 81);
+    v.mode[3] = get_u8(buf + 82);
     *out = v;
     return OM_OK;
 }

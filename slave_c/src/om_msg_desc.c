@@ -76,6 +76,66 @@ static om_err_t wheel_state_unpack(void *out, const uint8_t *buf, size_t len) {
     return om_wheel_state_unpack((om_wheel_state_t *)out, buf, len);
 }
 
+static const om_field_desc_t board_setpoint_fields[] = {
+    {"seq", OM_T_U32, offsetof(om_board_setpoint_t, seq)},
+    {"stamp_ns", OM_T_I64, offsetof(om_board_setpoint_t, stamp_ns)},
+    {"wheel_1", OM_T_U8, offsetof(om_board_setpoint_t, wheel[0])},
+    {"wheel_2", OM_T_U8, offsetof(om_board_setpoint_t, wheel[1])},
+    {"wheel_3", OM_T_U8, offsetof(om_board_setpoint_t, wheel[2])},
+    {"wheel_4", OM_T_U8, offsetof(om_board_setpoint_t, wheel[3])},
+    {"flags_1", OM_T_U8, offsetof(om_board_setpoint_t, flags[0])},
+    {"flags_2", OM_T_U8, offsetof(om_board_setpoint_t, flags[1])},
+    {"flags_3", OM_T_U8, offsetof(om_board_setpoint_t, flags[2])},
+    {"flags_4", OM_T_U8, offsetof(om_board_setpoint_t, flags[3])},
+    {"omega_1", OM_T_F32, offsetof(om_board_setpoint_t, omega[0])},
+    {"omega_2", OM_T_F32, offsetof(om_board_setpoint_t, omega[1])},
+    {"omega_3", OM_T_F32, offsetof(om_board_setpoint_t, omega[2])},
+    {"omega_4", OM_T_F32, offsetof(om_board_setpoint_t, omega[3])},
+};
+static int board_setpoint_pack(const void *m, uint8_t *buf, size_t cap) {
+    return om_board_setpoint_pack((const om_board_setpoint_t *)m, buf, cap);
+}
+static om_err_t board_setpoint_unpack(void *out, const uint8_t *buf, size_t len) {
+    return om_board_setpoint_unpack((om_board_setpoint_t *)out, buf, len);
+}
+
+static const om_field_desc_t board_state_fields[] = {
+    {"seq", OM_T_U32, offsetof(om_board_state_t, seq)},
+    {"stamp_ns", OM_T_I64, offsetof(om_board_state_t, stamp_ns)},
+    {"setpoint_seq", OM_T_U32, offsetof(om_board_state_t, setpoint_seq)},
+    {"setpoint_age_ms", OM_T_U16, offsetof(om_board_state_t, setpoint_age_ms)},
+    {"wheel_1", OM_T_U8, offsetof(om_board_state_t, wheel[0])},
+    {"wheel_2", OM_T_U8, offsetof(om_board_state_t, wheel[1])},
+    {"wheel_3", OM_T_U8, offsetof(om_board_state_t, wheel[2])},
+    {"wheel_4", OM_T_U8, offsetof(om_board_state_t, wheel[3])},
+    {"position_1", OM_T_I32, offsetof(om_board_state_t, position[0])},
+    {"position_2", OM_T_I32, offsetof(om_board_state_t, position[1])},
+    {"position_3", OM_T_I32, offsetof(om_board_state_t, position[2])},
+    {"position_4", OM_T_I32, offsetof(om_board_state_t, position[3])},
+    {"omega_measured_1", OM_T_F32, offsetof(om_board_state_t, omega_measured[0])},
+    {"omega_measured_2", OM_T_F32, offsetof(om_board_state_t, omega_measured[1])},
+    {"omega_measured_3", OM_T_F32, offsetof(om_board_state_t, omega_measured[2])},
+    {"omega_measured_4", OM_T_F32, offsetof(om_board_state_t, omega_measured[3])},
+    {"duty_1", OM_T_F32, offsetof(om_board_state_t, duty[0])},
+    {"duty_2", OM_T_F32, offsetof(om_board_state_t, duty[1])},
+    {"duty_3", OM_T_F32, offsetof(om_board_state_t, duty[2])},
+    {"duty_4", OM_T_F32, offsetof(om_board_state_t, duty[3])},
+    {"faults_1", OM_T_U16, offsetof(om_board_state_t, faults[0])},
+    {"faults_2", OM_T_U16, offsetof(om_board_state_t, faults[1])},
+    {"faults_3", OM_T_U16, offsetof(om_board_state_t, faults[2])},
+    {"faults_4", OM_T_U16, offsetof(om_board_state_t, faults[3])},
+    {"mode_1", OM_T_U8, offsetof(om_board_state_t, mode[0])},
+    {"mode_2", OM_T_U8, offsetof(om_board_state_t, mode[1])},
+    {"mode_3", OM_T_U8, offsetof(om_board_state_t, mode[2])},
+    {"mode_4", OM_T_U8, offsetof(om_board_state_t, mode[3])},
+};
+static int board_state_pack(const void *m, uint8_t *buf, size_t cap) {
+    return om_board_state_pack((const om_board_state_t *)m, buf, cap);
+}
+static om_err_t board_state_unpack(void *out, const uint8_t *buf, size_t len) {
+    return om_board_state_unpack((om_board_state_t *)out, buf, len);
+}
+
 static const om_field_desc_t wheel_test_fields[] = {
     {"seq", OM_T_U32, offsetof(om_wheel_test_t, seq)},
     {"duty", OM_T_F32, offsetof(om_wheel_test_t, duty)},
@@ -203,6 +263,8 @@ const om_msg_desc_t om_msg_descs[OM_MSG_COUNT] = {
     {"Polar", OM_POLAR_SIZE, sizeof(om_polar_t), 6, polar_fields, polar_pack, polar_unpack},
     {"WheelSetpoint", OM_WHEEL_SETPOINT_SIZE, sizeof(om_wheel_setpoint_t), 4, wheel_setpoint_fields, wheel_setpoint_pack, wheel_setpoint_unpack},
     {"WheelState", OM_WHEEL_STATE_SIZE, sizeof(om_wheel_state_t), 20, wheel_state_fields, wheel_state_pack, wheel_state_unpack},
+    {"BoardSetpoint", OM_BOARD_SETPOINT_SIZE, sizeof(om_board_setpoint_t), 14, board_setpoint_fields, board_setpoint_pack, board_setpoint_unpack},
+    {"BoardState", OM_BOARD_STATE_SIZE, sizeof(om_board_state_t), 28, board_state_fields, board_state_pack, board_state_unpack},
     {"WheelTest", OM_WHEEL_TEST_SIZE, sizeof(om_wheel_test_t), 3, wheel_test_fields, wheel_test_pack, wheel_test_unpack},
     {"WheelConfig", OM_WHEEL_CONFIG_SIZE, sizeof(om_wheel_config_t), 20, wheel_config_fields, wheel_config_pack, wheel_config_unpack},
     {"Odometry", OM_ODOMETRY_SIZE, sizeof(om_odometry_t), 9, odometry_fields, odometry_pack, odometry_unpack},

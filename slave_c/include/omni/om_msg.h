@@ -17,6 +17,8 @@
 extern "C" {
 #endif
 
+#define OM_BOARD_SLOTS 4u /* wheel slots in BoardSetpoint and BoardState */
+#define OM_BOARD_SLOW_REPORT_MS 500u /* a board on Board* messages sends each wheel's full WheelState this often (and at its report_hz in MODE_TEST) */
 #define OM_FAULT_WATCHDOG_RAMP 0x1u /* setpoint older than ramp_ms: watchdog stage 1, the wheel is being stopped */
 #define OM_FAULT_WATCHDOG_DISABLE 0x2u /* setpoint older than disable_ms: motor disabled (latched until a fresh setpoint with bit1) */
 #define OM_FAULT_ENCODER_STALL 0x4u /* driven above stall_duty but the encoder did not move for stall_ms (latched) */
@@ -40,7 +42,7 @@ extern "C" {
 #define OM_STATUS_STOPPED 2u /* Status.state */
 #define OM_STATUS_FAULT 3u /* Status.state */
 
-#define OM_MSG_MAX_SIZE 77 /* largest message, bytes */
+#define OM_MSG_MAX_SIZE 83 /* largest message, bytes */
 
 /* Twist: Wanted chassis velocity, body or field frame (cmd/twist). */
 #define OM_TWIST_VERSION 1
@@ -121,6 +123,43 @@ typedef struct {
 OM_MUST_USE int om_wheel_state_pack(const om_wheel_state_t *m, uint8_t *buf, size_t cap);
 /* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
 OM_MUST_USE om_err_t om_wheel_state_unpack(om_wheel_state_t *out, const uint8_t *buf, size_t len);
+
+/* BoardSetpoint: Wanted speeds of every wheel of one board in one message, master -> board (board/<name>/setpoint): a board on a slow serial line takes this instead of one WheelSetpoint per wheel. */
+#define OM_BOARD_SETPOINT_VERSION 1
+#define OM_BOARD_SETPOINT_SIZE 37
+typedef struct {
+    uint32_t seq; /* 1: master's setpoint sequence number (the one WheelSetpoint carries); a slot applies only newer ones */
+    int64_t stamp_ns; /* ns: master's clock when published */
+    uint8_t wheel[4]; /* 1: wheel number this slot carries, 0 = unused; a board drops the message if it does not match its own; per slot */
+    uint8_t flags[4]; /* bits: WheelSetpoint.flags of this wheel; per slot */
+    float omega[4]; /* rad/s: wheel angular speed, as WheelSetpoint.omega; per slot */
+} om_board_setpoint_t;
+
+/* Write *m to buf (cap >= OM_BOARD_SETPOINT_SIZE). Returns OM_BOARD_SETPOINT_SIZE or OM_ERR_ARG/OM_ERR_BUFFER. */
+OM_MUST_USE int om_board_setpoint_pack(const om_board_setpoint_t *m, uint8_t *buf, size_t cap);
+/* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
+OM_MUST_USE om_err_t om_board_setpoint_unpack(om_board_setpoint_t *out, const uint8_t *buf, size_t len);
+
+/* BoardState: The fast part of every wheel's state of one board in one message (board/<name>/state, at the board's report_hz); each wheel's full WheelState then comes at BOARD_SLOW_REPORT_MS. */
+#define OM_BOARD_STATE_VERSION 1
+#define OM_BOARD_STATE_SIZE 83
+typedef struct {
+    uint32_t seq; /* 1: report sequence number of the board */
+    int64_t stamp_ns; /* ns: board's clock at the measurement */
+    uint32_t setpoint_seq; /* 1: sequence number of the last setpoint slot 1 applied */
+    uint16_t setpoint_age_ms; /* ms: age of slot 1's newest accepted setpoint (65535: none, or older) */
+    uint8_t wheel[4]; /* 1: wheel number of this slot, 0 = unused; per slot */
+    int32_t position[4]; /* counts: WheelState.position, low 32 bits (the receiver unwraps it); per slot */
+    float omega_measured[4]; /* rad/s: estimated wheel speed; per slot */
+    float duty[4]; /* 1: motor command in [-1, 1], positive = forward; per slot */
+    uint16_t faults[4]; /* bits: FAULT_* bits; per slot */
+    uint8_t mode[4]; /* enum: MODE_*; per slot */
+} om_board_state_t;
+
+/* Write *m to buf (cap >= OM_BOARD_STATE_SIZE). Returns OM_BOARD_STATE_SIZE or OM_ERR_ARG/OM_ERR_BUFFER. */
+OM_MUST_USE int om_board_state_pack(const om_board_state_t *m, uint8_t *buf, size_t cap);
+/* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
+OM_MUST_USE om_err_t om_board_state_unpack(om_board_state_t *out, const uint8_t *buf, size_t len);
 
 /* WheelTest: Open-loop motor test of slave n (wheel/<n>/test, from omnirt wheel-test): the motor at duty for duration_ms; refused while a master commands the wheel, ended by its first setpoint. */
 #define OM_WHEEL_TEST_VERSION 1
@@ -274,7 +313,7 @@ typedef struct {
     int (*pack)(const void *m, uint8_t *buf, size_t cap);
     om_err_t (*unpack)(void *out, const uint8_t *buf, size_t len);
 } om_msg_desc_t;
-#define OM_MSG_COUNT 11
+#define OM_MSG_COUNT 13
 extern const om_msg_desc_t om_msg_descs[OM_MSG_COUNT];
 /* The descriptor of the message called name ("Twist"...), or NULL. */
 const om_msg_desc_t *om_msg_desc_find(const char *name);
