@@ -6,7 +6,8 @@
 2. The line's load: the realtime seed robot with one board carrying all four wheels on the
    line, driving, for a few seconds: bytes per second each way (counted by the relay) against
    what the line carries at 115200 and at 921600 baud (10 bits a byte: 8N1), at 100 Hz control
-   and reports and at 50 Hz.
+   and reports and at 50 Hz, on a message per wheel and on board messages (one BoardSetpoint
+   and one BoardState per period, each wheel's full WheelState every 500 ms).
 A pty ignores the baud rate: these are the bytes a real UART would have to carry.
 """
 
@@ -67,25 +68,25 @@ def echo_serial_vs_tcp(row: Row, n: int) -> None:
     row("the same, zw on TCP to the same router (baseline)", f"{pt[0]:.0f} / {pt[1]:.0f} µs", "1")
 
 
-def _line_load(tmp: Path, hz: int, seconds: float) -> tuple[float, float]:
+def _line_load(tmp: Path, hz: int, seconds: float, messages: str) -> tuple[float, float]:
     """(up, down) bytes per second on the line: the seed robot, one board of four wheels on the
     line, realtime, control and reports at ``hz``, driving forward."""
-    from rig import Rig, robot_copy
+    from rig import Rig, robot_copy, wheel_state_series
     from serial_relay import Relay
     from test_faults_kit import TeleopStream, driving
-    from rig import Series
-    work = tmp / f"line-{hz}"
+    work = tmp / f"line-{hz}-{messages}"
     work.mkdir()
     with Relay() as relay:
         board = (f'\n[[boards]]\nname = "base"\nkind = "linux"\nwheels = [1, 2, 3, 4]\n'
-                 f'link = "serial/{relay.b_path}#baudrate=921600"\ndevice = "{relay.a_path}"\n')
+                 f'link = "serial/{relay.b_path}#baudrate=921600"\ndevice = "{relay.a_path}"\n'
+                 f'messages = "{messages}"\n')
         path = robot_copy(work, edit=lambda t: t.replace("\n[pid]\n", board + "\n[pid]\n", 1)
                           .replace('clock = "lockstep"', 'clock = "realtime"', 1)
                           .replace("control_hz = 100", f"control_hz = {hz}", 1)
                           .replace("report_hz = 100", f"report_hz = {hz}", 1))
         with Rig(path, work, with_master=True) as rig:
             assert rig.session is not None
-            st = Series(rig.session, rig.cfg.key("wheel", 1, "state"), M.WheelState.decode)
+            st = wheel_state_series(rig.session, rig.cfg)[0]
             with TeleopStream(rig.session, rig.cfg, vx=0.3):
                 st.wait(driving, 30, "driving")
                 a0, b0 = relay.counts()
@@ -97,9 +98,10 @@ def _line_load(tmp: Path, hz: int, seconds: float) -> tuple[float, float]:
 
 
 def line_load(row: Row, tmp: Path, seconds: float) -> None:
-    for hz in (100, 50):
-        up, down = _line_load(tmp, hz, seconds)
-        row(f"serial line load, 4 wheels on one board, control + reports at {hz} Hz (up / down)",
+    for messages, hz in (("wheel", 100), ("wheel", 50), ("board", 100), ("board", 50)):
+        up, down = _line_load(tmp, hz, seconds, messages)
+        what = "a message per wheel" if messages == "wheel" else "board messages"
+        row(f"serial line load, 4 wheels on one board, {what}, control + reports at {hz} Hz (up / down)",
             f"{up / 1000:.1f} / {down / 1000:.1f} kB/s",
             f"{max(up, down) / 115200 * 10 * 100:.0f} % of 115200 baud, {max(up, down) / 921600 * 10 * 100:.0f} % of 921600")
 

@@ -21,6 +21,7 @@ from typing import Callable, Sequence
 import zenoh
 
 from omnirt import messages as M
+from omnirt.boards import subscribe_wheel_states
 from omnirt.config import RobotConfig, load_robot
 from omnirt.master import wheel_config_message
 from omnirt.timesource import SimTime
@@ -53,12 +54,18 @@ def robot_copy(dst_dir: Path, src: Path = SEED_SIM, port: int | None = None,
 class Series:
     """Time-stamped samples of one key, kept in arrival order (thread-safe)."""
 
-    def __init__(self, session: zenoh.Session, key: str, decode: Callable[[bytes], object]) -> None:
+    def __init__(self, session: zenoh.Session | None, key: str | None, decode: Callable[[bytes], object]) -> None:
+        """With ``session`` None nothing is subscribed: ``feed`` fills the series."""
         self.items: list[object] = []
         self.bad = 0
         self._decode = decode
         self._cond = threading.Condition()
-        self._sub = session.declare_subscriber(key, self._on)
+        self._sub = session.declare_subscriber(key, self._on) if session is not None and key else None
+
+    def feed(self, item: object) -> None:
+        with self._cond:
+            self.items.append(item)
+            self._cond.notify_all()
 
     def _on(self, sample: zenoh.Sample) -> None:
         try:
@@ -84,6 +91,18 @@ class Series:
     def last(self) -> object:
         with self._cond:
             return self.items[-1] if self.items else None
+
+
+def wheel_state_series(session: zenoh.Session, cfg: RobotConfig) -> list[Series]:
+    """One Series of WheelStates per wheel, as the master sees them: from wheel/<n>/state, or for
+    a board on board messages from its BoardStates merged with the wheel's slow WheelState
+    (omnirt.boards.subscribe_wheel_states)."""
+    out = [Series(None, None, M.WheelState.decode) for _ in cfg.wheels]
+    subs = subscribe_wheel_states(session, cfg, lambda st: out[st.wheel - 1].feed(st)
+                                  if 1 <= st.wheel <= len(out) else None)
+    for series in out:
+        series._keep = subs  # type: ignore[attr-defined]  # the subscribers live as long as the series
+    return out
 
 
 class SimClock:
@@ -198,8 +217,17 @@ class Rig:
                     raise ValueError("faults need with_master=False (deploy starts the sim without them)")
             else:
                 self.router = zenoh.open(router_config([self.endpoint]))
-                for w in self.cfg.wheels:
-                    self.start(f"slave-{w.number}", self.slave_argv(w.number))
+                for b in self.cfg.boards:
+                    if b.implied:
+                        self.start(f"slave-{b.wheels[0]}", self.slave_argv(b.wheels[0]))
+                        continue
+                    if b.serial:
+                        raise ValueError("a board on a serial line needs with_master=True (deploy runs its router)")
+                    argv = self.slave_argv(b.wheels[0])
+                    argv[argv.index("--wheel"):argv.index("--wheel") + 2] = ["--wheels", ",".join(map(str, b.wheels))]
+                    if b.messages == "board":
+                        argv += ["--board", b.name]
+                    self.start(f"board-{b.name}", argv)
                 self.start("sim", self.sim_argv())
             self.session = zenoh.open(client_config(self.endpoint))
             self.clock = SimClock(self.session, self.cfg.key("clock"))

@@ -12,6 +12,7 @@ import os
 import select
 import termios
 import threading
+import time
 import tty
 
 
@@ -72,10 +73,16 @@ class _LineFaults:
 
 
 class Relay(_LineFaults):
-    """``a_path``: the board's end; ``b_path``: the router's end."""
+    """``a_path``: the board's end; ``b_path``: the router's end. With ``baud`` the relay is a
+    line of that rate (10 bits a byte, 8N1): each direction carries at most baud/10 bytes a
+    second, and a chunk arrives when its last byte would have (a pty alone has no rate)."""
 
-    def __init__(self) -> None:
+    def __init__(self, baud: int | None = None) -> None:
         super().__init__()
+        self.baud = baud
+        self._queue: dict[str, list[tuple[float, bytes]]] = {"ab": [], "ba": []}
+        self._free_at = {"ab": 0.0, "ba": 0.0}
+        self.max_backlog_s = {"ab": 0.0, "ba": 0.0}  # longest wait of a byte behind others
         self._a_master, self._a_slave = _raw_pty()
         self._b_master, self._b_slave = _raw_pty()
         self.a_path = os.ttyname(self._a_slave)
@@ -89,6 +96,29 @@ class Relay(_LineFaults):
             data = self._filter(os.read(src, 65536), direction)
         except OSError:  # the other side has the pty closed right now: nothing to read
             return
+        if self.baud is None:
+            self._write(dst, data)
+            return
+        now = time.monotonic()
+        start = max(now, self._free_at[direction])
+        self.max_backlog_s[direction] = max(self.max_backlog_s[direction], start - now)
+        self._free_at[direction] = start + len(data) * 10 / self.baud
+        self._queue[direction].append((self._free_at[direction], data))
+
+    def _deliver(self) -> float | None:
+        """Write what the paced line has carried by now; the time until the next chunk is due."""
+        now = time.monotonic()
+        wait: float | None = None
+        for direction, dst in (("ab", self._b_master), ("ba", self._a_master)):
+            q = self._queue[direction]
+            while q and q[0][0] <= now:
+                self._write(dst, q.pop(0)[1])
+            if q:
+                w = q[0][0] - now
+                wait = w if wait is None else min(wait, w)
+        return wait
+
+    def _write(self, dst: int, data: bytes) -> None:
         view = memoryview(data)
         while view:
             try:
@@ -103,7 +133,8 @@ class Relay(_LineFaults):
     def _run(self) -> None:
         fds = [self._a_master, self._b_master, self._stop_r]
         while True:
-            ready, _, _ = select.select(fds, [], [])
+            wait = self._deliver() if self.baud is not None else None
+            ready, _, _ = select.select(fds, [], [], wait)
             if self._stop_r in ready:
                 return
             if self._a_master in ready:

@@ -37,7 +37,7 @@ from omnirt.router import serial_router_binary
 from omnirt.timesource import MonotonicTime
 from omnirt.trajectory import builtin_path
 from omnirt.zconf import client_config
-from rig import Series
+from rig import Series, wheel_state_series
 from serial_relay import SocketRelay
 from test_faults_kit import TeleopStream, driving, wait_wall
 
@@ -122,7 +122,7 @@ def qset(tmp_path_factory: pytest.TempPathFactory) -> Iterator[QemuSet]:
         procs.start("hub", [*OMNIRT, "router", "--listen", hub])
         session = zenoh.open(client_config(hub, 30.0))
         status = Series(session, cfg.key("status"), M.Status.decode)
-        states = [Series(session, cfg.key("wheel", w.number, "state"), M.WheelState.decode) for w in cfg.wheels]
+        states = wheel_state_series(session, cfg)  # board messages (the default on serial) or not
         procs.start("master", [*OMNIRT, "master", "--robot", str(path)])
         procs.start("sim", [sys.executable, "-m", "omnisim", "--robot", str(path), "--endpoint", hub])
         procs.start("serial-router", [*OMNIRT, "router", "--listen", f"serial/{relay.path}#baudrate=921600",

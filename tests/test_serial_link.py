@@ -35,9 +35,11 @@ BAUD = 921600
 
 
 def serial_robot(work: Path, relay: Relay) -> Path:
-    """seed-sim.toml with one Linux board for all four wheels on the relay's line."""
+    """seed-sim.toml with one Linux board for all four wheels on the relay's line, on a message
+    per wheel (921600 baud has room for them; tests/test_serial_board.py runs board messages)."""
     board = (f'\n[[boards]]\nname = "base"\nkind = "linux"\nwheels = [1, 2, 3, 4]\n'
-             f'link = "serial/{relay.b_path}#baudrate={BAUD}"\ndevice = "{relay.a_path}"\n')
+             f'link = "serial/{relay.b_path}#baudrate={BAUD}"\ndevice = "{relay.a_path}"\n'
+             'messages = "wheel"\n')
     return robot_copy(work, edit=lambda text: text.replace("\n[pid]\n", board + "\n[pid]\n", 1))
 
 

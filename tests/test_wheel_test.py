@@ -65,3 +65,26 @@ def test_wheelTest_masterUp_refused(tmp_path: Path) -> None:
         r = wheel_test(rig, "--wheel", "1", "--duty", "0.3", "--seconds", "1")
     assert r.returncode == 2, r.stdout + r.stderr
     assert "the master is up" in r.stderr and "Stop it first" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def board_robot(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    """The four wheels on one Linux board on board messages (what a serial board talks)."""
+    work = tmp_path_factory.mktemp("wheel_test_board")
+    board = '\n[[boards]]\nname = "base"\nkind = "linux"\nwheels = [1, 2, 3, 4]\nmessages = "board"\n'
+    with Rig(robot_copy(work, edit=lambda t: t.replace("\n[pid]\n", board + "\n[pid]\n", 1)), work) as rig:
+        assert rig.cfg.boards[0].messages == "board"
+        rig.push_configs()
+        yield rig
+
+
+def test_wheelTest_boardMessages_openAndClosedLoop(board_robot: Rig) -> None:
+    """On board messages a running wheel's fast fields come in the BoardState (its own WheelState
+    only every 500 ms): wheel-test reads both, so the closed loop still measures the speed."""
+    r = wheel_test(board_robot, "--wheel", "2", "--duty", "0.3", "--seconds", "1")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "OK: turned forward" in r.stdout
+    r = wheel_test(board_robot, "--wheel", "4", "--speed", "8", "--seconds", "1.5")
+    assert r.returncode == 0, r.stdout + r.stderr
+    speed = float(r.stdout.split("speed")[-1].split("rad/s")[0].split()[0])
+    assert speed == pytest.approx(8.0, rel=0.05), r.stdout

@@ -32,6 +32,7 @@ import zenoh
 
 from . import _tomledit as te
 from . import messages as M
+from .boards import subscribe_wheel_states
 from .config import ConfigError, RobotConfig, check_endpoint, load_robot, parse_robot
 from .control import geometry_from_config
 from .kinematics import ChassisSpeeds, Geometry
@@ -372,16 +373,12 @@ class Calibrator:
         self._pub_sp = [session.declare_publisher(k("wheel", w.number, "setpoint"), express=True)
                         for w in cfg.wheels]
         self._pub_cfg = [session.declare_publisher(k("wheel", w.number, "config")) for w in cfg.wheels]
-        self._subs = [session.declare_subscriber(k("wheel", "*", "state"), self._on_state),
+        self._subs = [*subscribe_wheel_states(session, cfg, self._on_state),
                       session.declare_subscriber(k("sim", "truth"), self._on_truth)]
         self.truth_seen = False
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = M.WheelState.decode(sample.payload.to_bytes())
-        except M.DecodeError:
-            return
-        if not 1 <= msg.wheel <= self._n or str(sample.key_expr).split("/")[-2] != str(msg.wheel):
+    def _on_state(self, msg: M.WheelState) -> None:
+        if not 1 <= msg.wheel <= self._n:
             return
         with self._lock:
             self._state[msg.wheel - 1] = msg
@@ -401,7 +398,7 @@ class Calibrator:
 
     def close(self) -> None:
         for s in self._subs:
-            s.undeclare()  # type: ignore[no-untyped-call]
+            s.undeclare()
         self.sim_time.close()
 
     # -- phases ---------------------------------------------------------------------------------

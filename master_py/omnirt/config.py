@@ -42,6 +42,7 @@ _SERIAL_RE = re.compile(r"^serial/(?P<dev>[^#\s]+)(#(?P<params>[^\s]*))?$")
 # (slave_c/boards/<kind>.h, docs/hardware.md).
 BOARD_KINDS = ("linux", "nucleo-f446re", "nucleo-f401re", "blackpill-f411", "qemu-netduinoplus2")
 MAX_WHEELS_PER_BOARD = 4
+BOARD_MESSAGES = ("wheel", "board")  # BoardConfig.messages
 
 T = TypeVar("T")
 
@@ -87,8 +88,10 @@ class BoardConfig:
     link: str  # "" = TCP to the robot's router; "tcp/HOST:PORT"; "serial/DEVICE#baudrate=N"
     #            (for serial: the SBC's end of the line, where the serial router listens)
     device: str  # kind linux on a serial link: the board's own end of the line ("" otherwise)
-    report_hz: int  # WheelState rate of this board's wheels
+    report_hz: int  # WheelState rate of this board's wheels (BoardState rate on board messages)
     implied: bool = False
+    messages: str = "wheel"  # "wheel": a WheelSetpoint/WheelState per wheel; "board": one
+    #                          BoardSetpoint/BoardState for all its wheels (default on serial)
 
     @property
     def serial(self) -> bool:
@@ -428,7 +431,7 @@ def _boards(file: str, top: _Reader, wheels: tuple[WheelConfig, ...], report_hz:
         if not isinstance(b, dict):
             raise top.err(f"boards[{i}]", "must be a table")
         r = _Reader(file, b, f"boards[{i}]")
-        r.unknown({"name", "kind", "wheels", "link", "device", "report_hz"})
+        r.unknown({"name", "kind", "wheels", "link", "device", "report_hz", "messages"})
         name = r.str_("name", pattern=_NAME_RE)
         if name in names:
             raise r.err("name", f"duplicate board name {name!r}")
@@ -453,8 +456,10 @@ def _boards(file: str, top: _Reader, wheels: tuple[WheelConfig, ...], report_hz:
         if kind != "linux" and not link:
             raise r.err("link", f"a {kind} board needs its link (serial//dev/ttyACM0#baudrate=921600, "
                                 "or tcp/HOST:PORT of the router it joins)")
+        messages = r.str_("messages", "board" if link.startswith("serial/") else "wheel",
+                          choices=BOARD_MESSAGES)
         out.append(BoardConfig(name=name, kind=kind, wheels=tuple(ws), link=link, device=device,
-                               report_hz=r.int_("report_hz", report_hz, lo=1, hi=1000)))
+                               report_hz=r.int_("report_hz", report_hz, lo=1, hi=1000), messages=messages))
     missing = [w.number for w in wheels if w.number not in owner]
     if missing:
         raise top.err("boards", f"wheel {missing[0]} ({wheels[missing[0] - 1].name}) is on no board")

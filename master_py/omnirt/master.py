@@ -26,6 +26,7 @@ import zenoh
 
 from . import messages as M
 from .config import BOARD_KINDS, ConfigError, RobotConfig, check_endpoint, load_robot
+from .boards import BoardStates, board_setpoint
 from .control import ControlCore
 from .odometry import Odometry, WheelRates
 from .supervisor import Supervisor
@@ -126,6 +127,10 @@ class Master:
         k = cfg.key
         self._pub_sp = [session.declare_publisher(k("wheel", w.number, "setpoint"), express=True)
                         for w in cfg.wheels]
+        # Boards on board messages: one BoardSetpoint out and one BoardState in per period.
+        self._boards = BoardStates(cfg.boards)
+        self._pub_board_sp = {name: session.declare_publisher(k("board", name, "setpoint"), express=True)
+                              for name in self._boards.boards}
         self._pub_cfg = [session.declare_publisher(k("wheel", w.number, "config")) for w in cfg.wheels]
         self._pub_odom = session.declare_publisher(k("odom"))
         self._pub_status = session.declare_publisher(k("status"))
@@ -133,6 +138,7 @@ class Master:
             session.declare_subscriber(k("cmd", "twist"), self._on_twist),
             session.declare_subscriber(k("cmd", "polar"), self._on_polar),
             session.declare_subscriber(k("wheel", "*", "state"), self._on_state),
+            session.declare_subscriber(k("board", "*", "state"), self._on_board_state),
             session.liveliness().declare_subscriber(k("wheel", "*", "alive"), self._on_token, history=True),
         ]
 
@@ -172,10 +178,29 @@ class Master:
         if msg.wheel != number:
             self._reject("wheel state", ValueError(f"wheel field {msg.wheel} on the key of wheel {number}"))
             return
+        if number in self._boards.wheels:
+            with self._lock:
+                self._boards.slow(msg)  # its fast fields come in the board's BoardState
+            return
         with self._lock:
             if not self.sup.on_state(msg, self.clock.now_ns()):
                 self.rejected += 1
             self._state_count += 1
+
+    def _on_board_state(self, sample: zenoh.Sample) -> None:
+        try:
+            name = str(sample.key_expr).split("/")[-2]
+            with self._lock:
+                states = self._boards.decode(name, sample.payload.to_bytes())
+        except ValueError as e:  # DecodeError, or a board or slot this robot does not have
+            self._reject("board state", e)
+            return
+        with self._lock:
+            now = self.clock.now_ns()
+            for st in states:
+                if not self.sup.on_state(st, now):
+                    self.rejected += 1
+                self._state_count += 1
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         try:
@@ -295,12 +320,20 @@ class Master:
             self._seq = (self._seq + 1) & 0xFFFFFFFF or 1
             seq = self._seq
             states = [w.state for w in self.sup.wheels]
+        omegas: dict[int, float] = {}
+        flag_of: dict[int, int] = {}
         for i, omega in enumerate(wheels):
             s = states[i]
             flags = M.SETPOINT_ENABLE
             if s is not None and s.faults & M.FAULT_WATCHDOG_DISABLE:
                 flags |= M.SETPOINT_CLEAR_FAULTS  # a fresh master clears the watchdog latch
+            number = i + 1
+            if number in self._boards.wheels:
+                omegas[number], flag_of[number] = omega, flags
+                continue
             self._pub_sp[i].put(M.WheelSetpoint(seq=seq, stamp_ns=now_ns, omega=omega, flags=flags).encode())
+        for name, pub in self._pub_board_sp.items():
+            pub.put(board_setpoint(self._boards.boards[name], seq, now_ns, omegas, flag_of).encode())
         self.stats.record(dt_ns, time.perf_counter_ns() - t0)
 
     def status(self, now_ns: int) -> M.Status:
@@ -385,8 +418,13 @@ class Master:
         """Zero setpoints with the enable bit cleared: the slaves stop their motors now."""
         now = self.clock.now_ns()
         self._seq = (self._seq + 1) & 0xFFFFFFFF or 1
-        for pub in self._pub_sp:
-            pub.put(M.WheelSetpoint(seq=self._seq, stamp_ns=now, omega=0.0, flags=0).encode())
+        for i, pub in enumerate(self._pub_sp):
+            if i + 1 not in self._boards.wheels:
+                pub.put(M.WheelSetpoint(seq=self._seq, stamp_ns=now, omega=0.0, flags=0).encode())
+        for name, bpub in self._pub_board_sp.items():
+            board = self._boards.boards[name]
+            zero = {n: 0.0 for n in board.wheels}
+            bpub.put(board_setpoint(board, self._seq, now, zero, {n: 0 for n in board.wheels}).encode())
 
     def close(self) -> None:
         for s in self._subs:

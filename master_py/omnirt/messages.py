@@ -32,8 +32,8 @@ __all__ = [
     "SimEncoder",
     "SimDrive",
     "Clock",
-    "BOARD_SLOTS",
-    "BOARD_SLOW_REPORT_MS",
+    "BOARD_MSG_SLOTS",
+    "BOARD_MSG_SLOW_REPORT_MS",
     "FAULT_WATCHDOG_RAMP",
     "FAULT_WATCHDOG_DISABLE",
     "FAULT_ENCODER_STALL",
@@ -60,8 +60,8 @@ __all__ = [
 
 Buffer = Union[bytes, bytearray, memoryview]
 
-BOARD_SLOTS = 4  # wheel slots in BoardSetpoint and BoardState
-BOARD_SLOW_REPORT_MS = 500  # a board on Board* messages sends each wheel's full WheelState this often (and at its report_hz in MODE_TEST)
+BOARD_MSG_SLOTS = 4  # wheel slots in BoardSetpoint and BoardState
+BOARD_MSG_SLOW_REPORT_MS = 500  # a board on Board* messages sends each wheel's full WheelState this often (and at its report_hz in MODE_TEST)
 FAULT_WATCHDOG_RAMP = 0x1  # setpoint older than ramp_ms: watchdog stage 1, the wheel is being stopped
 FAULT_WATCHDOG_DISABLE = 0x2  # setpoint older than disable_ms: motor disabled (latched until a fresh setpoint with bit1)
 FAULT_ENCODER_STALL = 0x4  # driven above stall_duty but the encoder did not move for stall_ms (latched)
@@ -388,7 +388,7 @@ class BoardSetpoint:
 
 @dataclass(slots=True)
 class BoardState:
-    """The fast part of every wheel's state of one board in one message (board/<name>/state, at the board's report_hz); each wheel's full WheelState then comes at BOARD_SLOW_REPORT_MS.
+    """The fast part of every wheel's state of one board in one message (board/<name>/state, at the board's report_hz); each wheel's full WheelState then comes every BOARD_MSG_SLOW_REPORT_MS.
 
     seq: u32, 1. report sequence number of the board
     stamp_ns: i64, ns. board's clock at the measurement
@@ -402,6 +402,10 @@ class BoardState:
     position_2: i32, counts. WheelState.position, low 32 bits (the receiver unwraps it) (slot 2)
     position_3: i32, counts. WheelState.position, low 32 bits (the receiver unwraps it) (slot 3)
     position_4: i32, counts. WheelState.position, low 32 bits (the receiver unwraps it) (slot 4)
+    omega_target_1: f32, rad/s. WheelState.omega_target: the setpoint after the slew limit and the watchdog (slot 1)
+    omega_target_2: f32, rad/s. WheelState.omega_target: the setpoint after the slew limit and the watchdog (slot 2)
+    omega_target_3: f32, rad/s. WheelState.omega_target: the setpoint after the slew limit and the watchdog (slot 3)
+    omega_target_4: f32, rad/s. WheelState.omega_target: the setpoint after the slew limit and the watchdog (slot 4)
     omega_measured_1: f32, rad/s. estimated wheel speed (slot 1)
     omega_measured_2: f32, rad/s. estimated wheel speed (slot 2)
     omega_measured_3: f32, rad/s. estimated wheel speed (slot 3)
@@ -432,6 +436,10 @@ class BoardState:
     position_2: int = 0
     position_3: int = 0
     position_4: int = 0
+    omega_target_1: float = 0.0
+    omega_target_2: float = 0.0
+    omega_target_3: float = 0.0
+    omega_target_4: float = 0.0
     omega_measured_1: float = 0.0
     omega_measured_2: float = 0.0
     omega_measured_3: float = 0.0
@@ -450,33 +458,37 @@ class BoardState:
     mode_4: int = 0
 
     VERSION: ClassVar[int] = 1
-    SIZE: ClassVar[int] = 83
-    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIqIHBBBBiiiiffffffffHHHHBBBB")
-    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Int64", "UInt32", "UInt16", "UInt8", "UInt8", "UInt8", "UInt8", "Int32", "Int32", "Int32", "Int32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "UInt16", "UInt16", "UInt16", "UInt16", "UInt8", "UInt8", "UInt8", "UInt8")
-    FIELDS: ClassVar[tuple[str, ...]] = ('seq', 'stamp_ns', 'setpoint_seq', 'setpoint_age_ms', 'wheel_1', 'wheel_2', 'wheel_3', 'wheel_4', 'position_1', 'position_2', 'position_3', 'position_4', 'omega_measured_1', 'omega_measured_2', 'omega_measured_3', 'omega_measured_4', 'duty_1', 'duty_2', 'duty_3', 'duty_4', 'faults_1', 'faults_2', 'faults_3', 'faults_4', 'mode_1', 'mode_2', 'mode_3', 'mode_4',)
+    SIZE: ClassVar[int] = 99
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIqIHBBBBiiiiffffffffffffHHHHBBBB")
+    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Int64", "UInt32", "UInt16", "UInt8", "UInt8", "UInt8", "UInt8", "Int32", "Int32", "Int32", "Int32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "UInt16", "UInt16", "UInt16", "UInt16", "UInt8", "UInt8", "UInt8", "UInt8")
+    FIELDS: ClassVar[tuple[str, ...]] = ('seq', 'stamp_ns', 'setpoint_seq', 'setpoint_age_ms', 'wheel_1', 'wheel_2', 'wheel_3', 'wheel_4', 'position_1', 'position_2', 'position_3', 'position_4', 'omega_target_1', 'omega_target_2', 'omega_target_3', 'omega_target_4', 'omega_measured_1', 'omega_measured_2', 'omega_measured_3', 'omega_measured_4', 'duty_1', 'duty_2', 'duty_3', 'duty_4', 'faults_1', 'faults_2', 'faults_3', 'faults_4', 'mode_1', 'mode_2', 'mode_3', 'mode_4',)
 
     def encode(self) -> bytes:
         try:
-            return self.STRUCT.pack(1, self.seq, self.stamp_ns, self.setpoint_seq, self.setpoint_age_ms, self.wheel_1, self.wheel_2, self.wheel_3, self.wheel_4, self.position_1, self.position_2, self.position_3, self.position_4, self.omega_measured_1, self.omega_measured_2, self.omega_measured_3, self.omega_measured_4, self.duty_1, self.duty_2, self.duty_3, self.duty_4, self.faults_1, self.faults_2, self.faults_3, self.faults_4, self.mode_1, self.mode_2, self.mode_3, self.mode_4)
+            return self.STRUCT.pack(1, self.seq, self.stamp_ns, self.setpoint_seq, self.setpoint_age_ms, self.wheel_1, self.wheel_2, self.wheel_3, self.wheel_4, self.position_1, self.position_2, self.position_3, self.position_4, self.omega_target_1, self.omega_target_2, self.omega_target_3, self.omega_target_4, self.omega_measured_1, self.omega_measured_2, self.omega_measured_3, self.omega_measured_4, self.duty_1, self.duty_2, self.duty_3, self.duty_4, self.faults_1, self.faults_2, self.faults_3, self.faults_4, self.mode_1, self.mode_2, self.mode_3, self.mode_4)
         except (struct.error, OverflowError, TypeError) as e:
             raise EncodeError(f"BoardState: {e} in {self!r}") from None
 
     @classmethod
     def decode(cls, data: Buffer) -> BoardState:
-        if len(data) != 83:
-            raise BadLength("BoardState", "(payload)", f"length {len(data)}, expected 83")
+        if len(data) != 99:
+            raise BadLength("BoardState", "(payload)", f"length {len(data)}, expected 99")
         v = cls.STRUCT.unpack(data)
         if v[0] != 1:
             raise BadVersion("BoardState", "version", f"version {v[0]}, expected 1")
-        _finite("BoardState", "omega_measured_1", v[13])
-        _finite("BoardState", "omega_measured_2", v[14])
-        _finite("BoardState", "omega_measured_3", v[15])
-        _finite("BoardState", "omega_measured_4", v[16])
-        _finite("BoardState", "duty_1", v[17])
-        _finite("BoardState", "duty_2", v[18])
-        _finite("BoardState", "duty_3", v[19])
-        _finite("BoardState", "duty_4", v[20])
-        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28])
+        _finite("BoardState", "omega_target_1", v[13])
+        _finite("BoardState", "omega_target_2", v[14])
+        _finite("BoardState", "omega_target_3", v[15])
+        _finite("BoardState", "omega_target_4", v[16])
+        _finite("BoardState", "omega_measured_1", v[17])
+        _finite("BoardState", "omega_measured_2", v[18])
+        _finite("BoardState", "omega_measured_3", v[19])
+        _finite("BoardState", "omega_measured_4", v[20])
+        _finite("BoardState", "duty_1", v[21])
+        _finite("BoardState", "duty_2", v[22])
+        _finite("BoardState", "duty_3", v[23])
+        _finite("BoardState", "duty_4", v[24])
+        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28], v[29], v[30], v[31], v[32])
 
 
 @dataclass(slots=True)

@@ -26,6 +26,7 @@ from typing import Any, Callable
 import zenoh
 
 from . import messages as M
+from .boards import subscribe_wheel_states
 from .config import ConfigError, RobotConfig, load_robot
 from .zconf import client_config, master_config
 
@@ -119,11 +120,15 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
                 into.append(msg)
         return cb
 
-    on_state = keep(states, M.WheelState.decode)
     on_status = keep(status, M.Status.decode)
     on_clock = keep(clock, lambda b: M.Clock.decode(b).stamp_ns)
 
-    subs = [session.declare_subscriber(cfg.key("wheel", n, "state"), on_state),
+    def on_wheel_state(st: M.WheelState) -> None:
+        if st.wheel == n:
+            with lock:
+                states.append(st)
+
+    subs = [*subscribe_wheel_states(session, cfg, on_wheel_state),
             session.declare_subscriber(cfg.key("status"), on_status),
             session.declare_subscriber(cfg.key("clock"), on_clock)]
     try:
@@ -194,4 +199,4 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
         return 0 if ok else 1
     finally:
         for x in subs:
-            x.undeclare()  # type: ignore[no-untyped-call]
+            x.undeclare()

@@ -37,8 +37,11 @@ _NO_SCOUTING: dict[str, Any] = {"multicast": {"enabled": False}, "gossip": {"ena
 
 
 def router_config(listen: Sequence[str], connect: Sequence[str] = ()) -> zenoh.Config:
-    """Router mode listening on ``listen`` (``tcp/HOST:PORT``), optionally linked to other routers."""
-    conf: dict[str, Any] = {"mode": "router", "listen": {"endpoints": list(listen)}, "scouting": _NO_SCOUTING}
+    """Router mode listening on ``listen`` (``tcp/HOST:PORT``), optionally linked to other routers.
+    No timestamps: a router would add one (26 bytes) to every sample it routes, and no omnirt
+    process reads them; on a 115200-baud board line they were a third of each setpoint."""
+    conf: dict[str, Any] = {"mode": "router", "listen": {"endpoints": list(listen)}, "scouting": _NO_SCOUTING,
+                            "timestamping": {"enabled": False}}
     if connect:
         conf["connect"] = {"endpoints": list(connect)}
     return zenoh.Config.from_json5(json.dumps(conf))

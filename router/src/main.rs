@@ -113,6 +113,9 @@ async fn main() -> ExitCode {
         ("transport/link/tx/keep_alive", "4".to_string()),
         ("scouting/multicast/enabled", "false".to_string()),
         ("scouting/gossip/enabled", "false".to_string()),
+        // A router timestamps every sample it routes unless told not to: 26 bytes per message on
+        // a board's line that no omnirt process reads.
+        ("timestamping/enabled", "false".to_string()),
     ];
     for (k, v) in settings.iter() {
         if let Err(e) = config.insert_json5(k, v) {

@@ -4,11 +4,13 @@
  *   omnirt-slave --robot NAME (--wheel N | --wheels 1,2,3,4) --connect LOCATOR [--hal sim]
  *                [--sim-connect LOCATOR] [--prefix omni] [--config FILE]
  *                [--clock auto|lockstep|realtime] [--pid-hz HZ] [--stamp-check auto|on|off]
- *                [--silence-ms MS] [--log-level error|warn|info|debug]
+ *                [--silence-ms MS] [--board NAME] [--log-level error|warn|info|debug]
  *
  * LOCATOR: tcp/HOST:PORT or serial/DEVICE#baudrate=N. Every wheel of the board shares the
  * session to --connect; the sim HAL's traffic goes on its own session to --sim-connect (required
  * with a serial --connect: only a board's real traffic crosses its line), else on the board's.
+ * --board NAME: the wheels take one BoardSetpoint and send one BoardState per period on
+ * board/NAME/... (om_boardmsg.h), for links too slow for a message per wheel.
  *
  * lockstep: one control step per SimEncoder, timed by its stamp, answered at once from inside
  * zw_poll (no sleeps on that path). realtime: steps at pid_hz on CLOCK_MONOTONIC with the latest
@@ -26,6 +28,7 @@
 #include "om_cfgfile.h"
 #include "om_hal_sim.h"
 #include "omni/om_cfg.h"
+#include "omni/om_boardmsg.h"
 #include "omni/om_hal.h"
 #include "omni/om_slave.h"
 
@@ -37,6 +40,7 @@ typedef struct {
     const char *sim_connect;
     const char *prefix;
     const char *config;
+    const char *board; /* NULL: a message per wheel */
     app_clock_t clock;
     int stamp_check; /* -1 auto, 0 off, 1 on */
     uint32_t pid_hz;
@@ -57,6 +61,7 @@ static volatile sig_atomic_t g_stop = 0;
 static zw_session_t g_zs;     /* the board's session: large, static, never on the stack */
 static zw_session_t g_sim_zs; /* the sim HAL's own session (with --sim-connect) */
 static om_slave_t g_slave[OM_HAL_MAX_WHEELS];
+static om_boardmsg_t g_board;
 static app_t g_app;
 
 static void on_signal(int sig) {
@@ -69,11 +74,12 @@ static void usage(FILE *f) {
                   "usage: omnirt-slave --robot NAME (--wheel N | --wheels 1,2,3,4) --connect LOCATOR\n"
                   "                    [--hal sim] [--sim-connect LOCATOR] [--prefix omni] [--config FILE]\n"
                   "                    [--clock auto|lockstep|realtime] [--pid-hz HZ]\n"
-                  "                    [--stamp-check auto|on|off] [--silence-ms MS]\n"
+                  "                    [--stamp-check auto|on|off] [--silence-ms MS] [--board NAME]\n"
                   "                    [--log-level error|warn|info|debug]\n"
                   "  LOCATOR: tcp/HOST:PORT, or serial/DEVICE#baudrate=N (e.g. serial//dev/ttyACM0#baudrate=921600)\n"
                   "  --wheels: the board's wheels (1 to %u), all on one session; the sim HAL goes on\n"
-                  "  --sim-connect's session (required with a serial --connect), else on the board's.\n",
+                  "  --sim-connect's session (required with a serial --connect), else on the board's.\n"
+                  "  --board: one BoardSetpoint/BoardState per period on board/NAME/... for all the wheels.\n",
                   (unsigned)OM_HAL_MAX_WHEELS);
 }
 
@@ -163,6 +169,8 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
             }
         } else if (strcmp(opt, "--prefix") == 0) {
             a->prefix = v;
+        } else if (strcmp(opt, "--board") == 0) {
+            a->board = v;
         } else if (strcmp(opt, "--config") == 0) {
             a->config = v;
         } else if (strcmp(opt, "--clock") == 0) {
@@ -246,6 +254,9 @@ static void on_tick(uint8_t slot, const om_sim_encoder_t *tick, void *ctx) {
     om_slave_step(&g_slave[slot], tick->stamp_ns, tick->count, &out);
     apply(slot, &out);
     app->steps++;
+    if (app->args.board != NULL && slot + 1u == app->args.n) {
+        om_boardmsg_report(&g_board, tick->stamp_ns); /* every slot has stepped this tick */
+    }
 }
 
 /* Poll the board's session (waiting up to timeout_ms) and the sim HAL's own, if any. In lockstep
@@ -330,6 +341,19 @@ int main(int argc, char **argv) {
             zrc = rc;
         }
     }
+    if (app->args.board != NULL) {
+        om_slave_t *slots[OM_HAL_MAX_WHEELS];
+        for (uint8_t i = 0; i < n; i++) {
+            slots[i] = &g_slave[i];
+        }
+        const om_err_t brc = om_boardmsg_open(&g_board, app->args.prefix, app->args.robot, app->args.board, slots, n);
+        if (brc != OM_OK) {
+            om_hal_log(OM_LOG_ERROR, "--board %s: %s", app->args.board,
+                       brc == OM_ERR_ARG ? "a board name is 1-32 letters, digits, '-' or '_'"
+                                         : "the board's keys do not fit");
+            return 2;
+        }
+    }
     zw_session_t *sim_zs = &g_zs;
     if (app->args.sim_connect != NULL) {
         zw_options_t opts;
@@ -391,6 +415,9 @@ int main(int argc, char **argv) {
                     apply(i, &out);
                     app->steps++;
                 }
+            }
+            if (app->args.board != NULL) {
+                om_boardmsg_report(&g_board, now);
             }
             next_step += period;
             if (now - next_step > period) {

@@ -45,7 +45,7 @@ om_err_t om_slave_make_key(char *buf, size_t cap, const char *prefix, const char
     return OM_OK;
 }
 
-static int64_t om_slave_rx_time(const om_slave_t *s) {
+int64_t om_slave_rx_time(const om_slave_t *s) {
     return s->live_clock ? om_hal_now_ns() : s->now_ns;
 }
 
@@ -234,7 +234,21 @@ void om_slave_report(om_slave_t *s, int64_t now_ns) {
     const uint16_t faults = s->wheel.faults;
     /* A mode change (running, watchdog stage 1, disabled) is reported at once, off the report
      * schedule: what the watchdog did is seen on the slave's clock, not a report period later. */
-    const bool due = om_wheel_report_due(&s->wheel, now_ns) || mode != s->last_mode;
+    bool due;
+    if (!s->on_board || mode == OM_MODE_TEST) {
+        due = om_wheel_report_due(&s->wheel, now_ns) || mode != s->last_mode;
+    } else {
+        /* The board's BoardState carries the fast fields (and mode changes at once); the full
+         * state (config echo, counters, integrator) follows at a low rate. */
+        if (!s->slow_started) {
+            s->slow_started = true; /* the board's slots take turns, never all in one frame */
+            s->slow_next_ns = now_ns + s->slow_offset_ns;
+        }
+        due = now_ns >= s->slow_next_ns;
+        if (due) {
+            s->slow_next_ns = now_ns + (int64_t)OM_BOARD_MSG_SLOW_REPORT_MS * 1000000LL;
+        }
+    }
     if (due) {
         om_wheel_report(&s->wheel, &st);
     }

@@ -23,7 +23,7 @@ target_link_libraries(om_bench_step PRIVATE omni_core)
 
 # ---------------------------------------------------------------- Linux slave (sim HAL)
 if(TARGET omni_zw AND TARGET omni_zw_posix)
-  add_library(omni_slave_app STATIC ${OM_SLAVE_DIR}/app/om_slave.c)
+  add_library(omni_slave_app STATIC ${OM_SLAVE_DIR}/app/om_slave.c ${OM_SLAVE_DIR}/app/om_boardmsg.c)
   target_link_libraries(omni_slave_app PUBLIC omni_core omni_zw)
   target_compile_definitions(omni_slave_app PUBLIC OM_HAL_SIM=1)
   target_compile_options(omni_slave_app PRIVATE ${OM_WARNINGS})

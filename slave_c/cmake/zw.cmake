@@ -6,8 +6,8 @@ set(ZW_BATCH_SIZE 2048 CACHE STRING "zw: batch size proposed in INIT (bytes)")
 set(ZW_TX_BUF_SIZE 2048 CACHE STRING "zw: transmit buffer (bytes)")
 # A board of four wheels on one session: setpoint, config and test per wheel and the sim HAL's
 # encoders (16 subscribers), state + drive keys (8), one liveliness token per wheel (4).
-set(ZW_MAX_SUBSCRIBERS 16 CACHE STRING "zw: subscribers per session")
-set(ZW_MAX_KEYEXPRS 8 CACHE STRING "zw: declared key expressions per session")
+set(ZW_MAX_SUBSCRIBERS 20 CACHE STRING "zw: subscribers per session")
+set(ZW_MAX_KEYEXPRS 12 CACHE STRING "zw: declared key expressions per session")
 set(ZW_MAX_TOKENS 4 CACHE STRING "zw: liveliness tokens per session")
 
 set(ZW_CORE_SOURCES

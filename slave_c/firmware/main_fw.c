@@ -11,6 +11,9 @@
  * om_board_lock() critical sections (a few hundred cycles).
  */
 #include "om_board.h"
+#ifdef OM_FW_BOARD_MSG_NAME
+#include "omni/om_boardmsg.h"
+#endif
 #include "om_fw_settings.h"
 #include "omni/om_cfg.h"
 #include "omni/om_hal.h"
@@ -32,6 +35,9 @@ static const om_wheel_config_t g_baked[OM_FW_NWHEELS] = OM_FW_CONFIGS;
 static om_wheel_config_t g_configs[OM_FW_NWHEELS];
 static zw_session_t g_zs;
 static om_slave_t g_slave[OM_FW_NWHEELS];
+#ifdef OM_FW_BOARD_MSG_NAME
+static om_boardmsg_t g_bm; /* one BoardSetpoint in, one BoardState out per period */
+#endif
 
 static int64_t g_last_step_ns = -1;
 #if OM_BOARD_QEMU
@@ -110,6 +116,18 @@ int main(void) {
             zrc = rc;
         }
     }
+#ifdef OM_FW_BOARD_MSG_NAME
+    {
+        om_slave_t *slots[OM_FW_NWHEELS];
+        for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
+            slots[i] = &g_slave[i];
+        }
+        if (om_boardmsg_open(&g_bm, OM_FW_PREFIX, OM_FW_ROBOT, OM_FW_BOARD_MSG_NAME, slots, OM_FW_NWHEELS) != OM_OK) {
+            om_hal_log(OM_LOG_ERROR, "bad baked board name or key lengths");
+            halt();
+        }
+    }
+#endif
     /* The tick runs from here on: a reconnect may block the main loop, never the motors. */
     om_board_set_tick(control_tick);
     for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
@@ -128,6 +146,9 @@ int main(void) {
         for (uint8_t i = 0; i < OM_FW_NWHEELS; i++) {
             om_slave_report(&g_slave[i], now);
         }
+#ifdef OM_FW_BOARD_MSG_NAME
+        om_boardmsg_report(&g_bm, now);
+#endif
         __asm volatile("wfi"); /* until the next SysTick or USART interrupt */
     }
 }

@@ -248,22 +248,26 @@ int om_board_state_pack(const om_board_state_t *m, uint8_t *buf, size_t cap) {
     put_u32(buf + 27, (uint32_t)m->position[1]);
     put_u32(buf + 31, (uint32_t)m->position[2]);
     put_u32(buf + 35, (uint32_t)m->position[3]);
-    put_f32(buf + 39, m->omega_measured[0]);
-    put_f32(buf + 43, m->omega_measured[1]);
-    put_f32(buf + 47, m->omega_measured[2]);
-    put_f32(buf + 51, m->omega_measured[3]);
-    put_f32(buf + 55, m->duty[0]);
-    put_f32(buf + 59, m->duty[1]);
-    put_f32(buf + 63, m->duty[2]);
-    put_f32(buf + 67, m->duty[3]);
-    put_u16(buf + 71, m->faults[0]);
-    put_u16(buf + 73, m->faults[1]);
-    put_u16(buf + 75, m->faults[2]);
-    put_u16(buf + 77, m->faults[3]);
-    put_u8(buf + 79, m->mode[0]);
-    put_u8(buf + 80, m->mode[1]);
-    put_u8(buf + 81, m->mode[2]);
-    put_u8(buf + 82, m->mode[3]);
+    put_f32(buf + 39, m->omega_target[0]);
+    put_f32(buf + 43, m->omega_target[1]);
+    put_f32(buf + 47, m->omega_target[2]);
+    put_f32(buf + 51, m->omega_target[3]);
+    put_f32(buf + 55, m->omega_measured[0]);
+    put_f32(buf + 59, m->omega_measured[1]);
+    put_f32(buf + 63, m->omega_measured[2]);
+    put_f32(buf + 67, m->omega_measured[3]);
+    put_f32(buf + 71, m->duty[0]);
+    put_f32(buf + 75, m->duty[1]);
+    put_f32(buf + 79, m->duty[2]);
+    put_f32(buf + 83, m->duty[3]);
+    put_u16(buf + 87, m->faults[0]);
+    put_u16(buf + 89, m->faults[1]);
+    put_u16(buf + 91, m->faults[2]);
+    put_u16(buf + 93, m->faults[3]);
+    put_u8(buf + 95, m->mode[0]);
+    put_u8(buf + 96, m->mode[1]);
+    put_u8(buf + 97, m->mode[2]);
+    put_u8(buf + 98, m->mode[3]);
     return OM_BOARD_STATE_SIZE;
 }
 
@@ -284,30 +288,38 @@ om_err_t om_board_state_unpack(om_board_state_t *out, const uint8_t *buf, size_t
     v.position[1] = as_i32(get_u32(buf + 27));
     v.position[2] = as_i32(get_u32(buf + 31));
     v.position[3] = as_i32(get_u32(buf + 35));
-    v.omega_measured[0] = get_f32(buf + 39);
+    v.omega_target[0] = get_f32(buf + 39);
+    if (!isfinite(v.omega_target[0])) { return OM_ERR_MSG_VALUE; }
+    v.omega_target[1] = get_f32(buf + 43);
+    if (!isfinite(v.omega_target[1])) { return OM_ERR_MSG_VALUE; }
+    v.omega_target[2] = get_f32(buf + 47);
+    if (!isfinite(v.omega_target[2])) { return OM_ERR_MSG_VALUE; }
+    v.omega_target[3] = get_f32(buf + 51);
+    if (!isfinite(v.omega_target[3])) { return OM_ERR_MSG_VALUE; }
+    v.omega_measured[0] = get_f32(buf + 55);
     if (!isfinite(v.omega_measured[0])) { return OM_ERR_MSG_VALUE; }
-    v.omega_measured[1] = get_f32(buf + 43);
+    v.omega_measured[1] = get_f32(buf + 59);
     if (!isfinite(v.omega_measured[1])) { return OM_ERR_MSG_VALUE; }
-    v.omega_measured[2] = get_f32(buf + 47);
+    v.omega_measured[2] = get_f32(buf + 63);
     if (!isfinite(v.omega_measured[2])) { return OM_ERR_MSG_VALUE; }
-    v.omega_measured[3] = get_f32(buf + 51);
+    v.omega_measured[3] = get_f32(buf + 67);
     if (!isfinite(v.omega_measured[3])) { return OM_ERR_MSG_VALUE; }
-    v.duty[0] = get_f32(buf + 55);
+    v.duty[0] = get_f32(buf + 71);
     if (!isfinite(v.duty[0])) { return OM_ERR_MSG_VALUE; }
-    v.duty[1] = get_f32(buf + 59);
+    v.duty[1] = get_f32(buf + 75);
     if (!isfinite(v.duty[1])) { return OM_ERR_MSG_VALUE; }
-    v.duty[2] = get_f32(buf + 63);
+    v.duty[2] = get_f32(buf + 79);
     if (!isfinite(v.duty[2])) { return OM_ERR_MSG_VALUE; }
-    v.duty[3] = get_f32(buf + 67);
+    v.duty[3] = get_f32(buf + 83);
     if (!isfinite(v.duty[3])) { return OM_ERR_MSG_VALUE; }
-    v.faults[0] = get_u16(buf + 71);
-    v.faults[1] = get_u16(buf + 73);
-    v.faults[2] = get_u16(buf + 75);
-    v.faults[3] = get_u16(buf + 77);
-    v.mode[0] = get_u8(buf + 79);
-    v.mode[1] = get_u8(buf + 80);
-    v.mode[2] = get_u8(buf + 81);
-    v.mode[3] = get_u8(buf + 82);
+    v.faults[0] = get_u16(buf + 87);
+    v.faults[1] = get_u16(buf + 89);
+    v.faults[2] = get_u16(buf + 91);
+    v.faults[3] = get_u16(buf + 93);
+    v.mode[0] = get_u8(buf + 95);
+    v.mode[1] = get_u8(buf + 96);
+    v.mode[2] = get_u8(buf + 97);
+    v.mode[3] = get_u8(buf + 98);
     *out = v;
     return OM_OK;
 }

@@ -23,7 +23,7 @@ static void om_wheel_derive(om_wheel_t *w) {
     w->enc_p.invert = (c->flags & OM_CONFIG_INVERT_ENCODER) != 0u;
 }
 
-static void om_wheel_count_rx_error(om_wheel_t *w, om_err_t rc) {
+void om_wheel_count_rx_error(om_wheel_t *w, om_err_t rc) {
     if (rc == OM_ERR_MSG_LENGTH) {
         w->rx_bad_length++;
     } else if (rc == OM_ERR_MSG_VERSION) {
@@ -343,8 +343,12 @@ void om_wheel_report(om_wheel_t *w, om_wheel_state_t *st) {
     st->rx_bad_version = w->rx_bad_version;
     st->rx_bad_value = w->rx_bad_value;
     st->rx_stale = w->rx_stale;
+    st->setpoint_age_ms = om_wheel_setpoint_age_ms(w);
+}
+
+uint16_t om_wheel_setpoint_age_ms(const om_wheel_t *w) {
     const int64_t age_ms = (w->now_ns - w->sp_fresh_ns) / 1000000;
-    st->setpoint_age_ms = (!w->armed || age_ms < 0 || age_ms >= 65535) ? 65535u : (uint16_t)age_ms;
+    return (!w->armed || age_ms < 0 || age_ms >= 65535) ? 65535u : (uint16_t)age_ms;
 }
 
 const om_wheel_config_t *om_wheel_config(const om_wheel_t *w) {

@@ -126,7 +126,8 @@ def build_firmware(cfg_path: Path | str, board: str | None = None, wheel: int | 
     header.write_text(configs_header(cfg, b))
     argv = [str(script), "--board", b.kind, "--name", b.name, "--robot", cfg.name, "--prefix", cfg.prefix,
             "--wheels", ",".join(map(str, b.wheels)), "--link", f"serial/link#baudrate={b.baudrate}",
-            "--pid-hz", str(cfg.rates.pid_hz), "--configs", str(header), "--out", str(out)]
+            "--pid-hz", str(cfg.rates.pid_hz), "--configs", str(header), "--messages", b.messages,
+            "--out", str(out)]
     r = subprocess.run(argv, capture_output=True, text=True, check=False)
     text = (r.stdout + r.stderr).strip()
     if r.returncode != 0:

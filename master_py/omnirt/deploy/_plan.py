@@ -125,6 +125,8 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
         wheel_arg = ["--wheel", str(b.wheels[0])] if len(b.wheels) == 1 else ["--wheels", ",".join(map(str, b.wheels))]
         argv = [str(tools.slave), "--robot", cfg.name, *wheel_arg, "--connect", board_connect,
                 "--prefix", cfg.prefix, "--config", cfg_arg]
+        if b.messages == "board":
+            argv += ["--board", b.name]
         if sim:
             argv += ["--hal", "sim"]
             if board_connect != connect:

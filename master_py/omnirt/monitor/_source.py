@@ -13,12 +13,13 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Union
 
 import zenoh
 
 from .. import messages as m
+from ..boards import unwrap32
 from ..zconf import client_config
 
 __all__ = ["Path", "Item", "KINDS", "open_session", "Source"]
@@ -88,6 +89,11 @@ class Source:
         ]
         self._subs: list[Any] = [session.declare_subscriber(k, self._simple(kind, dec)) for kind, k, dec in simple]
         self._subs.append(session.declare_subscriber(f"{base}/wheel/*/state", self._on_state))
+        # Boards on board messages: the fast fields of every slot in one BoardState, merged with
+        # each wheel's full WheelState (every 500 ms). Slots name their wheels: no config needed.
+        self._full: dict[int, m.WheelState] = {}
+        self._pos: dict[int, int] = {}
+        self._subs.append(session.declare_subscriber(f"{base}/board/*/state", self._on_board_state))
         self._subs.append(session.declare_subscriber(f"{base}/wheel/*/setpoint", self._on_setpoint))
 
     def _count(self, kind: str, ok: bool) -> None:
@@ -123,7 +129,34 @@ class Source:
             self._count("state", False)
             return
         self._count("state", True)
+        with self._lock:
+            self._full[n] = msg
         self._out.put(("state", n, msg, time.time_ns()))
+
+    def _on_board_state(self, sample: zenoh.Sample) -> None:
+        try:
+            b = m.BoardState.decode(sample.payload.to_bytes())
+        except m.DecodeError:
+            self._count("state", False)
+            return
+        t = time.time_ns()
+        for k in range(1, m.BOARD_MSG_SLOTS + 1):
+            n = getattr(b, f"wheel_{k}")
+            if n == 0:
+                continue
+            low = getattr(b, f"position_{k}")
+            with self._lock:
+                last = self._pos.get(n)
+                pos = low if last is None else unwrap32(last, low)
+                self._pos[n] = pos
+                base = self._full.get(n) or m.WheelState(wheel=n)
+            msg = replace(base, wheel=n, seq=b.seq, stamp_ns=b.stamp_ns, setpoint_seq=b.setpoint_seq,
+                          setpoint_age_ms=b.setpoint_age_ms, position=pos,
+                          omega_target=getattr(b, f"omega_target_{k}"),
+                          omega_measured=getattr(b, f"omega_measured_{k}"), duty=getattr(b, f"duty_{k}"),
+                          faults=getattr(b, f"faults_{k}"), mode=getattr(b, f"mode_{k}"))
+            self._count("state", True)
+            self._out.put(("state", n, msg, t))
 
     def _on_setpoint(self, sample: zenoh.Sample) -> None:
         n = self._wheel_number(sample)

@@ -17,8 +17,8 @@
 extern "C" {
 #endif
 
-#define OM_BOARD_SLOTS 4u /* wheel slots in BoardSetpoint and BoardState */
-#define OM_BOARD_SLOW_REPORT_MS 500u /* a board on Board* messages sends each wheel's full WheelState this often (and at its report_hz in MODE_TEST) */
+#define OM_BOARD_MSG_SLOTS 4u /* wheel slots in BoardSetpoint and BoardState */
+#define OM_BOARD_MSG_SLOW_REPORT_MS 500u /* a board on Board* messages sends each wheel's full WheelState this often (and at its report_hz in MODE_TEST) */
 #define OM_FAULT_WATCHDOG_RAMP 0x1u /* setpoint older than ramp_ms: watchdog stage 1, the wheel is being stopped */
 #define OM_FAULT_WATCHDOG_DISABLE 0x2u /* setpoint older than disable_ms: motor disabled (latched until a fresh setpoint with bit1) */
 #define OM_FAULT_ENCODER_STALL 0x4u /* driven above stall_duty but the encoder did not move for stall_ms (latched) */
@@ -42,7 +42,7 @@ extern "C" {
 #define OM_STATUS_STOPPED 2u /* Status.state */
 #define OM_STATUS_FAULT 3u /* Status.state */
 
-#define OM_MSG_MAX_SIZE 83 /* largest message, bytes */
+#define OM_MSG_MAX_SIZE 99 /* largest message, bytes */
 
 /* Twist: Wanted chassis velocity, body or field frame (cmd/twist). */
 #define OM_TWIST_VERSION 1
@@ -140,9 +140,9 @@ OM_MUST_USE int om_board_setpoint_pack(const om_board_setpoint_t *m, uint8_t *bu
 /* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
 OM_MUST_USE om_err_t om_board_setpoint_unpack(om_board_setpoint_t *out, const uint8_t *buf, size_t len);
 
-/* BoardState: The fast part of every wheel's state of one board in one message (board/<name>/state, at the board's report_hz); each wheel's full WheelState then comes at BOARD_SLOW_REPORT_MS. */
+/* BoardState: The fast part of every wheel's state of one board in one message (board/<name>/state, at the board's report_hz); each wheel's full WheelState then comes every BOARD_MSG_SLOW_REPORT_MS. */
 #define OM_BOARD_STATE_VERSION 1
-#define OM_BOARD_STATE_SIZE 83
+#define OM_BOARD_STATE_SIZE 99
 typedef struct {
     uint32_t seq; /* 1: report sequence number of the board */
     int64_t stamp_ns; /* ns: board's clock at the measurement */
@@ -150,6 +150,7 @@ typedef struct {
     uint16_t setpoint_age_ms; /* ms: age of slot 1's newest accepted setpoint (65535: none, or older) */
     uint8_t wheel[4]; /* 1: wheel number of this slot, 0 = unused; per slot */
     int32_t position[4]; /* counts: WheelState.position, low 32 bits (the receiver unwraps it); per slot */
+    float omega_target[4]; /* rad/s: WheelState.omega_target: the setpoint after the slew limit and the watchdog; per slot */
     float omega_measured[4]; /* rad/s: estimated wheel speed; per slot */
     float duty[4]; /* 1: motor command in [-1, 1], positive = forward; per slot */
     uint16_t faults[4]; /* bits: FAULT_* bits; per slot */

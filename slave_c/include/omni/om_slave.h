@@ -76,6 +76,11 @@ typedef struct {
     bool connected;
     bool live_clock;
     uint8_t last_mode;
+    bool on_board;       /* an om_board reports the fast fields: WheelState only every
+                            OM_BOARD_MSG_SLOW_REPORT_MS (at report_hz in MODE_TEST) */
+    int64_t slow_next_ns;
+    int64_t slow_offset_ns; /* this slot's turn within the slow period */
+    bool slow_started;
 } om_slave_t;
 
 /**
@@ -127,6 +132,9 @@ void om_slave_step(om_slave_t *s, int64_t now_ns, uint32_t raw, om_wheel_out_t *
  * copied under the lock and sent outside it.
  */
 void om_slave_report(om_slave_t *s, int64_t now_ns);
+
+/** The slave time (ns) a sample received now is stamped with (see live_clock). */
+int64_t om_slave_rx_time(const om_slave_t *s);
 
 /** Undeclare the token and (owner) close the session (CLOSE is sent). Close the owner last. */
 void om_slave_close(om_slave_t *s);

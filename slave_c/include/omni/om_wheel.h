@@ -128,6 +128,12 @@ om_err_t om_wheel_setpoint_rx(om_wheel_t *w, int64_t now_ns, const uint8_t *buf,
  */
 OM_MUST_USE om_err_t om_wheel_test_rx(om_wheel_t *w, int64_t now_ns, const uint8_t *buf, size_t len);
 
+/** Count a payload the codec refused (rc: OM_ERR_MSG_*) in rx_bad_length/_version/_value. */
+void om_wheel_count_rx_error(om_wheel_t *w, om_err_t rc);
+
+/** Age (ms) of the newest accepted setpoint at the last step; 65535: none, or older. */
+uint16_t om_wheel_setpoint_age_ms(const om_wheel_t *w);
+
 /** Apply an already decoded setpoint (same rules and counters as om_wheel_setpoint_rx). */
 om_err_t om_wheel_setpoint_apply(om_wheel_t *w, int64_t now_ns, const om_wheel_setpoint_t *sp);
 

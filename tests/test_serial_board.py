@@ -1,0 +1,199 @@
+"""Four wheels on one board at 115200 baud: board messages (issue: Zenoh over a UART, item 4).
+
+At 115200 baud a WheelSetpoint and a WheelState per wheel and period do not fit (≈ 165 % of the
+line at 50 Hz), so a board on a serial link defaults to ``messages = "board"``: one
+BoardSetpoint down and one BoardState up per period for all four wheels, each wheel's full
+WheelState every BOARD_MSG_SLOW_REPORT_MS. The relay here is a 115200-baud line (it paces the
+bytes as the wire would), the robot runs in real time at 50 Hz both ways, and the test asserts
+the line's load on the board's own clock, the figure-eight against the simulator's truth, and
+what a bad board setpoint and a killed board get.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from omnirt import messages as M
+from omnirt.boards import board_setpoint
+from omnirt.drive import follow
+from omnirt.router import serial_router_binary
+from omnirt.timesource import MonotonicTime
+from omnirt.trajectory import builtin_path
+from rig import Rig, Series, robot_copy, wheel_state_series
+from serial_relay import Relay
+from test_faults_kit import TeleopStream, driving, wait_wall
+
+BAUD = 115200
+LINE_BYTES_S = BAUD / 10  # 8N1
+BUDGET = 0.80  # the issue's bound: four wheels at >= 50 Hz both ways within 80 % of the line
+RATE_HZ = 50
+PATH_RMS_M = 0.03
+
+
+def board_robot(work: Path, relay: Relay) -> Path:
+    board = (f'\n[[boards]]\nname = "base"\nkind = "linux"\nwheels = [1, 2, 3, 4]\n'
+             f'link = "serial/{relay.b_path}#baudrate={BAUD}"\ndevice = "{relay.a_path}"\n'
+             f'report_hz = {RATE_HZ}\n')
+
+    def edit(text: str) -> str:
+        text = text.replace("\n[pid]\n", board + "\n[pid]\n", 1)
+        text = text.replace("control_hz = 100", f"control_hz = {RATE_HZ}", 1)
+        return text.replace('clock = "lockstep"', 'clock = "realtime"', 1)
+    return robot_copy(work, edit=edit)
+
+
+@pytest.fixture(scope="module")
+def rt(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Rig, Relay, list[Series]]]:
+    if not serial_router_binary().exists():
+        pytest.fail(f"{serial_router_binary()} missing: ./setup.sh builds the serial router")
+    work = tmp_path_factory.mktemp("serial_board")
+    with Relay(baud=BAUD) as relay:
+        path = board_robot(work, relay)
+        with Rig(path, work, with_master=True) as rig:
+            assert rig.cfg.boards[0].messages == "board"  # the default on a serial link
+            assert rig.session is not None
+            yield rig, relay, wheel_state_series(rig.session, rig.cfg)
+
+
+def test_boardMessages_configDefaults() -> None:
+    """A serial board defaults to board messages, anything else to a message per wheel; a bad
+    value names the file and the field."""
+    from omnirt.config import ConfigError, parse_robot
+    import tomllib
+    from rig import SEED_SIM
+    text = SEED_SIM.read_text()
+
+    def with_board(extra: str) -> str:
+        return text.replace("\n[pid]\n", '\n[[boards]]\nname = "base"\nkind = "linux"\nwheels = [1, 2, 3, 4]\n'
+                            + extra + "\n[pid]\n", 1)
+    serial = parse_robot(tomllib.loads(with_board('link = "serial//dev/ttyACM0#baudrate=115200"\n')), "r.toml")
+    assert serial.boards[0].messages == "board"
+    tcp = parse_robot(tomllib.loads(with_board("")), "r.toml")
+    assert tcp.boards[0].messages == "wheel"
+    with pytest.raises(ConfigError) as e:
+        parse_robot(tomllib.loads(with_board('messages = "compact"\n')), "r.toml")
+    assert "r.toml" in str(e.value) and "boards[0].messages" in str(e.value)
+
+
+@pytest.mark.realtime
+def test_boardMessages_115200_figureEight_withinTheLineBudget(rt: tuple[Rig, Relay, list[Series]]) -> None:
+    """The figure-eight at 50 Hz both ways over a 115200-baud line: tracking within 3 cm of the
+    truth, and the line's load, bytes over the board's own clock, within 80 % each way."""
+    rig, relay, states = rt
+    s = rig.session
+    assert s is not None
+    for st in states:
+        st.wait(lambda xs: bool(xs), 30, "a state of every wheel")
+    n0 = len(states[0].snapshot())
+    ab0, ba0 = relay.counts()
+    summary = follow(s, rig.cfg, builtin_path("figure8", speed=0.5, size=1.0), MonotonicTime(), threading.Event())
+    ab, ba = relay.counts()
+    xs: list[M.WheelState] = states[0].snapshot()[n0:]  # type: ignore[assignment]
+    span_s = (xs[-1].stamp_ns - xs[0].stamp_ns) / 1e9
+    up, down = (ab - ab0) / span_s, (ba - ba0) / span_s
+    print(f"\nfigure-eight over {BAUD} baud, board messages at {RATE_HZ} Hz: {summary.table()}\n"
+          f"line up {up:.0f} B/s ({up / LINE_BYTES_S:.0%}), down {down:.0f} B/s ({down / LINE_BYTES_S:.0%}); "
+          f"longest queue on the line: up {relay.max_backlog_s['ab'] * 1e3:.1f} ms, "
+          f"down {relay.max_backlog_s['ba'] * 1e3:.1f} ms")
+    assert span_s > 5
+    # The board reported at its rate on its own clock (a stalled line would show fewer).
+    assert len(xs) >= 0.8 * RATE_HZ * span_s
+    assert up <= BUDGET * LINE_BYTES_S and down <= BUDGET * LINE_BYTES_S
+    assert up > 0.1 * LINE_BYTES_S and down > 0.1 * LINE_BYTES_S  # the traffic did cross this line
+    assert summary.rms_error_truth_m is not None
+    assert summary.rms_error_truth_m <= PATH_RMS_M, summary.table()
+
+
+@pytest.mark.realtime
+def test_boardMessages_badBoardSetpoint_droppedAndCounted_wheelsKeepDriving(
+        rt: tuple[Rig, Relay, list[Series]]) -> None:
+    """A BoardSetpoint of the wrong length, and one whose slots name other wheels, are dropped;
+    every wheel of the board counts each (rx_bad_length, rx_bad_value) and keeps running on the
+    master's setpoints."""
+    rig, _, states = rt
+    s = rig.session
+    assert s is not None
+    board = rig.cfg.boards[0]
+    pub = s.declare_publisher(rig.cfg.key("board", board.name, "setpoint"))
+    with TeleopStream(s, rig.cfg, vx=0.3):
+        for st in states:
+            st.wait(driving, 30, "every wheel running")
+        # The slow WheelState carries the counters: wait for one from now on.
+        n0 = [len(st.snapshot()) for st in states]
+        before = [st.last for st in states]
+        pub.put(b"\x01" * 10)
+        swapped = board_setpoint(board, 0xFFFFFFF0, time.monotonic_ns(), {n: 20.0 for n in board.wheels},
+                                 {n: M.SETPOINT_ENABLE for n in board.wheels})
+        swapped.wheel_1, swapped.wheel_2 = swapped.wheel_2, swapped.wheel_1
+        pub.put(swapped.encode())
+
+        def counted(i: int) -> M.WheelState | None:
+            b: M.WheelState = before[i]  # type: ignore[assignment]
+            xs: list[M.WheelState] = states[i].snapshot()[n0[i]:]  # type: ignore[assignment]
+            return next((x for x in xs if x.rx_bad_length > b.rx_bad_length and x.rx_bad_value > b.rx_bad_value), None)
+        for i, st in enumerate(states):
+            st.wait(lambda _xs, i=i: counted(i) is not None, 10, "the bad board setpoints counted")  # type: ignore[misc]
+        for i, st in enumerate(states):
+            got = counted(i)
+            b = before[i]
+            assert got is not None
+            assert got.rx_bad_length == b.rx_bad_length + 1 and got.rx_bad_value == b.rx_bad_value + 1  # type: ignore[attr-defined]
+            assert got.mode == M.MODE_RUNNING and abs(got.omega_setpoint) < 20.0  # not the swapped 20 rad/s
+            assert driving(st.snapshot())
+    pub.undeclare()  # type: ignore[no-untyped-call]
+
+
+@pytest.mark.realtime
+def test_boardMessages_boardKilledAndRestarted_drivesAgainOnFreshCommand(
+        rt: tuple[Rig, Relay, list[Series]]) -> None:
+    """SIGKILL the board: the master marks its wheels lost; started again, it drives on a
+    BoardSetpoint sent after it came up, within 2 s (its BoardState seq starts again)."""
+    rig, _, states = rt
+    s = rig.session
+    assert s is not None
+    dep = rig._deployment
+    assert dep is not None
+    status = Series(s, rig.cfg.key("status"), M.Status.decode)
+    sent: list[tuple[int, int]] = []  # (seq, stamp) of the master's BoardSetpoints
+    lock = threading.Lock()
+
+    def on_sp(sample: zenoh.Sample) -> None:
+        m = M.BoardSetpoint.decode(sample.payload.to_bytes())
+        with lock:
+            sent.append((m.seq, m.stamp_ns))
+    sub = s.declare_subscriber(rig.cfg.key("board", rig.cfg.boards[0].name, "setpoint"), on_sp)
+    with TeleopStream(s, rig.cfg, vx=0.3):
+        for st in states:
+            st.wait(driving, 30, "every wheel running")
+        old_seq = states[0].last.seq  # type: ignore[attr-defined]
+        p = dep.state.proc("board-base")  # type: ignore[attr-defined]
+        assert p is not None
+        os.kill(p.pid, signal.SIGKILL)
+        t_kill = time.monotonic()
+        wait_wall(lambda: any(x.stamp_ns > t_kill * 1e9 and x.wheels_lost == 0xF for x in status.snapshot()), 10,  # type: ignore[attr-defined]
+                  "the master to mark the board's wheels lost")
+        n0 = [len(st.snapshot()) for st in states]
+        dep.restart("board-base", wait_healthy_s=0)  # type: ignore[attr-defined]
+        t_up = time.monotonic()
+        again = []
+        for i, st in enumerate(states):
+            xs = st.wait(lambda xs, i=i: any(x.mode == M.MODE_RUNNING and abs(x.omega_target) > 1  # type: ignore[attr-defined]
+                                              for x in xs[n0[i]:]), 20, "the board driving again")
+            again.append(next(x for x in xs[n0[i]:] if x.mode == M.MODE_RUNNING and abs(x.omega_target) > 1))  # type: ignore[attr-defined]
+    sub.undeclare()  # type: ignore[no-untyped-call]
+    took = [x.stamp_ns / 1e9 - t_up for x in again]
+    print(f"\nboard restarted on board messages: driving again after {max(took):.2f} s (board's clock)")
+    assert max(took) <= 2.0, took
+    with lock:
+        stamp_of = dict(sent)
+    for x in again:
+        assert x.seq < old_seq  # a new board: its report sequence started again
+        assert stamp_of.get(x.setpoint_seq, 0) > int(t_up * 1e9), "the new board ran on a setpoint from before"
