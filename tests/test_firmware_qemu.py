@@ -8,10 +8,14 @@ qemu-bridge`. A plain router is the hub, so the master can be killed without tak
 down. Times are the firmware's own (its WheelState stamps and setpoint ages) and the board's
 tokens as the master sees them.
 
-QEMU hands a guest USART about 12-15 kB/s host to guest (../shared/serial-link.md): the robot
-file for this board runs control, setpoints and reports at 20 Hz and the wheel loop at 200 Hz,
-which the line carries, with gentler wheel gains (kp 0.03, ki 0.3: the loop through two
-emulated USARTs and the bridge is about 10 ms slower than the simulator's own).
+QEMU hands a guest USART about 12-15 kB/s host to guest (../shared/serial-link.md): the board
+talks board messages (one BoardSetpoint and one BoardState per period for its four wheels, the
+serial default), control, setpoints and reports run at 50 Hz and the wheel loop at 200 Hz, which
+the line carries, with gentler wheel gains (kp 0.03, ki 0.3: the loop through two emulated
+USARTs and the bridge is about 10 ms slower than the simulator's own). The simulator steps at
+5 ms, the wheel loop's period: at 1 ms its ticks were most of the host's CPU, and QEMU, starved,
+lost control now and then (RMS 4-10 cm); at 5 ms the figure-eight holds about 1 cm even with
+both cores kept busy.
 """
 
 from __future__ import annotations
@@ -41,18 +45,15 @@ from rig import Series, wheel_state_series
 from serial_relay import SocketRelay
 from test_faults_kit import TeleopStream, driving, wait_wall
 
-# Real time on an emulated board: not in ./test.sh's default run (see README "Firmware in QEMU":
-# on this 2-core machine the set is at the edge of real time and some runs lose control).
-# Run it with ./test.sh -m qemu.
+# Real time on an emulated board: marked so that `./test.sh -m qemu` runs only these (they run by
+# default too).
 pytestmark = [pytest.mark.realtime, pytest.mark.qemu]
 
 QEMU = shutil.which("qemu-system-arm")
-# QEMU gives a guest USART 10-15 kB/s, and a transmitting guest starves its own reception:
-# control, setpoints and reports run at 20 Hz on this line, and the figure-eight is driven at
-# 0.3 m/s. Measured over 8 runs: RMS 1.1-5.2 cm against truth, so the bound here is 8 cm, not
-# the issue's 3 cm (which the same board meets over a pty at 100 Hz: tests/test_serial_link.py).
-PATH_RMS_M = 0.08
-QEMU_PATH_SPEED = 0.3
+# Measured (5 runs, then 3 with one or two busy loops beside): RMS 0.8-1.4 cm against truth.
+PATH_RMS_M = 0.03
+QEMU_PATH_SPEED = 0.5
+QEMU_RATE_HZ = 50
 SEED_SIM = ROOT / "deploy" / "robots" / "seed-sim.toml"
 
 
@@ -65,9 +66,10 @@ def qemu_robot(work: Path, hub: str, link_path: str) -> Path:
             .replace("\n[pid]\n", board + "\n[pid]\n", 1)
             .replace('host = "linux"', 'host = "mcu"', 1)
             .replace('clock = "lockstep"', 'clock = "realtime"', 1)
-            .replace("control_hz = 100", "control_hz = 20", 1)
-            .replace("report_hz = 100", "report_hz = 20", 1)
+            .replace("control_hz = 100", f"control_hz = {QEMU_RATE_HZ}", 1)
+            .replace("report_hz = 100", f"report_hz = {QEMU_RATE_HZ}", 1)
             .replace("pid_hz = 1000", "pid_hz = 200", 1)
+            .replace("sim_dt_ms = 1\n", "sim_dt_ms = 5\n", 1)
             .replace("speed_filter_hz = 200.0", "speed_filter_hz = 100.0", 1)
             .replace("kp = 0.08", "kp = 0.03", 1).replace("ki = 1.0", "ki = 0.3", 1)
             )
@@ -218,7 +220,9 @@ def test_qemuBoard_qemuKilledAndStarted_lostWithin3Periods_drivesAgainOnFreshCom
     q = qset
     report_s = 1 / q.cfg.report_hz_of(1)
     control_s = 1 / q.cfg.rates.control_hz
-    sps = Series(q.session, q.cfg.key("wheel", 1, "setpoint"), M.WheelSetpoint.decode)
+    board = q.cfg.boards[0]
+    assert board.messages == "board"  # the serial default: one BoardSetpoint per period
+    sps = Series(q.session, q.cfg.key("board", board.name, "setpoint"), M.BoardSetpoint.decode)
     master_log = q.work / f"{[n for n, _ in q.procs.procs if n.startswith('master')][-1]}.log"
     with TeleopStream(q.session, q.cfg, vx=0.3):
         _running_all(q)
