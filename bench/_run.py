@@ -9,8 +9,8 @@ Every comparison is against a baseline measured in the same run, on the same mac
      C slaves on the realtime sim (Status.loop_period_us / loop_jitter_us);
   3. lockstep real-time factor, sim + four C slaves, without and with the master participant;
   4. firmware flash/RAM per board file (slave_c/firmware/build-firmware), the QEMU image's
-     session open time after reset, and instructions per control step (bench/slave_step,
-     callgrind);
+     session open time after reset, setpoint → applied in QEMU (round trip), and instructions per
+     control step (bench/slave_step, callgrind);
   5. CPU use of master, one slave and sim at the default rates (realtime, /proc utime+stime);
   6. the serial link (bench/_serial.py): echo over a pty vs TCP through the serial router, and
      the line's load for four wheels at 100 Hz and 50 Hz against 115200 and 921600 baud.
@@ -295,6 +295,59 @@ def qemu_session_open(tmp: Path, n: int) -> None:
         row("QEMU: session open after reset", "no session opened", "")
 
 
+def qemu_setpoint_latency(tmp: Path, n: int) -> None:
+    """The firmware in QEMU (four wheels, board messages, the simulator on its wheel HAL, no
+    master): a BoardSetpoint to an idle board, until the BoardState that shows it applied and
+    running comes back (the board reports a mode change at once). One way is less than this
+    round trip; the wheel loop (200 Hz) adds up to 5 ms before the mode changes."""
+    import threading as th
+    from omnirt.boards import board_setpoint
+    from omnirt.router import serial_router_binary
+    from test_firmware_qemu import open_qemu_set
+    if shutil.which("qemu-system-arm") is None or not shutil.which("arm-none-eabi-gcc") or not serial_router_binary().exists():
+        row("QEMU: setpoint → applied", "qemu-system-arm, arm-none-eabi-gcc or the serial router missing", "")
+        return
+    work = tmp / "qemu-latency"
+    work.mkdir()
+    rtts: list[float] = []
+    with open_qemu_set(work, master=False) as q:
+        board = q.cfg.boards[0]
+        cond = th.Condition()
+        last: list[tuple[int, int]] = []  # (setpoint_seq, mode of slot 1)
+
+        def on_state(smp: zenoh.Sample) -> None:
+            try:
+                b = M.BoardState.decode(smp.payload.to_bytes())
+            except M.DecodeError:
+                return
+            with cond:
+                last.append((b.setpoint_seq, b.mode_1))
+                cond.notify_all()
+        sub = q.session.declare_subscriber(q.cfg.key("board", board.name, "state"), on_state)
+        pub = q.session.declare_publisher(q.cfg.key("board", board.name, "setpoint"), express=True)
+        for i in range(1, n + 1):
+            with cond:  # idle again: the watchdog (ramp_ms) stopped the last test
+                cond.wait_for(lambda: bool(last) and last[-1][1] != M.MODE_RUNNING, 5)
+                last.clear()
+            sp = board_setpoint(board, i, time.monotonic_ns(), {w: 3.0 for w in board.wheels},
+                                {w: M.SETPOINT_ENABLE | M.SETPOINT_CLEAR_FAULTS for w in board.wheels})
+            t0 = time.perf_counter()
+            pub.put(sp.encode())
+            with cond:
+                ok = cond.wait_for(lambda: any(seq == i and mode == M.MODE_RUNNING for seq, mode in last), 5)
+            if ok:
+                rtts.append((time.perf_counter() - t0) * 1e3)
+        sub.undeclare()
+        pub.undeclare()
+    if len(rtts) >= n // 2:
+        rtts.sort()
+        row("QEMU: BoardSetpoint → applied and running, reported back (round trip via the serial router; p50 / p99)",
+            f"{rtt.pct(rtts, 0.5):.1f} / {rtt.pct(rtts, 0.99):.1f} ms over {len(rtts)}",
+            "one way is less; the wheel loop adds ≤ 5 ms")
+    else:
+        row("QEMU: setpoint → applied", f"only {len(rtts)} of {n} setpoints came back applied", "")
+
+
 def slave_step() -> None:
     r = subprocess.run([sys.executable, str(ROOT / "bench" / "slave_step")], capture_output=True, text=True,
                        cwd=ROOT, check=False)
@@ -339,6 +392,7 @@ def main() -> int:
         if not args.skip_firmware:
             steps.append(("firmware", firmware))
             steps.append(("qemu session open", lambda: qemu_session_open(tmp, 2 if q else 5)))
+            steps.append(("qemu setpoint latency", lambda: qemu_setpoint_latency(tmp, 10 if q else 40)))
         steps.append(("serial echo", lambda: _serial.echo_serial_vs_tcp(row, 500 if q else 2500)))
         steps.append(("serial line load", lambda: _serial.line_load(row, tmp, 2 if q else 5)))
         if not args.skip_step:

@@ -26,6 +26,7 @@ import signal
 import sys
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -107,13 +108,11 @@ class QemuSet:
         return [p for name, p in self.procs.procs if name.startswith("qemu")][-1]
 
 
-@pytest.fixture(scope="module")
-def qset(tmp_path_factory: pytest.TempPathFactory) -> Iterator[QemuSet]:
-    if QEMU is None:
-        pytest.fail("qemu-system-arm is not installed: ./setup.sh installs it")
-    if not serial_router_binary().exists():
-        pytest.fail(f"{serial_router_binary()} missing: ./setup.sh builds it")
-    work = tmp_path_factory.mktemp("qemu")
+@contextmanager
+def open_qemu_set(work: Path, master: bool = True) -> Iterator[QemuSet]:
+    """The whole set in ``work``: hub router, simulator, serial router, bridge, QEMU running the
+    image built for the robot file, and (``master``) the master, until every wheel is healthy;
+    without it, until every wheel reports. Everything is stopped on exit (bench/run uses it too)."""
     procs = Procs(work)
     hub = f"tcp/127.0.0.1:{free_port()}"
     relay = SocketRelay(str(work / "link.sock"))
@@ -125,7 +124,8 @@ def qset(tmp_path_factory: pytest.TempPathFactory) -> Iterator[QemuSet]:
         session = zenoh.open(client_config(hub, 30.0))
         status = Series(session, cfg.key("status"), M.Status.decode)
         states = wheel_state_series(session, cfg)  # board messages (the default on serial) or not
-        procs.start("master", [*OMNIRT, "master", "--robot", str(path)])
+        if master:
+            procs.start("master", [*OMNIRT, "master", "--robot", str(path)])
         procs.start("sim", [sys.executable, "-m", "omnisim", "--robot", str(path), "--endpoint", hub])
         procs.start("serial-router", [*OMNIRT, "router", "--listen", f"serial/{relay.path}#baudrate=921600",
                                       "--connect", hub])
@@ -133,12 +133,29 @@ def qset(tmp_path_factory: pytest.TempPathFactory) -> Iterator[QemuSet]:
                                "--socket", str(work / "sim.sock"), "--connect", hub])
         q = QemuSet(procs, work, cfg, path, hub, fw.elf, relay, session, status, states)
         q.start_qemu()
-        status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60, "every wheel of the QEMU board healthy")  # type: ignore[attr-defined]
-        yield q
-        session.close()  # type: ignore[no-untyped-call]
+        if master:
+            status.wait(lambda xs: bool(xs) and xs[-1].wheels_healthy == 0xF, 60,  # type: ignore[attr-defined]
+                        "every wheel of the QEMU board healthy")
+        else:
+            for st in states:
+                st.wait(lambda xs: bool(xs), 60, "a state of every wheel of the QEMU board")
+        try:
+            yield q
+        finally:
+            session.close()  # type: ignore[no-untyped-call]
     finally:
         procs.cleanup()
         relay.close()
+
+
+@pytest.fixture(scope="module")
+def qset(tmp_path_factory: pytest.TempPathFactory) -> Iterator[QemuSet]:
+    if QEMU is None:
+        pytest.fail("qemu-system-arm is not installed: ./setup.sh installs it")
+    if not serial_router_binary().exists():
+        pytest.fail(f"{serial_router_binary()} missing: ./setup.sh builds it")
+    with open_qemu_set(tmp_path_factory.mktemp("qemu")) as q:
+        yield q
 
 
 def test_qemuBoard_drivesTheFigureEight_rmsAgainstTruth(qset: QemuSet) -> None:
