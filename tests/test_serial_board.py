@@ -197,3 +197,97 @@ def test_boardMessages_boardKilledAndRestarted_drivesAgainOnFreshCommand(
     for x in again:
         assert x.seq < old_seq  # a new board: its report sequence started again
         assert stamp_of.get(x.setpoint_seq, 0) > int(t_up * 1e9), "the new board ran on a setpoint from before"
+
+
+@pytest.mark.realtime
+def test_boardMessages_garbageFloodOnTheBoardsKeys_droppedCounted_wheelsKeepRunning(
+        rt: tuple[Rig, Relay, list[Series]]) -> None:
+    """The fault campaign's garbage, over the slow line: random payloads (random lengths, and
+    exactly a BoardSetpoint's size) on the board's setpoint key and every wheel's config key at
+    10x the control rate for 2 s while the master drives. Every wheel keeps running, the board
+    counts what it dropped, and its process lives on."""
+    import random
+    rig, relay, states = rt
+    s = rig.session
+    assert s is not None
+    board = rig.cfg.boards[0]
+    rng = random.Random(7)
+    pubs = [s.declare_publisher(rig.cfg.key("board", board.name, "setpoint"))]
+    pubs += [s.declare_publisher(rig.cfg.key("wheel", n, "config")) for n in board.wheels]
+    with TeleopStream(s, rig.cfg, vx=0.3):
+        for st in states:
+            st.wait(driving, 30, "every wheel running")
+        n0 = [len(st.snapshot()) for st in states]
+        before = [st.last for st in states]
+        sent = 0
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            for pub in pubs:
+                size = M.BoardSetpoint.SIZE if rng.random() < 0.5 else rng.randrange(0, 120)
+                pub.put(bytes(rng.randrange(256) for _ in range(size)))
+                sent += 1
+            time.sleep(1 / (10 * RATE_HZ))  # pacing the flood, not a synchronisation
+        for i, st in enumerate(states):
+            b: M.WheelState = before[i]  # type: ignore[assignment]
+            st.wait(lambda xs, b=b: any(x.rx_bad_length + x.rx_bad_version + x.rx_bad_value  # type: ignore[attr-defined]
+                                        > b.rx_bad_length + b.rx_bad_version + b.rx_bad_value for x in xs), 10,
+                    "the garbage counted")
+    p = rig._deployment.state.proc("board-base")  # type: ignore[attr-defined]
+    assert p is not None and os.path.exists(f"/proc/{p.pid}"), "the board process died"
+    for i, st in enumerate(states):
+        during: list[M.WheelState] = st.snapshot()[n0[i]:]  # type: ignore[assignment]
+        assert len(during) > RATE_HZ, f"wheel {i + 1}: the board stopped reporting under the flood"
+        stopped = [x for x in during if x.mode != M.MODE_RUNNING]
+        assert not stopped, f"wheel {i + 1} left running during the flood: {stopped[0]}"
+    print(f"\ngarbage over {BAUD} baud: {sent} payloads in 2 s; every wheel kept running")
+
+
+@pytest.mark.realtime
+def test_boardMessages_serialRouterKilledAndRestarted_drivesAgainOnFreshCommand(
+        rt: tuple[Rig, Relay, list[Series]]) -> None:
+    """The serial router (the board's only way to the master) killed and started again: the
+    board's lease ends its session, its watchdog stops the wheels, and it drives again on the
+    master's new BoardSetpoints within 2 s of the router being back."""
+    rig, _, states = rt
+    s = rig.session
+    assert s is not None
+    dep = rig._deployment
+    assert dep is not None
+    sent: dict[int, int] = {}
+    lock = threading.Lock()
+
+    def on_sp(sample: zenoh.Sample) -> None:
+        m = M.BoardSetpoint.decode(sample.payload.to_bytes())
+        with lock:
+            sent[m.seq] = m.stamp_ns
+    sub = s.declare_subscriber(rig.cfg.key("board", rig.cfg.boards[0].name, "setpoint"), on_sp)
+    with TeleopStream(s, rig.cfg, vx=0.3):
+        for st in states:
+            st.wait(driving, 30, "every wheel running")
+        log = rig.work / "run" / "logs" / "board-base.log"
+        lost0 = log.read_text(errors="replace").count("session lost")
+        p = dep.state.proc("serial-router")  # type: ignore[attr-defined]
+        assert p is not None
+        os.kill(p.pid, signal.SIGKILL)
+        t_kill = time.monotonic()
+        n0 = [len(st.snapshot()) for st in states]
+        # No FIN on a serial line: the board finds the dead router by its lease (1 s).
+        wait_wall(lambda: log.read_text(errors="replace").count("session lost") >= lost0 + len(states), 10,
+                  "the board to see its session go")
+        dep.restart("serial-router", wait_healthy_s=0)  # type: ignore[attr-defined]
+        t_up = time.monotonic()
+        again = []
+        for i, st in enumerate(states):
+            xs = st.wait(lambda xs, i=i: any(x.stamp_ns > t_up * 1e9 and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
+                                              and abs(x.omega_target) > 1 for x in xs[n0[i]:]), 20,  # type: ignore[attr-defined]
+                         "driving again through the new serial router")
+            again.append(next(x for x in xs[n0[i]:] if x.stamp_ns > t_up * 1e9 and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
+                              and abs(x.omega_target) > 1))  # type: ignore[attr-defined]
+    sub.undeclare()  # type: ignore[no-untyped-call]
+    took = [x.stamp_ns / 1e9 - t_up for x in again]
+    print(f"\nserial router restarted: driving again after {max(took):.2f} s (board's clock)")
+    assert max(took) <= 2.0, took
+    with lock:
+        stamp_of = dict(sent)
+    for x in again:
+        assert stamp_of.get(x.setpoint_seq, 0) > int(t_kill * 1e9), "ran on a setpoint from before the router died"

@@ -4,7 +4,8 @@
  *   omnirt-slave --robot NAME (--wheel N | --wheels 1,2,3,4) --connect LOCATOR [--hal sim]
  *                [--sim-connect LOCATOR] [--prefix omni] [--config FILE]
  *                [--clock auto|lockstep|realtime] [--pid-hz HZ] [--stamp-check auto|on|off]
- *                [--silence-ms MS] [--board NAME] [--log-level error|warn|info|debug]
+ *                [--silence-ms MS] [--board NAME] [--user NAME --password-file FILE]
+ *                [--log-level error|warn|info|debug]
  *
  * LOCATOR: tcp/HOST:PORT or serial/DEVICE#baudrate=N. Every wheel of the board shares the
  * session to --connect; the sim HAL's traffic goes on its own session to --sim-connect (required
@@ -23,6 +24,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <time.h>
 
 #include "om_cfgfile.h"
@@ -41,6 +43,8 @@ typedef struct {
     const char *prefix;
     const char *config;
     const char *board; /* NULL: a message per wheel */
+    const char *user;  /* usrpwd credentials (--user, --password-file) */
+    const char *password_file;
     app_clock_t clock;
     int stamp_check; /* -1 auto, 0 off, 1 on */
     uint32_t pid_hz;
@@ -75,6 +79,7 @@ static void usage(FILE *f) {
                   "                    [--hal sim] [--sim-connect LOCATOR] [--prefix omni] [--config FILE]\n"
                   "                    [--clock auto|lockstep|realtime] [--pid-hz HZ]\n"
                   "                    [--stamp-check auto|on|off] [--silence-ms MS] [--board NAME]\n"
+                  "                    [--user NAME --password-file FILE]\n"
                   "                    [--log-level error|warn|info|debug]\n"
                   "  LOCATOR: tcp/HOST:PORT, or serial/DEVICE#baudrate=N (e.g. serial//dev/ttyACM0#baudrate=921600)\n"
                   "  --wheels: the board's wheels (1 to %u), all on one session; the sim HAL goes on\n"
@@ -171,6 +176,10 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
             a->prefix = v;
         } else if (strcmp(opt, "--board") == 0) {
             a->board = v;
+        } else if (strcmp(opt, "--user") == 0) {
+            a->user = v;
+        } else if (strcmp(opt, "--password-file") == 0) {
+            a->password_file = v;
         } else if (strcmp(opt, "--config") == 0) {
             a->config = v;
         } else if (strcmp(opt, "--clock") == 0) {
@@ -224,9 +233,44 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
         (void)fprintf(stderr, "omnirt-slave: --robot, --wheel (or --wheels) and --connect are required\n");
         return -1;
     }
+    if ((a->user == NULL) != (a->password_file == NULL)) {
+        (void)fprintf(stderr, "omnirt-slave: --user and --password-file go together\n");
+        return -1;
+    }
     if (strncmp(a->connect, "serial/", 7u) == 0 && a->sim_connect == NULL) {
         (void)fprintf(stderr, "omnirt-slave: a serial --connect needs --sim-connect tcp/HOST:PORT for the "
                               "sim HAL (only the board's own traffic crosses its line)\n");
+        return -1;
+    }
+    return 0;
+}
+
+/* The password: the first line of a file only its owner may read (as ssh wants of its keys). */
+static char g_password[ZW_AUTH_MAX + 1];
+
+static int read_password(const char *path) {
+    struct stat st;
+    if (stat(path, &st) != 0) {
+        (void)fprintf(stderr, "omnirt-slave: --password-file %s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    if ((st.st_mode & 077u) != 0u) {
+        (void)fprintf(stderr, "omnirt-slave: --password-file %s: readable by others (mode %03o); "
+                              "chmod 600 it\n", path, (unsigned)(st.st_mode & 0777u));
+        return -1;
+    }
+    FILE *f = fopen(path, "r");
+    if (f == NULL || fgets(g_password, (int)sizeof g_password, f) == NULL) {
+        (void)fprintf(stderr, "omnirt-slave: --password-file %s: cannot read a password\n", path);
+        if (f != NULL) {
+            (void)fclose(f);
+        }
+        return -1;
+    }
+    (void)fclose(f);
+    g_password[strcspn(g_password, "\r\n")] = '\0';
+    if (g_password[0] == '\0') {
+        (void)fprintf(stderr, "omnirt-slave: --password-file %s: empty password\n", path);
         return -1;
     }
     return 0;
@@ -307,6 +351,9 @@ int main(int argc, char **argv) {
     if (app->args.pid_hz != 0u) {
         pid_hz = app->args.pid_hz;
     }
+    if (app->args.password_file != NULL && read_password(app->args.password_file) != 0) {
+        return 2;
+    }
 
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
@@ -328,7 +375,8 @@ int main(int argc, char **argv) {
             .prefix = app->args.prefix, .robot = app->args.robot, .locator = app->args.connect,
             .session = &g_zs, .open_session = i == 0u,
             .config = &app->cfg[i], .wheel = app->args.wheels[i], .stamp_check = stamp_check,
-            .live_clock = app->args.clock == APP_CLOCK_REALTIME, .silence_ms = app->args.silence_ms};
+            .live_clock = app->args.clock == APP_CLOCK_REALTIME, .silence_ms = app->args.silence_ms,
+            .auth_user = app->args.user, .auth_password = app->args.user != NULL ? g_password : NULL};
         int rc = 0;
         const om_err_t orc = om_slave_open(&g_slave[i], &params, zw_plat_now_ms(), &rc);
         if (orc != OM_OK) {

@@ -131,6 +131,7 @@ om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, uint64_t now_m
     s->last_sample_ms = now_ms;
     s->lock = p->lock;
     s->unlock = p->unlock;
+    s->locator = p->locator;
     s->last_mode = OM_MODE_IDLE;
 
     char key[ZW_MAX_KEY_LEN + 1];
@@ -139,6 +140,8 @@ om_err_t om_slave_open(om_slave_t *s, const om_slave_params_t *p, uint64_t now_m
         zw_options_t opts;
         zw_options_default(&opts);
         opts.reconnect = true;
+        opts.auth_user = p->auth_user;
+        opts.auth_password = p->auth_password;
         if (strncmp(p->locator, "serial/", 7u) == 0) {
             opts.lease_ms = OM_SLAVE_SERIAL_LEASE_MS;
             opts.reconnect_max_ms = 500u; /* a line back after a cut: the session within a second */
@@ -193,6 +196,14 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         s->link_lost_seen = lost;
         om_hal_log(OM_LOG_WARN, "wheel %u: session lost (%d): setpoint forgotten, watchdog stage 1",
                    (unsigned)s->wheel.wheel, rc);
+    }
+    const uint32_t refused = zw_counters(s->zs)->auth_refused;
+    if (s->owner && refused != s->auth_refused_seen) {
+        if (refused <= 3u || refused % 20u == 0u) { /* the first few, then now and then */
+            om_hal_log(OM_LOG_ERROR, "authentication refused by %s (%u times): check the board's user and "
+                       "password; retrying", s->locator != NULL ? s->locator : "the router", (unsigned)refused);
+        }
+        s->auth_refused_seen = refused;
     }
     if (up && !s->connected) {
         if (s->owner) {

@@ -14,6 +14,7 @@ set(ZW_CORE_SOURCES
   ${CMAKE_CURRENT_SOURCE_DIR}/src/zw_codec.c
   ${CMAKE_CURRENT_SOURCE_DIR}/src/zw_keyexpr.c
   ${CMAKE_CURRENT_SOURCE_DIR}/src/zw_serial.c
+  ${CMAKE_CURRENT_SOURCE_DIR}/src/zw_sha3.c
   ${CMAKE_CURRENT_SOURCE_DIR}/src/zw_session.c)
 
 # Core: no OS headers; links with exactly one platform library.
@@ -43,7 +44,7 @@ endforeach()
 add_library(omni_zw_mockplat STATIC ${CMAKE_CURRENT_SOURCE_DIR}/tests/test_zw_mock_platform.c)
 target_link_libraries(omni_zw_mockplat PUBLIC omni_zw)
 target_compile_options(omni_zw_mockplat PRIVATE ${OM_WARNINGS})
-foreach(_t codec keyexpr session serial)
+foreach(_t codec keyexpr session serial sha3)
   om_add_test(test_zw_${_t}
     SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tests/test_zw_${_t}.c
     LIBS omni_zw omni_zw_mockplat)

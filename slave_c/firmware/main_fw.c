@@ -106,7 +106,11 @@ int main(void) {
             .prefix = OM_FW_PREFIX, .robot = OM_FW_ROBOT, .locator = OM_FW_LINK,
             .session = &g_zs, .open_session = i == 0u, .config = &g_configs[i],
             .wheel = g_wheels[i], .stamp_check = false, .live_clock = true,
-            .lock = om_board_lock, .unlock = om_board_unlock, .silence_ms = OM_SLAVE_SILENCE_MS_DEFAULT};
+            .lock = om_board_lock, .unlock = om_board_unlock, .silence_ms = OM_SLAVE_SILENCE_MS_DEFAULT,
+#ifdef OM_FW_AUTH_USER
+            .auth_user = OM_FW_AUTH_USER, .auth_password = OM_FW_AUTH_PASSWORD,
+#endif
+        };
         int rc = 0;
         if (om_slave_open(&g_slave[i], &params, om_board_now_ms(), &rc) != OM_OK) {
             om_hal_log(OM_LOG_ERROR, "bad baked settings: check OM_FW_* and key lengths");

@@ -13,6 +13,7 @@
 #include <string.h>
 
 #include "omni/zw.h"
+#include "zw_codec.h"
 #include "zw_session.h"
 
 static uint64_t g_now;
@@ -116,6 +117,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
                     (mode & 0x40u) != 0u, 0u);
     declare_all(s);
     size_t off = size > 0 ? 1u : 0u;
+    const size_t off0 = off;
     while (off + 2u <= size && s->state == ZW_STATE_CONNECTED) {
         size_t n = (size_t)data[off] | ((size_t)data[off + 1u] << 8);
         off += 2u;
@@ -145,5 +147,21 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         (void)rc;
     }
     g_rx_len = 0;
+
+    /* The handshake's answers: an InitAck (with its Auth extension and usrpwd nonce) and an
+     * OpenAck, as the router's bytes after the mode byte. */
+    {
+        zw_reader_t r = zw_reader(data + off0, size - off0);
+        zw_init_ack_t ack;
+        zw_result_t rc = zw_dec_init_ack(&r, &ack);
+        (void)rc;
+        bool has = false;
+        uint64_t nonce = 0;
+        rc = zw_dec_auth_ext(data + off0, size - off0, &has, &nonce);
+        r = zw_reader(data + off0, size - off0);
+        zw_open_ack_t oack;
+        rc = zw_dec_open_ack(&r, mask, &oack);
+        (void)rc;
+    }
     return 0;
 }

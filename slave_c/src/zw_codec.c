@@ -5,6 +5,8 @@
  */
 #include "zw_codec.h"
 
+#include "zw_sha3.h"
+
 #include <string.h>
 
 /* ------------------------------------------------------------- primitives */
@@ -170,8 +172,12 @@ zw_result_t zw_w_bytes(zw_writer_t *w, const void *p, size_t n) {
 
 /* ------------------------------------------------------------- handshake */
 
+/* Auth: transport extension 0x3, a ZBuf of sub-extensions; usrpwd is sub-extension 0x2. */
+#define ZW_EXT_AUTH 0x43u
+#define ZW_AUTH_USRPWD 0x02u
+
 zw_result_t zw_enc_init_syn(zw_writer_t *w, const uint8_t *zid, size_t zid_len,
-                            uint16_t batch_size) {
+                            uint16_t batch_size, bool auth) {
     if (zid_len < 1u || zid_len > 16u) {
         return ZW_ERR_ARG;
     }
@@ -183,8 +189,28 @@ zw_result_t zw_enc_init_syn(zw_writer_t *w, const uint8_t *zid, size_t zid_len,
     ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(batch_size & 0xFFu)));
     ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(batch_size >> 8)));
     ZW_RETURN_IF_ERR(zw_w_u8(w, 0x81u)); /* QoS, unit, more extensions follow */
+    if (auth) {
+        const uint8_t usrpwd = ZW_AUTH_USRPWD; /* unit: "I can do usrpwd" */
+        ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(ZW_EXT_AUTH | ZW_EXT_MORE)));
+        ZW_RETURN_IF_ERR(zw_w_bytes(w, &usrpwd, 1u));
+    }
     ZW_RETURN_IF_ERR(zw_w_u8(w, 0x27u)); /* patch level, z64, last extension */
     return zw_w_zint(w, 1u);
+}
+
+zw_result_t zw_dec_auth_ext(const uint8_t *body, size_t len, bool *has_nonce, uint64_t *nonce) {
+    zw_reader_t r = zw_reader(body, len);
+    bool more = len > 0u;
+    *has_nonce = false;
+    while (more) {
+        zw_ext_t e;
+        ZW_RETURN_IF_ERR(zw_r_ext(&r, &e, &more));
+        if ((e.header & 0x0Fu) == (ZW_AUTH_USRPWD & 0x0Fu) && ZW_EXT_ENC(e.header) == ZW_EXT_Z64) {
+            *has_nonce = true;
+            *nonce = e.value;
+        }
+    }
+    return ZW_OK;
 }
 
 static zw_result_t dec_zid_nibble(zw_reader_t *r, uint8_t flags, uint8_t *zid, uint8_t *zid_len) {
@@ -229,6 +255,8 @@ zw_result_t zw_dec_init_ack(zw_reader_t *r, zw_init_ack_t *ack) {
                 ack->patch = e.value > 255u ? 255u : (uint8_t)e.value;
             } else if (e.header == 0x01u) {
                 ack->qos = true;
+            } else if (e.header == ZW_EXT_AUTH) {
+                ZW_RETURN_IF_ERR(zw_dec_auth_ext(e.body, e.body_len, &ack->has_nonce, &ack->nonce));
             } else if ((e.header & ZW_EXT_M) != 0u) {
                 return ZW_ERR_UNSUPPORTED;
             }
@@ -238,12 +266,38 @@ zw_result_t zw_dec_init_ack(zw_reader_t *r, zw_init_ack_t *ack) {
 }
 
 zw_result_t zw_enc_open_syn(zw_writer_t *w, uint32_t lease_ms, uint32_t initial_sn,
-                            const uint8_t *cookie, size_t cookie_len) {
+                            const uint8_t *cookie, size_t cookie_len, const char *user,
+                            const char *password, uint64_t nonce) {
     bool secs = lease_ms % 1000u == 0u;
-    ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(ZW_T_OPEN | (secs ? ZW_F6 : 0u))));
+    ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(ZW_T_OPEN | (secs ? ZW_F6 : 0u) | (user != NULL ? ZW_FZ : 0u))));
     ZW_RETURN_IF_ERR(zw_w_zint(w, secs ? lease_ms / 1000u : lease_ms));
     ZW_RETURN_IF_ERR(zw_w_zint(w, initial_sn));
-    return zw_w_bytes(w, cookie, cookie_len);
+    ZW_RETURN_IF_ERR(zw_w_bytes(w, cookie, cookie_len));
+    if (user == NULL) {
+        return ZW_OK;
+    }
+    const size_t ulen = strlen(user);
+    const size_t plen = password != NULL ? strlen(password) : 0u;
+    if (ulen == 0u || ulen > 128u || plen > 128u) {
+        return ZW_ERR_ARG;
+    }
+    uint8_t key[8];
+    for (size_t i = 0; i < sizeof key; i++) {
+        key[i] = (uint8_t)(nonce >> (8u * i));
+    }
+    uint8_t mac[ZW_SHA3_256_LEN];
+    zw_hmac_sha3_256(key, sizeof key, password != NULL ? password : "", plen, mac);
+    /* usrpwd: ZBuf( zbytes(user), zbytes(hmac) ), inside the Auth ZBuf */
+    const size_t inner = zw_zint_len(ulen) + ulen + zw_zint_len(sizeof mac) + sizeof mac;
+    const size_t outer = 1u + zw_zint_len(inner) + inner;
+    ZW_RETURN_IF_ERR(zw_w_u8(w, ZW_EXT_AUTH));
+    ZW_RETURN_IF_ERR(zw_w_zint(w, outer));
+    ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(0x40u | ZW_AUTH_USRPWD)));
+    ZW_RETURN_IF_ERR(zw_w_zint(w, inner));
+    ZW_RETURN_IF_ERR(zw_w_bytes(w, user, ulen));
+    const zw_result_t rc = zw_w_bytes(w, mac, sizeof mac);
+    memset(mac, 0, sizeof mac);
+    return rc;
 }
 
 zw_result_t zw_dec_open_ack(zw_reader_t *r, uint32_t sn_mask, zw_open_ack_t *ack) {

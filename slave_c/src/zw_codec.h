@@ -116,9 +116,10 @@ size_t zw_zint_len(uint64_t v);
 
 /* ---- messages (used by the session and by the golden-vector tests) ---- */
 
-/** InitSyn body (no length prefix): S|Z, batch size, patch 1. */
+/** InitSyn body (no length prefix): S|Z, batch size, patch 1; with auth, the Auth extension
+ * asking for usrpwd. */
 ZW_MUST_CHECK zw_result_t zw_enc_init_syn(zw_writer_t *w, const uint8_t *zid, size_t zid_len,
-                                          uint16_t batch_size);
+                                          uint16_t batch_size, bool auth);
 
 typedef struct {
     uint8_t version;
@@ -131,13 +132,20 @@ typedef struct {
     size_t cookie_len;
     uint8_t patch;
     bool qos;
+    bool has_nonce; /* the router asks for usrpwd: HMAC the password with this nonce */
+    uint64_t nonce;
 } zw_init_ack_t;
 
 ZW_MUST_CHECK zw_result_t zw_dec_init_ack(zw_reader_t *r, zw_init_ack_t *ack);
 
-/** OpenSyn body: lease in s (T) when a whole number of seconds, else ms. */
+/** OpenSyn body: lease in s (T) when a whole number of seconds, else ms. With user != NULL the
+ * Auth extension carries usrpwd: the user and HMAC-SHA3-256(key = nonce LE, password). */
 ZW_MUST_CHECK zw_result_t zw_enc_open_syn(zw_writer_t *w, uint32_t lease_ms, uint32_t initial_sn,
-                                          const uint8_t *cookie, size_t cookie_len);
+                                          const uint8_t *cookie, size_t cookie_len, const char *user,
+                                          const char *password, uint64_t nonce);
+
+/** The Auth extension (0x3) of an InitAck: its usrpwd nonce, if any. */
+ZW_MUST_CHECK zw_result_t zw_dec_auth_ext(const uint8_t *body, size_t len, bool *has_nonce, uint64_t *nonce);
 
 typedef struct {
     uint32_t lease_ms;

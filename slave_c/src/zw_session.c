@@ -34,6 +34,8 @@ void zw_options_default(zw_options_t *opts) {
     opts->reconnect = true;
     opts->reconnect_min_ms = 100u;
     opts->reconnect_max_ms = 2000u;
+    opts->auth_user = NULL;
+    opts->auth_password = NULL;
 }
 
 void zw_put_options_default(zw_put_options_t *po) { memset(po, 0, sizeof(*po)); }
@@ -360,11 +362,13 @@ static zw_result_t handshake(zw_session_t *s) {
      * client proposes less than that). */
     const uint16_t batch = s->serial ? (uint16_t)ZW_SER_MTU : (uint16_t)ZW_BATCH_SIZE;
 
-    ZW_RETURN_IF_ERR(zw_enc_init_syn(&w, s->zid, sizeof(s->zid), batch));
+    const bool auth = s->opts.auth_user != NULL;
+    ZW_RETURN_IF_ERR(zw_enc_init_syn(&w, s->zid, sizeof(s->zid), batch, auth));
     ZW_RETURN_IF_ERR(link_write(s, w.len, s->opts.send_timeout_ms));
 
     ZW_RETURN_IF_ERR(read_batch_blocking(s, deadline, &body, &n));
     if (is_close(body, n)) {
+        s->counters.auth_refused++; /* a router that wants credentials closes an InitSyn without */
         return ZW_ERR_REFUSED;
     }
     zw_init_ack_t ack;
@@ -387,12 +391,16 @@ static zw_result_t handshake(zw_session_t *s) {
                     ((uint32_t)rnd[3] << 24)) &
                    s->sn_mask;
     w = zw_writer(s->tx_buf + 2, sizeof(s->tx_buf) - 2u);
-    ZW_RETURN_IF_ERR(zw_enc_open_syn(&w, s->opts.lease_ms, isn, ack.cookie, ack.cookie_len));
+    /* usrpwd only when the router asked for it (its InitAck carries a nonce). */
+    const bool sign = auth && ack.has_nonce;
+    ZW_RETURN_IF_ERR(zw_enc_open_syn(&w, s->opts.lease_ms, isn, ack.cookie, ack.cookie_len,
+                                     sign ? s->opts.auth_user : NULL, s->opts.auth_password, ack.nonce));
     rx_consume(s, n + 2u);
     ZW_RETURN_IF_ERR(link_write(s, w.len, s->opts.send_timeout_ms));
 
     ZW_RETURN_IF_ERR(read_batch_blocking(s, deadline, &body, &n));
     if (is_close(body, n)) {
+        s->counters.auth_refused++; /* after OpenSyn: the credentials were refused */
         return ZW_ERR_REFUSED;
     }
     zw_open_ack_t oack;

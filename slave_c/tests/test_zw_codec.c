@@ -124,7 +124,7 @@ void test_initSyn_Golden161WithQos_Matches(void) {
                               0x00, 0x08, 0x81, 0x27, 0x01}; /* QoS (unit, more), Patch = 1 */
     uint8_t buf[64];
     zw_writer_t w = zw_writer(buf, sizeof(buf));
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_init_syn(&w, ZID161, 16, 2048));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_init_syn(&w, ZID161, 16, 2048, false));
     TEST_ASSERT_EQUAL_size_t(sizeof(expect), w.len);
     TEST_ASSERT_EQUAL_HEX8_ARRAY(expect, buf, sizeof(expect));
 }
@@ -166,7 +166,7 @@ void test_openSyn_Golden161_Matches(void) {
     uint8_t buf[128];
     zw_writer_t w = zw_writer(buf, sizeof(buf));
     const uint8_t *cookie = INIT_ACK + 23;
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_open_syn(&w, 2000, 74554103u, cookie, 49));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_open_syn(&w, 2000, 74554103u, cookie, 49, NULL, NULL, 0u));
     const uint8_t head[] = {0x42, 0x02, 0xf7, 0xb5, 0xc6, 0x23, 0x31};
     TEST_ASSERT_EQUAL_size_t(0x38, w.len);
     TEST_ASSERT_EQUAL_HEX8_ARRAY(head, buf, sizeof(head));
@@ -176,10 +176,60 @@ void test_openSyn_Golden161_Matches(void) {
 void test_openSyn_LeaseNotWholeSeconds_Milliseconds(void) {
     uint8_t buf[16];
     zw_writer_t w = zw_writer(buf, sizeof(buf));
-    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_open_syn(&w, 1500, 0, NULL, 0));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_open_syn(&w, 1500, 0, NULL, 0, NULL, NULL, 0u));
     const uint8_t expect[] = {0x02, 0xdc, 0x0b, 0x00, 0x00};
     TEST_ASSERT_EQUAL_size_t(sizeof(expect), w.len);
     TEST_ASSERT_EQUAL_HEX8_ARRAY(expect, buf, sizeof(expect));
+}
+
+/* usrpwd (../shared/zenoh-security.md): InitSyn offers it with Auth = ZBuf[ 0x02 ]. */
+void test_initSyn_WithAuth_OffersUsrpwd(void) {
+    uint8_t buf[64];
+    zw_writer_t w = zw_writer(buf, sizeof(buf));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_init_syn(&w, ZID161, 16, 2048, true));
+    const uint8_t tail[] = {0x81, 0xc3, 0x01, 0x02, 0x27, 0x01}; /* QoS, Auth (more), Patch */
+    TEST_ASSERT_EQUAL_size_t(22u + sizeof(tail), w.len);
+    TEST_ASSERT_EQUAL_HEX8_ARRAY(tail, buf + 22, sizeof(tail));
+}
+
+/* InitAck's Auth carries the router's nonce as sub-extension 0x22 (z64). */
+void test_initAck_WithAuthNonce_Decoded(void) {
+    uint8_t ack[sizeof(INIT_ACK) + 16];
+    memcpy(ack, INIT_ACK, sizeof(INIT_ACK));
+    size_t n = sizeof(INIT_ACK) - 2u; /* before Patch */
+    const uint8_t auth[] = {0xc3, 0x0a, 0x22, 0x88, 0xef, 0x99, 0xab, 0xc5, 0xe8, 0x8c, 0x91, 0x11};
+    memcpy(ack + n, auth, sizeof(auth));
+    n += sizeof(auth);
+    ack[n++] = 0x27;
+    ack[n++] = 0x01;
+    zw_reader_t r = zw_reader(ack, n);
+    zw_init_ack_t a;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_dec_init_ack(&r, &a));
+    TEST_ASSERT_TRUE(a.has_nonce);
+    TEST_ASSERT_EQUAL_HEX64(0x1122334455667788ull, a.nonce);
+    TEST_ASSERT_EQUAL_UINT8(1, a.patch);
+    /* a cut nonce is refused, not read past */
+    const uint8_t cut[] = {0x22, 0x88, 0xef};
+    bool has = false;
+    uint64_t v = 0;
+    TEST_ASSERT_TRUE(zw_dec_auth_ext(cut, sizeof(cut), &has, &v) < 0);
+}
+
+/* OpenSyn's Auth: ZBuf[ 0x42 zbuf( zbytes(user), zbytes(HMAC-SHA3-256(nonce LE, password)) ) ];
+ * the expected bytes were made with Python's hmac + hashlib.sha3_256. */
+void test_openSyn_WithAuth_UserAndHmac(void) {
+    const uint8_t expect[] = {
+        0xc2, 0x01, 0x05, 0x00, 0x43, 0x2a, 0x42, 0x28, 0x06, 0x77, 0x68, 0x65, 0x65, 0x6c, 0x31, 0x20,
+        0x5a, 0xd9, 0x0c, 0x03, 0x47, 0x3a, 0x6c, 0x80, 0xfc, 0xf0, 0xe8, 0xf9, 0x86, 0xdd, 0x85, 0xa7,
+        0x07, 0x36, 0x33, 0xb0, 0x2f, 0xfe, 0xb4, 0xbc, 0x9b, 0x79, 0x5d, 0x67, 0x7e, 0x55, 0xbf, 0x31};
+    uint8_t buf[128];
+    zw_writer_t w = zw_writer(buf, sizeof(buf));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_open_syn(&w, 1000, 5, NULL, 0, "wheel1", "hunter2-long-random-password",
+                                                 0x1122334455667788ull));
+    TEST_ASSERT_EQUAL_size_t(sizeof(expect), w.len);
+    TEST_ASSERT_EQUAL_HEX8_ARRAY(expect, buf, sizeof(expect));
+    w = zw_writer(buf, sizeof(buf));
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_ARG, zw_enc_open_syn(&w, 1000, 5, NULL, 0, "", "x", 1u));
 }
 
 void test_openAck_Golden161_Decoded(void) {
@@ -430,6 +480,9 @@ int main(void) {
     RUN_TEST(test_push_ShmPayload_Unsupported);
     RUN_TEST(test_push_UnknownBody_Malformed);
     RUN_TEST(test_putHead_EncodingSchemaAttachment_RoundTrip);
+    RUN_TEST(test_initSyn_WithAuth_OffersUsrpwd);
+    RUN_TEST(test_initAck_WithAuthNonce_Decoded);
+    RUN_TEST(test_openSyn_WithAuth_UserAndHmac);
     RUN_TEST(test_interest_CurrentFuture_Decoded);
     RUN_TEST(test_skipNetwork_RequestResponseFinalOam_Skipped);
     return UNITY_END();

@@ -40,6 +40,9 @@ typedef struct {
                                            control step runs in a timer interrupt, receive callbacks
                                            and reports touch the wheel core only inside it */
     void (*unlock)(void);             /**< leave it */
+    const char *auth_user;            /**< usrpwd credentials of this board (open_session only;
+                                           NULL: none); must outlive the slave */
+    const char *auth_password;
     uint32_t silence_ms;              /**< connected but no sample (setpoint, config, encoder) for
                                            this long: open a fresh session (0 = never). A router's
                                            transmission to one client can stall while the link
@@ -69,6 +72,8 @@ typedef struct {
     uint32_t rx_samples_seen;
     uint64_t last_sample_ms; /* when rx_samples last moved, or the session came up */
     uint32_t silent_restarts;
+    uint32_t auth_refused_seen;
+    const char *locator;
     char alive_key[ZW_MAX_KEY_LEN + 1];
     uint16_t state_kid;
     void (*lock)(void);

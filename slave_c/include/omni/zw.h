@@ -139,7 +139,13 @@ typedef struct {
     bool reconnect;              /**< reconnect automatically when the link is lost */
     uint32_t reconnect_min_ms;   /**< first back-off delay */
     uint32_t reconnect_max_ms;   /**< back-off cap (delay doubles up to this) */
+    const char *auth_user;       /**< usrpwd authentication (NULL: none); both strings must
+                                      outlive the session; at most ZW_AUTH_MAX bytes each */
+    const char *auth_password;
 } zw_options_t;
+
+/** Longest usrpwd user name or password (bytes). */
+#define ZW_AUTH_MAX 128u
 
 /** Per-put options; zw_put_options_default() = no encoding, no attachment, reliable. */
 typedef struct {
@@ -164,6 +170,7 @@ typedef struct {
     uint32_t reconnects;   /**< successful handshakes after a lost link */
     uint32_t link_lost;    /**< links dropped (lease, I/O error, CLOSE, bad batch) */
     uint32_t rx_bad_frames; /**< serial: frames refused (COBS, length or CRC error); each drops the link */
+    uint32_t auth_refused;  /**< opens the router closed after our credentials (or for want of them) */
 } zw_counters_t;
 
 typedef struct {
