@@ -75,13 +75,19 @@ class _LineFaults:
 class Relay(_LineFaults):
     """``a_path``: the board's end; ``b_path``: the router's end. With ``baud`` the relay is a
     line of that rate (10 bits a byte, 8N1): each direction carries at most baud/10 bytes a
-    second, and a chunk arrives when its last byte would have (a pty alone has no rate)."""
+    second, and a chunk arrives when its last byte would have (a pty alone has no rate). A
+    sender that outruns the line meets backpressure as from a UART: past ``LINE_BUFFER`` bytes
+    queued, the relay stops reading its side until the line catches up (its writes block, as
+    on a tty whose buffer is full); nothing is dropped."""
+
+    LINE_BUFFER = 4096
 
     def __init__(self, baud: int | None = None) -> None:
         super().__init__()
         self.baud = baud
         self._queue: dict[str, list[tuple[float, bytes]]] = {"ab": [], "ba": []}
         self._free_at = {"ab": 0.0, "ba": 0.0}
+        self._queued = {"ab": 0, "ba": 0}
         self.max_backlog_s = {"ab": 0.0, "ba": 0.0}  # longest wait of a byte behind others
         self._a_master, self._a_slave = _raw_pty()
         self._b_master, self._b_slave = _raw_pty()
@@ -104,6 +110,7 @@ class Relay(_LineFaults):
         self.max_backlog_s[direction] = max(self.max_backlog_s[direction], start - now)
         self._free_at[direction] = start + len(data) * 10 / self.baud
         self._queue[direction].append((self._free_at[direction], data))
+        self._queued[direction] += len(data)
 
     def _deliver(self) -> float | None:
         """Write what the paced line has carried by now; the time until the next chunk is due."""
@@ -112,7 +119,9 @@ class Relay(_LineFaults):
         for direction, dst in (("ab", self._b_master), ("ba", self._a_master)):
             q = self._queue[direction]
             while q and q[0][0] <= now:
-                self._write(dst, q.pop(0)[1])
+                chunk = q.pop(0)[1]
+                self._queued[direction] -= len(chunk)
+                self._write(dst, chunk)
             if q:
                 w = q[0][0] - now
                 wait = w if wait is None else min(wait, w)
@@ -131,9 +140,13 @@ class Relay(_LineFaults):
             view = view[n:]
 
     def _run(self) -> None:
-        fds = [self._a_master, self._b_master, self._stop_r]
         while True:
             wait = self._deliver() if self.baud is not None else None
+            fds = [self._stop_r]
+            if self._queued["ab"] < self.LINE_BUFFER:
+                fds.append(self._a_master)
+            if self._queued["ba"] < self.LINE_BUFFER:
+                fds.append(self._b_master)
             ready, _, _ = select.select(fds, [], [], wait)
             if self._stop_r in ready:
                 return

@@ -204,19 +204,35 @@ def test_boardMessages_garbageFloodOnTheBoardsKeys_droppedCounted_wheelsKeepRunn
         rt: tuple[Rig, Relay, list[Series]]) -> None:
     """The fault campaign's garbage, over the slow line: random payloads (random lengths, and
     exactly a BoardSetpoint's size) on the board's setpoint key and every wheel's config key at
-    10x the control rate for 2 s while the master drives. Every wheel keeps running, the board
-    counts what it dropped, and its process lives on."""
+    10x the control rate for 2 s while the master drives. That is several times what 115200 baud
+    carries, so the master's setpoints wait behind it and the watchdog may stop the wheels: what
+    must hold is that no garbage ever drives a wheel (every applied setpoint is one the master
+    sent), the board counts what it dropped and lives on, and drives again once the flood ends.
+    (Keeping strangers off the board's keys is the access control's job.)"""
     import random
     rig, relay, states = rt
     s = rig.session
     assert s is not None
     board = rig.cfg.boards[0]
     rng = random.Random(7)
+    sent_seqs: set[int] = set()
+    lock = threading.Lock()
+
+    def on_sp(sample: zenoh.Sample) -> None:
+        try:
+            m = M.BoardSetpoint.decode(sample.payload.to_bytes())
+        except ValueError:
+            return  # our own garbage
+        with lock:
+            sent_seqs.add(m.seq)
+    sub = s.declare_subscriber(rig.cfg.key("board", board.name, "setpoint"), on_sp)
     pubs = [s.declare_publisher(rig.cfg.key("board", board.name, "setpoint"))]
     pubs += [s.declare_publisher(rig.cfg.key("wheel", n, "config")) for n in board.wheels]
     with TeleopStream(s, rig.cfg, vx=0.3):
         for st in states:
             st.wait(driving, 30, "every wheel running")
+            # from here on every applied setpoint is one we saw the master send
+            st.wait(lambda xs: bool(xs) and xs[-1].setpoint_seq in sent_seqs, 10, "a setpoint we saw applied")  # type: ignore[attr-defined]
         n0 = [len(st.snapshot()) for st in states]
         before = [st.last for st in states]
         sent = 0
@@ -230,16 +246,28 @@ def test_boardMessages_garbageFloodOnTheBoardsKeys_droppedCounted_wheelsKeepRunn
         for i, st in enumerate(states):
             b: M.WheelState = before[i]  # type: ignore[assignment]
             st.wait(lambda xs, b=b: any(x.rx_bad_length + x.rx_bad_version + x.rx_bad_value  # type: ignore[attr-defined]
-                                        > b.rx_bad_length + b.rx_bad_version + b.rx_bad_value for x in xs), 10,
+                                        > b.rx_bad_length + b.rx_bad_version + b.rx_bad_value for x in xs), 20,
                     "the garbage counted")
+        t_end_ns = time.monotonic_ns()
+        for st in states:
+            st.wait(lambda xs: any(x.stamp_ns > t_end_ns and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
+                                   and abs(x.omega_target) > 1 for x in xs), 20, "driving again after the flood")  # type: ignore[attr-defined]
+    sub.undeclare()  # type: ignore[no-untyped-call]
     p = rig._deployment.state.proc("board-base")  # type: ignore[attr-defined]
     assert p is not None and os.path.exists(f"/proc/{p.pid}"), "the board process died"
+    stopped = 0
+    with lock:
+        seqs = set(sent_seqs)
     for i, st in enumerate(states):
         during: list[M.WheelState] = st.snapshot()[n0[i]:]  # type: ignore[assignment]
-        assert len(during) > RATE_HZ, f"wheel {i + 1}: the board stopped reporting under the flood"
-        stopped = [x for x in during if x.mode != M.MODE_RUNNING]
-        assert not stopped, f"wheel {i + 1} left running during the flood: {stopped[0]}"
-    print(f"\ngarbage over {BAUD} baud: {sent} payloads in 2 s; every wheel kept running")
+        assert during, f"wheel {i + 1}: no state during or after the flood"
+        for x in during:
+            assert x.mode in (M.MODE_RUNNING, M.MODE_RAMPING, M.MODE_DISABLED), x
+            if x.mode == M.MODE_RUNNING:
+                assert x.setpoint_seq in seqs, f"wheel {i + 1} ran on setpoint {x.setpoint_seq}, not the master's"
+        stopped += sum(1 for x in during if x.mode != M.MODE_RUNNING)
+    print(f"\ngarbage over {BAUD} baud: {sent} payloads in 2 s; states with a wheel stopped by its "
+          f"watchdog meanwhile: {stopped}; none ran on garbage")
 
 
 @pytest.mark.realtime
