@@ -56,6 +56,7 @@ class Field:
     base: str = ""  # a slot field: the array it belongs to in C (name = base_<slot>)
     slot: int = 0   # 1-based slot number, 0 for a plain field
     slots: int = 0  # the array's length
+    limit: "Limit | None" = None  # default and valid range (WheelConfig's fields)
 
     @property
     def is_float(self) -> bool:
@@ -65,6 +66,30 @@ class Field:
     def c_ref(self) -> str:
         """The C struct member: slot fields are arrays in C, flat on the wire and in Python."""
         return f"{self.base}[{self.slot - 1}]" if self.slot else self.name
+
+
+@dataclass(frozen=True)
+class Limit:
+    """A field's default and what a receiver accepts: lo <= v <= hi (lo < v with lo_open), one
+    of choices, only bits of mask, or above another field's value."""
+    default: float
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple[int, ...] = ()
+    mask: int | None = None
+    above: str = ""
+
+
+def _limit(msg: str, f: dict) -> "Limit | None":
+    if "default" not in f:
+        return None
+    keys = {"default", "min", "max", "min_open", "choices", "mask", "above"}
+    extra = set(f) - keys - {"name", "type", "unit", "doc", "finite", "slots"}
+    if extra:
+        raise SystemExit(f"{SCHEMA}: {msg}.{f['name']}: unknown keys {sorted(extra)}")
+    return Limit(default=f["default"], lo=f.get("min"), hi=f.get("max"), lo_open=bool(f.get("min_open", False)),
+                 choices=tuple(f.get("choices", ())), mask=f.get("mask"), above=str(f.get("above", "")))
 
 
 @dataclass(frozen=True)
@@ -110,7 +135,8 @@ def load() -> tuple[list[Message], list[tuple[str, int, str]]]:
                     fields.append(Field(f"{f['name']}_{k}", f["type"], f["unit"], f"{f['doc']} (slot {k})",
                                         bool(f.get("finite", True)), f["name"], k, slots))
                 continue
-            fields.append(Field(f["name"], f["type"], f["unit"], f["doc"], bool(f.get("finite", True))))
+            fields.append(Field(f["name"], f["type"], f["unit"], f["doc"], bool(f.get("finite", True)),
+                                limit=_limit(name, f)))
         msgs.append(Message(name, int(body["version"]), str(body["doc"]), tuple(fields)))
     return msgs, consts
 
@@ -138,7 +164,7 @@ def gen_python(msgs: list[Message], consts: list[tuple[str, int, str]]) -> str:
     w("from dataclasses import dataclass")
     w("from typing import ClassVar, Union")
     w("")
-    names = ["DecodeError", "BadLength", "BadVersion", "BadValue", "EncodeError", "MESSAGES", "Buffer"]
+    names = ["DecodeError", "BadLength", "BadVersion", "BadValue", "EncodeError", "Limit", "MESSAGES", "Buffer"]
     names += [m.name for m in msgs] + [c[0] for c in consts]
     w("__all__ = [")
     for n in names:
@@ -175,6 +201,36 @@ def gen_python(msgs: list[Message], consts: list[tuple[str, int, str]]) -> str:
     w('    """A field value does not fit its wire type."""')
     w("")
     w("")
+    w("@dataclass(frozen=True)")
+    w("class Limit:")
+    w('    """The default of a field and the values a receiver accepts: lo <= v <= hi (lo < v with lo_open),')
+    w('    one of ``choices``, only the bits of ``mask``, greater than the field ``above``."""')
+    w("")
+    w("    default: float")
+    w("    lo: float | None = None")
+    w("    hi: float | None = None")
+    w("    lo_open: bool = False")
+    w("    choices: tuple[int, ...] = ()")
+    w("    mask: int | None = None")
+    w('    above: str = ""')
+    w("")
+    w("    def error(self, v: float, values: dict[str, float] | None = None) -> str | None:")
+    w('        """Why ``v`` is refused (``values``: the other fields, for ``above``), or None."""')
+    w("        if isinstance(v, float) and not math.isfinite(v):")
+    w('            return f"must be finite, got {v!r}"')
+    w("        if self.choices and v not in self.choices:")
+    w("            return f\"must be one of {', '.join(map(str, self.choices))}, got {v!r}\"")
+    w("        if self.mask is not None and int(v) & ~self.mask:")
+    w('            return f"only the bits {self.mask:#x} may be set, got {int(v):#x}"')
+    w("        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):")
+    w("            return f\"must be {'>' if self.lo_open else '>='} {self.lo:g}, got {v!r}\"")
+    w("        if self.hi is not None and v > self.hi:")
+    w('            return f"must be <= {self.hi:g}, got {v!r}"')
+    w("        if self.above and values is not None and not v > values[self.above]:")
+    w('            return f"must be greater than {self.above} ({values[self.above]!r}), got {v!r}"')
+    w("        return None")
+    w("")
+    w("")
     w("def _finite(name: str, field: str, v: float) -> None:")
     w("    if not math.isfinite(v):")
     w('        raise BadValue(name, field, f"must be finite, got {v!r}")')
@@ -199,6 +255,41 @@ def gen_python(msgs: list[Message], consts: list[tuple[str, int, str]]) -> str:
         ztypes = ", ".join(f'"{TYPES[f.type][3]}"' for f in m.fields)
         w(f'    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", {ztypes})')
         w(f'    FIELDS: ClassVar[tuple[str, ...]] = ({", ".join(repr(f.name) for f in m.fields)},)')
+        limited = [f for f in m.fields if f.limit is not None]
+        if limited:
+            w("    LIMITS: ClassVar[dict[str, Limit]] = {")
+            for f in limited:
+                L = f.limit
+                assert L is not None
+                args = [repr(L.default)]
+                if L.lo is not None:
+                    args.append(f"lo={L.lo!r}")
+                if L.hi is not None:
+                    args.append(f"hi={L.hi!r}")
+                if L.lo_open:
+                    args.append("lo_open=True")
+                if L.choices:
+                    args.append(f"choices={L.choices!r}")
+                if L.mask is not None:
+                    args.append(f"mask={L.mask:#x}")
+                if L.above:
+                    args.append(f"above={L.above!r}")
+                w(f'        "{f.name}": Limit({", ".join(args)}),')
+            w("    }")
+            w("")
+            w("    @classmethod")
+            w(f"    def defaults(cls) -> {m.name}:")
+            w('        """Every field at its schema default (what a slave runs before any config arrives)."""')
+            w("        return cls(**{k: v.default for k, v in cls.LIMITS.items()})  # type: ignore[arg-type]")
+            w("")
+            w("    def limit_error(self) -> tuple[str, str] | None:")
+            w('        """(field, why) for the first field outside its limits, as the slave checks them; or None."""')
+            w("        values = {k: getattr(self, k) for k in self.LIMITS}")
+            w("        for k, lim in self.LIMITS.items():")
+            w("            why = lim.error(values[k], values)")
+            w("            if why is not None:")
+            w("                return k, why")
+            w("        return None")
         w("")
         w("    def encode(self) -> bytes:")
         args = ", ".join(f"self.{f.name}" for f in m.fields)
@@ -282,6 +373,12 @@ def gen_h(msgs: list[Message], consts: list[tuple[str, int, str]]) -> str:
         w(f"OM_MUST_USE int om_{m.snake}_pack(const om_{m.snake}_t *m, uint8_t *buf, size_t cap);")
         w(f"/* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */")
         w(f"OM_MUST_USE om_err_t om_{m.snake}_unpack(om_{m.snake}_t *out, const uint8_t *buf, size_t len);")
+        if any(f.limit is not None for f in m.fields):
+            w(f"/* Every limited field at its schema default; the others 0. */")
+            w(f"void om_{m.snake}_defaults(om_{m.snake}_t *m);")
+            w(f"/* OM_OK, or OM_ERR_CFG_RANGE / OM_ERR_CFG_ORDER with *bad_field (if not NULL) naming the")
+            w(f" * first field outside its schema limits. */")
+            w(f"OM_MUST_USE om_err_t om_{m.snake}_check_limits(const om_{m.snake}_t *m, const char **bad_field);")
         w("")
     w("/* Field descriptors (om_msg_desc.c), for generic tests and tools; firmware need not link them. */")
     w("typedef enum { OM_T_U8, OM_T_U16, OM_T_U32, OM_T_I16, OM_T_I32, OM_T_I64, OM_T_F32, OM_T_F64 } om_type_t;")
@@ -395,7 +492,56 @@ def gen_c(msgs: list[Message]) -> str:
         w("    return OM_OK;")
         w("}")
         w("")
+        limited = [f for f in m.fields if f.limit is not None]
+        if limited:
+            w(f"void om_{m.snake}_defaults(om_{m.snake}_t *m) {{")
+            w("    memset(m, 0, sizeof *m);")
+            for f in limited:
+                w(f"    m->{f.c_ref} = {c_literal(f.type, f.limit.default)};")  # type: ignore[union-attr]
+            w("}")
+            w("")
+            w(f"om_err_t om_{m.snake}_check_limits(const om_{m.snake}_t *m, const char **bad_field) {{")
+            w("    const char *bad = NULL;")
+            w("    om_err_t rc = OM_OK;")
+            for f in limited:
+                L = f.limit
+                assert L is not None
+                v = f"m->{f.c_ref}"
+                conds = []
+                if f.is_float:
+                    conds.append(f"isfinite({v})")
+                if L.choices:
+                    conds.append("(" + " || ".join(f"{v} == {c_literal(f.type, c)}" for c in L.choices) + ")")
+                if L.mask is not None:
+                    conds.append(f"({v} & (uint8_t)~{L.mask:#x}u) == 0u" if f.type == "u8" else f"({v} & ~{L.mask:#x}u) == 0u")
+                if L.lo is not None:
+                    conds.append(f"{v} {'>' if L.lo_open else '>='} {c_literal(f.type, L.lo)}")
+                if L.hi is not None:
+                    conds.append(f"{v} <= {c_literal(f.type, L.hi)}")
+                w(f"    if (bad == NULL && !({' && '.join(conds) if conds else '1'})) {{")
+                w(f'        bad = "{f.name}";')
+                w("        rc = OM_ERR_CFG_RANGE;")
+                w("    }")
+            for f in limited:
+                if f.limit is not None and f.limit.above:
+                    w(f"    if (bad == NULL && !(m->{f.c_ref} > m->{f.limit.above})) {{")
+                    w(f'        bad = "{f.name}";')
+                    w("        rc = OM_ERR_CFG_ORDER;")
+                    w("    }")
+            w("    if (bad_field != NULL) {")
+            w("        *bad_field = bad;")
+            w("    }")
+            w("    return rc;")
+            w("}")
+            w("")
     return "\n".join(o) + "\n"
+
+
+def c_literal(t: str, v: float) -> str:
+    """A C constant of field type t."""
+    if TYPES[t][4]:
+        return f"{float(v)!r}f" if t == "f32" else f"{float(v)!r}"
+    return f"{int(v)}u" if t.startswith("u") else f"{int(v)}"
 
 
 def gen_desc_c(msgs: list[Message]) -> str:

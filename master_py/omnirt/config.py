@@ -14,9 +14,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, TypeVar
 
+from . import messages as M
+
 __all__ = [
     "ConfigError",
-    "WheelConfig",
+    "WheelSpec",
     "BoardConfig",
     "BOARD_KINDS",
     "MAX_WHEELS_PER_BOARD",
@@ -58,7 +60,7 @@ class ConfigError(ValueError):
 
 
 @dataclass(frozen=True)
-class WheelConfig:
+class WheelSpec:
     """One wheel: geometry, slave placement and encoder."""
 
     number: int  # 1-based, in file order
@@ -203,7 +205,7 @@ class RobotConfig:
     name: str
     prefix: str
     zenoh: ZenohConfig
-    wheels: tuple[WheelConfig, ...]
+    wheels: tuple[WheelSpec, ...]
     boards: tuple[BoardConfig, ...]
     center_of_rotation: tuple[float, float]
     pid: PidConfig
@@ -275,6 +277,21 @@ class _Reader:
         if hi is not None and f > hi:
             raise self.err(key, f"must be <= {hi:g}, got {v!r}")
         return f
+
+    def wire_num(self, key: str, field: str | None = None, *, required: bool = False) -> float:
+        """A number that becomes the WheelConfig message's <field> (default: the key): default and range
+        from schemas/messages.toml, exactly what the slave accepts."""
+        lim = M.WheelConfig.LIMITS[field or key]
+        return self.num(key, None if required else float(lim.default), lo=lim.lo, hi=lim.hi, lo_open=lim.lo_open)
+
+    def wire_int(self, key: str, field: str | None = None) -> int:
+        """An integer that becomes the WheelConfig message's <field>: default, range and choices from the schema."""
+        lim = M.WheelConfig.LIMITS[field or key]
+        v = self.int_(key, int(lim.default), lo=None if lim.lo is None else int(lim.lo),
+                      hi=None if lim.hi is None else int(lim.hi))
+        if lim.choices and v not in lim.choices:
+            raise self.err(key, f"must be {' or '.join(map(str, lim.choices))}, got {v}")
+        return v
 
     def int_(self, key: str, default: int | None = None, *, lo: int | None = None,
              hi: int | None = None) -> int:
@@ -357,7 +374,7 @@ _WHEEL_KEYS = {"name", "x", "y", "drive_deg", "radius", "roller_deg", "host", "m
                "counts_per_rev", "encoder_bits", "invert_motor", "invert_encoder", "board"}
 
 
-def _wheels(file: str, top: _Reader) -> tuple[WheelConfig, ...]:
+def _wheels(file: str, top: _Reader) -> tuple[WheelSpec, ...]:
     defaults = top.sub("wheel_defaults")
     defaults.unknown(_WHEEL_KEYS - {"name", "x", "y", "drive_deg"})
     raw = top.table.get("wheels")
@@ -379,7 +396,7 @@ def _wheels(file: str, top: _Reader) -> tuple[WheelConfig, ...]:
         if name in names:
             raise r.err("name", f"duplicate wheel name {name!r}")
         names.add(name)
-        out.append(WheelConfig(
+        out.append(WheelSpec(
             number=i + 1,
             name=name,
             x=r.num("x", lo=-10.0, hi=10.0),
@@ -388,15 +405,13 @@ def _wheels(file: str, top: _Reader) -> tuple[WheelConfig, ...]:
             radius=r.num("radius", lo=0.0, hi=2.0, lo_open=True),
             roller_deg=r.num("roller_deg", 0.0, lo=-60.0, hi=60.0),
             host=r.str_("host", "linux", choices=("linux", "mcu")),
-            max_speed=r.num("max_speed", lo=0.0, hi=1000.0, lo_open=True),
-            counts_per_rev=r.num("counts_per_rev", lo=1.0, hi=1e7),
-            encoder_bits=int(r.int_("encoder_bits", 32)),
+            max_speed=r.wire_num("max_speed", required=True),
+            counts_per_rev=r.wire_num("counts_per_rev", required=True),
+            encoder_bits=r.wire_int("encoder_bits"),
             invert_motor=r.bool_("invert_motor", False),
             invert_encoder=r.bool_("invert_encoder", False),
             port=r.str_("board", "stm32f4", pattern=_NAME_RE),
         ))
-        if out[-1].encoder_bits not in (16, 32):
-            raise r.err("encoder_bits", f"must be 16 or 32, got {out[-1].encoder_bits}")
     return tuple(out)
 
 
@@ -415,7 +430,7 @@ def check_link(value: Any, where: str, file: str) -> str:
     return str(value)
 
 
-def _boards(file: str, top: _Reader, wheels: tuple[WheelConfig, ...], report_hz: int) -> tuple[BoardConfig, ...]:
+def _boards(file: str, top: _Reader, wheels: tuple[WheelSpec, ...], report_hz: int) -> tuple[BoardConfig, ...]:
     raw = top.table.get("boards")
     if raw is None:
         # One board per wheel, as before [[boards]] existed: a Linux process or one MCU each.
@@ -459,7 +474,8 @@ def _boards(file: str, top: _Reader, wheels: tuple[WheelConfig, ...], report_hz:
         messages = r.str_("messages", "board" if link.startswith("serial/") else "wheel",
                           choices=BOARD_MESSAGES)
         out.append(BoardConfig(name=name, kind=kind, wheels=tuple(ws), link=link, device=device,
-                               report_hz=r.int_("report_hz", report_hz, lo=1, hi=1000), messages=messages))
+                               report_hz=r.int_("report_hz", report_hz, lo=int(M.WheelConfig.LIMITS["report_hz"].lo or 1),
+                                                hi=int(M.WheelConfig.LIMITS["report_hz"].hi or 1000)), messages=messages))
     missing = [w.number for w in wheels if w.number not in owner]
     if missing:
         raise top.err("boards", f"wheel {missing[0]} ({wheels[missing[0] - 1].name}) is on no board")
@@ -492,15 +508,13 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     p = top.sub("pid")
     p.unknown({"kp", "ki", "kd", "kv", "ks", "d_filter_hz", "i_limit", "duty_limit", "accel_limit",
                "speed_filter_hz", "stall_duty", "stall_ms"})
+    # Defaults and ranges: schemas/messages.toml (WheelSpec), the slave's own.
     pid = PidConfig(
-        kp=p.num("kp", lo=0.0, hi=100.0), ki=p.num("ki", 0.0, lo=0.0, hi=1000.0),
-        kd=p.num("kd", 0.0, lo=0.0, hi=10.0), kv=p.num("kv", 0.0, lo=0.0, hi=10.0),
-        ks=p.num("ks", 0.0, lo=0.0, hi=1.0), d_filter_hz=p.num("d_filter_hz", 100.0, lo=0.0, hi=10000.0, lo_open=True),
-        i_limit=p.num("i_limit", 0.5, lo=0.0, hi=1.0), duty_limit=p.num("duty_limit", 1.0, lo=0.0, hi=1.0, lo_open=True),
-        accel_limit=p.num("accel_limit", 400.0, lo=0.0, hi=1e5, lo_open=True),
-        speed_filter_hz=p.num("speed_filter_hz", 200.0, lo=0.0, hi=10000.0),
-        stall_duty=p.num("stall_duty", 0.6, lo=0.0, hi=1.0, lo_open=True),
-        stall_ms=p.int_("stall_ms", 300, lo=10, hi=60000),
+        kp=p.wire_num("kp"), ki=p.wire_num("ki"), kd=p.wire_num("kd"), kv=p.wire_num("kv"),
+        ks=p.wire_num("ks"), d_filter_hz=p.wire_num("d_filter_hz"), i_limit=p.wire_num("i_limit"),
+        duty_limit=p.wire_num("duty_limit"), accel_limit=p.wire_num("accel_limit"),
+        speed_filter_hz=p.wire_num("speed_filter_hz"), stall_duty=p.wire_num("stall_duty"),
+        stall_ms=p.wire_int("stall_ms"),
     )
 
     lim = top.sub("limits")
@@ -518,7 +532,7 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     ra.unknown({"control_hz", "report_hz", "pid_hz", "sim_dt_ms", "status_hz"})
     rates = RatesConfig(
         control_hz=ra.int_("control_hz", 100, lo=1, hi=2000),
-        report_hz=ra.int_("report_hz", 100, lo=1, hi=1000),
+        report_hz=ra.wire_int("report_hz"),
         pid_hz=ra.int_("pid_hz", 1000, lo=10, hi=20000),
         sim_dt_ms=ra.int_("sim_dt_ms", 1, lo=1, hi=20),
         status_hz=ra.int_("status_hz", 10, lo=1, hi=100),
@@ -528,8 +542,8 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     t.unknown({"setpoint_ramp_ms", "setpoint_disable_ms", "setpoint_ramp_pid", "cmd_watchdog_ms", "wheel_lost_periods",
                "lost_policy", "lockstep_timeout_ms"})
     timeouts = TimeoutsConfig(
-        setpoint_ramp_ms=t.int_("setpoint_ramp_ms", 200, lo=10, hi=60000),
-        setpoint_disable_ms=t.int_("setpoint_disable_ms", 500, lo=10, hi=60000),
+        setpoint_ramp_ms=t.wire_int("setpoint_ramp_ms", "ramp_ms"),
+        setpoint_disable_ms=t.wire_int("setpoint_disable_ms", "disable_ms"),
         setpoint_ramp_pid=t.bool_("setpoint_ramp_pid", False),
         cmd_watchdog_ms=t.int_("cmd_watchdog_ms", 300, lo=10, hi=60000),
         wheel_lost_periods=t.int_("wheel_lost_periods", 3, lo=1, hi=100),

@@ -17,6 +17,7 @@ __all__ = [
     "BadVersion",
     "BadValue",
     "EncodeError",
+    "Limit",
     "MESSAGES",
     "Buffer",
     "Twist",
@@ -117,6 +118,36 @@ class BadValue(DecodeError):
 
 class EncodeError(ValueError):
     """A field value does not fit its wire type."""
+
+
+@dataclass(frozen=True)
+class Limit:
+    """The default of a field and the values a receiver accepts: lo <= v <= hi (lo < v with lo_open),
+    one of ``choices``, only the bits of ``mask``, greater than the field ``above``."""
+
+    default: float
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple[int, ...] = ()
+    mask: int | None = None
+    above: str = ""
+
+    def error(self, v: float, values: dict[str, float] | None = None) -> str | None:
+        """Why ``v`` is refused (``values``: the other fields, for ``above``), or None."""
+        if isinstance(v, float) and not math.isfinite(v):
+            return f"must be finite, got {v!r}"
+        if self.choices and v not in self.choices:
+            return f"must be one of {', '.join(map(str, self.choices))}, got {v!r}"
+        if self.mask is not None and int(v) & ~self.mask:
+            return f"only the bits {self.mask:#x} may be set, got {int(v):#x}"
+        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
+            return f"must be {'>' if self.lo_open else '>='} {self.lo:g}, got {v!r}"
+        if self.hi is not None and v > self.hi:
+            return f"must be <= {self.hi:g}, got {v!r}"
+        if self.above and values is not None and not v > values[self.above]:
+            return f"must be greater than {self.above} ({values[self.above]!r}), got {v!r}"
+        return None
 
 
 def _finite(name: str, field: str, v: float) -> None:
@@ -529,7 +560,7 @@ class WheelTest:
 
 @dataclass(slots=True)
 class WheelConfig:
-    """Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState.
+    """Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. Each field's default is what a slave runs before any config arrives (config_id 0) and what a robot file that leaves it out gets; min/max (min_open: min excluded), choices, mask and above are what the slave accepts and the robot file must meet (both generated from here).
 
     config_id: u32, 1. non-zero id chosen by the master
     kp: f32, duty/(rad/s). proportional gain
@@ -579,6 +610,41 @@ class WheelConfig:
     STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIffffffffffffHHHBBfH")
     ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "UInt16", "UInt16", "UInt16", "UInt8", "UInt8", "Float32", "UInt16")
     FIELDS: ClassVar[tuple[str, ...]] = ('config_id', 'kp', 'ki', 'kd', 'kv', 'ks', 'd_filter_hz', 'i_limit', 'duty_limit', 'accel_limit', 'max_speed', 'counts_per_rev', 'speed_filter_hz', 'ramp_ms', 'disable_ms', 'report_hz', 'flags', 'encoder_bits', 'stall_duty', 'stall_ms',)
+    LIMITS: ClassVar[dict[str, Limit]] = {
+        "kp": Limit(0.08, lo=0.0, hi=100.0),
+        "ki": Limit(1.0, lo=0.0, hi=1000.0),
+        "kd": Limit(0.0, lo=0.0, hi=10.0),
+        "kv": Limit(0.025, lo=0.0, hi=10.0),
+        "ks": Limit(0.01, lo=0.0, hi=1.0),
+        "d_filter_hz": Limit(100.0, lo=0.0, hi=10000.0, lo_open=True),
+        "i_limit": Limit(0.5, lo=0.0, hi=1.0),
+        "duty_limit": Limit(1.0, lo=0.0, hi=1.0, lo_open=True),
+        "accel_limit": Limit(400.0, lo=0.0, hi=100000.0, lo_open=True),
+        "max_speed": Limit(32.0, lo=0.0, hi=1000.0, lo_open=True),
+        "counts_per_rev": Limit(2048.0, lo=1.0, hi=10000000.0),
+        "speed_filter_hz": Limit(200.0, lo=0.0, hi=10000.0),
+        "ramp_ms": Limit(200, lo=10, hi=60000),
+        "disable_ms": Limit(500, lo=10, hi=60000, above='ramp_ms'),
+        "report_hz": Limit(100, lo=1, hi=1000),
+        "flags": Limit(0, mask=0x7),
+        "encoder_bits": Limit(32, choices=(16, 32)),
+        "stall_duty": Limit(0.6, lo=0.0, hi=1.0, lo_open=True),
+        "stall_ms": Limit(300, lo=10, hi=60000),
+    }
+
+    @classmethod
+    def defaults(cls) -> WheelConfig:
+        """Every field at its schema default (what a slave runs before any config arrives)."""
+        return cls(**{k: v.default for k, v in cls.LIMITS.items()})  # type: ignore[arg-type]
+
+    def limit_error(self) -> tuple[str, str] | None:
+        """(field, why) for the first field outside its limits, as the slave checks them; or None."""
+        values = {k: getattr(self, k) for k in self.LIMITS}
+        for k, lim in self.LIMITS.items():
+            why = lim.error(values[k], values)
+            if why is not None:
+                return k, why
+        return None
 
     def encode(self) -> bytes:
         try:

@@ -45,6 +45,7 @@ typedef struct {
     const char *board; /* NULL: a message per wheel */
     const char *user;  /* usrpwd credentials (--user, --password-file) */
     const char *password_file;
+    bool print_config; /* --print-config: print each wheel's start-up configuration and exit */
     app_clock_t clock;
     int stamp_check; /* -1 auto, 0 off, 1 on */
     uint32_t pid_hz;
@@ -79,7 +80,7 @@ static void usage(FILE *f) {
                   "                    [--hal sim] [--sim-connect LOCATOR] [--prefix omni] [--config FILE]\n"
                   "                    [--clock auto|lockstep|realtime] [--pid-hz HZ]\n"
                   "                    [--stamp-check auto|on|off] [--silence-ms MS] [--board NAME]\n"
-                  "                    [--user NAME --password-file FILE]\n"
+                  "                    [--user NAME --password-file FILE] [--print-config]\n"
                   "                    [--log-level error|warn|info|debug]\n"
                   "  LOCATOR: tcp/HOST:PORT, or serial/DEVICE#baudrate=N (e.g. serial//dev/ttyACM0#baudrate=921600)\n"
                   "  --wheels: the board's wheels (1 to %u), all on one session; the sim HAL goes on\n"
@@ -140,6 +141,10 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
                      .log_level = OM_LOG_INFO};
     for (int i = 1; i < argc; i++) {
         const char *opt = argv[i];
+        if (strcmp(opt, "--print-config") == 0) {
+            a->print_config = true;
+            continue;
+        }
         if (strcmp(opt, "--help") == 0 || strcmp(opt, "-h") == 0) {
             usage(stdout);
             exit(0);
@@ -229,6 +234,9 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
             return -1;
         }
     }
+    if (a->print_config && a->robot != NULL && a->n != 0u) {
+        return 0; /* nothing to connect to */
+    }
     if (a->robot == NULL || a->n == 0u || a->connect == NULL) {
         (void)fprintf(stderr, "omnirt-slave: --robot, --wheel (or --wheels) and --connect are required\n");
         return -1;
@@ -274,6 +282,45 @@ static int read_password(const char *path) {
         return -1;
     }
     return 0;
+}
+
+/* --print-config: every WheelConfig field of each wheel, "wheel N FIELD VALUE" a line (the
+ * schema's defaults, then the --config file's values; tests compare them with the master's). */
+static void print_configs(const app_t *app, uint32_t pid_hz) {
+    const om_msg_desc_t *d = om_msg_desc_find("WheelConfig");
+    for (uint8_t i = 0; d != NULL && i < app->args.n; i++) {
+        const char *base = (const char *)&app->cfg[i];
+        for (size_t k = 0; k < d->field_count; k++) {
+            const om_field_desc_t *f = &d->fields[k];
+            const void *p = base + f->offset;
+            switch (f->type) {
+            case OM_T_F32: {
+                float v;
+                memcpy(&v, p, sizeof v);
+                (void)printf("wheel %u %s %.9g\n", (unsigned)app->args.wheels[i], f->name, (double)v);
+                break;
+            }
+            case OM_T_U8:
+                (void)printf("wheel %u %s %u\n", (unsigned)app->args.wheels[i], f->name, (unsigned)*(const uint8_t *)p);
+                break;
+            case OM_T_U16: {
+                uint16_t v;
+                memcpy(&v, p, sizeof v);
+                (void)printf("wheel %u %s %u\n", (unsigned)app->args.wheels[i], f->name, (unsigned)v);
+                break;
+            }
+            case OM_T_U32: {
+                uint32_t v;
+                memcpy(&v, p, sizeof v);
+                (void)printf("wheel %u %s %lu\n", (unsigned)app->args.wheels[i], f->name, (unsigned long)v);
+                break;
+            }
+            default:
+                break;
+            }
+        }
+        (void)printf("wheel %u pid_hz %u\n", (unsigned)app->args.wheels[i], (unsigned)pid_hz);
+    }
 }
 
 /* Drive slot's motor with the step's result; a failed delivery is reported as FAULT_HAL. */
@@ -350,6 +397,10 @@ int main(int argc, char **argv) {
     }
     if (app->args.pid_hz != 0u) {
         pid_hz = app->args.pid_hz;
+    }
+    if (app->args.print_config) {
+        print_configs(app, pid_hz);
+        return 0;
     }
     if (app->args.password_file != NULL && read_password(app->args.password_file) != 0) {
         return 2;

@@ -33,7 +33,7 @@ if(TARGET omni_zw AND TARGET omni_zw_posix)
     ${OM_SLAVE_DIR}/app/om_cfgfile.c
     ${OM_SLAVE_DIR}/hal/sim/om_hal_sim.c)
   target_include_directories(omnirt-slave PRIVATE ${OM_SLAVE_DIR}/app ${OM_SLAVE_DIR}/hal/sim)
-  target_link_libraries(omnirt-slave PRIVATE omni_slave_app omni_zw_posix)
+  target_link_libraries(omnirt-slave PRIVATE omni_slave_app omni_zw_posix omni_msg_desc)
   target_compile_options(omnirt-slave PRIVATE ${OM_WARNINGS})
   # The deploy scripts and tests run build/omnirt-slave.
   set_target_properties(omnirt-slave PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})

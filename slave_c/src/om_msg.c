@@ -416,6 +416,118 @@ om_err_t om_wheel_config_unpack(om_wheel_config_t *out, const uint8_t *buf, size
     return OM_OK;
 }
 
+void om_wheel_config_defaults(om_wheel_config_t *m) {
+    memset(m, 0, sizeof *m);
+    m->kp = 0.08f;
+    m->ki = 1.0f;
+    m->kd = 0.0f;
+    m->kv = 0.025f;
+    m->ks = 0.01f;
+    m->d_filter_hz = 100.0f;
+    m->i_limit = 0.5f;
+    m->duty_limit = 1.0f;
+    m->accel_limit = 400.0f;
+    m->max_speed = 32.0f;
+    m->counts_per_rev = 2048.0f;
+    m->speed_filter_hz = 200.0f;
+    m->ramp_ms = 200u;
+    m->disable_ms = 500u;
+    m->report_hz = 100u;
+    m->flags = 0u;
+    m->encoder_bits = 32u;
+    m->stall_duty = 0.6f;
+    m->stall_ms = 300u;
+}
+
+om_err_t om_wheel_config_check_limits(const om_wheel_config_t *m, const char **bad_field) {
+    const char *bad = NULL;
+    om_err_t rc = OM_OK;
+    if (bad == NULL && !(isfinite(m->kp) && m->kp >= 0.0f && m->kp <= 100.0f)) {
+        bad = "kp";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->ki) && m->ki >= 0.0f && m->ki <= 1000.0f)) {
+        bad = "ki";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->kd) && m->kd >= 0.0f && m->kd <= 10.0f)) {
+        bad = "kd";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->kv) && m->kv >= 0.0f && m->kv <= 10.0f)) {
+        bad = "kv";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->ks) && m->ks >= 0.0f && m->ks <= 1.0f)) {
+        bad = "ks";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->d_filter_hz) && m->d_filter_hz > 0.0f && m->d_filter_hz <= 10000.0f)) {
+        bad = "d_filter_hz";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->i_limit) && m->i_limit >= 0.0f && m->i_limit <= 1.0f)) {
+        bad = "i_limit";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->duty_limit) && m->duty_limit > 0.0f && m->duty_limit <= 1.0f)) {
+        bad = "duty_limit";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->accel_limit) && m->accel_limit > 0.0f && m->accel_limit <= 100000.0f)) {
+        bad = "accel_limit";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->max_speed) && m->max_speed > 0.0f && m->max_speed <= 1000.0f)) {
+        bad = "max_speed";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->counts_per_rev) && m->counts_per_rev >= 1.0f && m->counts_per_rev <= 10000000.0f)) {
+        bad = "counts_per_rev";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->speed_filter_hz) && m->speed_filter_hz >= 0.0f && m->speed_filter_hz <= 10000.0f)) {
+        bad = "speed_filter_hz";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(m->ramp_ms >= 10u && m->ramp_ms <= 60000u)) {
+        bad = "ramp_ms";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(m->disable_ms >= 10u && m->disable_ms <= 60000u)) {
+        bad = "disable_ms";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(m->report_hz >= 1u && m->report_hz <= 1000u)) {
+        bad = "report_hz";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !((m->flags & (uint8_t)~0x7u) == 0u)) {
+        bad = "flags";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !((m->encoder_bits == 16u || m->encoder_bits == 32u))) {
+        bad = "encoder_bits";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(isfinite(m->stall_duty) && m->stall_duty > 0.0f && m->stall_duty <= 1.0f)) {
+        bad = "stall_duty";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(m->stall_ms >= 10u && m->stall_ms <= 60000u)) {
+        bad = "stall_ms";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(m->disable_ms > m->ramp_ms)) {
+        bad = "disable_ms";
+        rc = OM_ERR_CFG_ORDER;
+    }
+    if (bad_field != NULL) {
+        *bad_field = bad;
+    }
+    return rc;
+}
+
 int om_odometry_pack(const om_odometry_t *m, uint8_t *buf, size_t cap) {
     if (m == NULL || buf == NULL) { return OM_ERR_ARG; }
     if (cap < OM_ODOMETRY_SIZE) { return OM_ERR_BUFFER; }

@@ -2,6 +2,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "omni/om_cfg.h"
 #include "omni/om_wheel.h"
 #include "unity.h"
 
@@ -15,8 +16,20 @@ static bool plant_lag;       /* the speed follows with a 100 ms lag (a wheel wit
 static double plant_omega;   /* rad/s, with plant_lag */
 static int64_t now;
 
+/* The schema's defaults with the gains this plant is tuned for: it answers a duty within the
+ * same millisecond (no inertia), where the robot files' gains (kp 0.08, ki 1.0, tuned on the
+ * simulator's motors) ring. */
+static om_wheel_config_t plant_config(void) {
+    om_wheel_config_t c;
+    om_cfg_default(&c);
+    c.kp = 0.02f;
+    c.ki = 0.6f;
+    return c;
+}
+
 void setUp(void) {
-    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_init(&w, 2u, NULL));
+    const om_wheel_config_t c = plant_config();
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_init(&w, 2u, &c));
     memset(&out, 0, sizeof out);
     plant_pos = 1000.0;
     plant_stuck = false;

@@ -1,8 +1,9 @@
 /* om_cfg.h - wheel configuration: built-in defaults and validation.
  *
  * The running configuration of a wheel is an om_wheel_config_t (the WheelConfig message itself,
- * om_msg.h), so what the master sends and what runs are the same thing. Validation is pure and
- * checks every field against the table in docs/slave.md (the ranges match master_py/omnirt/config.py).
+ * om_msg.h), so what the master sends and what runs are the same thing. Defaults and ranges
+ * come from schemas/messages.toml (generated om_wheel_config_defaults / _check_limits), the
+ * same source as the robot file's checks in master_py/omnirt/config.py.
  */
 #ifndef OMNI_OM_CFG_H
 #define OMNI_OM_CFG_H
@@ -15,7 +16,7 @@ extern "C" {
 #endif
 
 /**
- * Fill *c with the built-in defaults (the seed robot: 12 V motor, 40 rad/s no-load wheel speed,
+ * Fill *c with the schema's defaults (the seed robot's gains, 40 rad/s no-load wheel speed,
  * 2048 counts/rev, 32-bit counter, 200/500 ms watchdog, 100 Hz report), config_id 0.
  */
 void om_cfg_default(om_wheel_config_t *c);

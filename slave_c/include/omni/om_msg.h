@@ -176,7 +176,7 @@ OM_MUST_USE int om_wheel_test_pack(const om_wheel_test_t *m, uint8_t *buf, size_
 /* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
 OM_MUST_USE om_err_t om_wheel_test_unpack(om_wheel_test_t *out, const uint8_t *buf, size_t len);
 
-/* WheelConfig: Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. */
+/* WheelConfig: Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. Each field's default is what a slave runs before any config arrives (config_id 0) and what a robot file that leaves it out gets; min/max (min_open: min excluded), choices, mask and above are what the slave accepts and the robot file must meet (both generated from here). */
 #define OM_WHEEL_CONFIG_VERSION 1
 #define OM_WHEEL_CONFIG_SIZE 67
 typedef struct {
@@ -206,6 +206,11 @@ typedef struct {
 OM_MUST_USE int om_wheel_config_pack(const om_wheel_config_t *m, uint8_t *buf, size_t cap);
 /* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
 OM_MUST_USE om_err_t om_wheel_config_unpack(om_wheel_config_t *out, const uint8_t *buf, size_t len);
+/* Every limited field at its schema default; the others 0. */
+void om_wheel_config_defaults(om_wheel_config_t *m);
+/* OM_OK, or OM_ERR_CFG_RANGE / OM_ERR_CFG_ORDER with *bad_field (if not NULL) naming the
+ * first field outside its schema limits. */
+OM_MUST_USE om_err_t om_wheel_config_check_limits(const om_wheel_config_t *m, const char **bad_field);
 
 /* Odometry: Pose and body twist (odom from the master; sim/truth from the simulator). */
 #define OM_ODOMETRY_VERSION 1
