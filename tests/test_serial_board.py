@@ -50,6 +50,43 @@ def board_robot(work: Path, relay: Relay) -> Path:
     return robot_copy(work, edit=edit)
 
 
+class SentSetpoints:
+    """The BoardSetpoints that went out on the board's key: {seq: stamp} (undecodable ones, the
+    tests' own garbage, are skipped)."""
+
+    def __init__(self, session: zenoh.Session, rig: Rig) -> None:
+        self._lock = threading.Lock()
+        self._sent: dict[int, int] = {}
+        self._sub = session.declare_subscriber(rig.cfg.key("board", rig.cfg.boards[0].name, "setpoint"), self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        try:
+            m = M.BoardSetpoint.decode(sample.payload.to_bytes())
+        except ValueError:
+            return
+        with self._lock:
+            self._sent[m.seq] = m.stamp_ns
+
+    def stamps(self) -> dict[int, int]:
+        with self._lock:
+            return dict(self._sent)
+
+    def close(self) -> None:
+        self._sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+def driving_again(states: list[Series], n0: list[int], after_ns: int, what: str) -> list[M.WheelState]:
+    """Per wheel, the first state after index n0 and stamped after ``after_ns`` that runs with a
+    target above 1 rad/s (waits up to 20 s for each)."""
+    def hit(x: M.WheelState) -> bool:
+        return x.stamp_ns > after_ns and x.mode == M.MODE_RUNNING and abs(x.omega_target) > 1
+    out = []
+    for i, st in enumerate(states):
+        xs = st.wait(lambda xs, i=i: any(hit(x) for x in xs[n0[i]:]), 20, what)  # type: ignore[arg-type]
+        out.append(next(x for x in xs[n0[i]:] if hit(x)))  # type: ignore[arg-type]
+    return out
+
+
 @pytest.fixture(scope="module")
 def rt(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Rig, Relay, list[Series]]]:
     if not serial_router_binary().exists():
@@ -162,14 +199,7 @@ def test_boardMessages_boardKilledAndRestarted_drivesAgainOnFreshCommand(
     dep = rig._deployment
     assert dep is not None
     status = Series(s, rig.cfg.key("status"), M.Status.decode)
-    sent: list[tuple[int, int]] = []  # (seq, stamp) of the master's BoardSetpoints
-    lock = threading.Lock()
-
-    def on_sp(sample: zenoh.Sample) -> None:
-        m = M.BoardSetpoint.decode(sample.payload.to_bytes())
-        with lock:
-            sent.append((m.seq, m.stamp_ns))
-    sub = s.declare_subscriber(rig.cfg.key("board", rig.cfg.boards[0].name, "setpoint"), on_sp)
+    sent = SentSetpoints(s, rig)
     with TeleopStream(s, rig.cfg, vx=0.3):
         for st in states:
             st.wait(driving, 30, "every wheel running")
@@ -183,17 +213,12 @@ def test_boardMessages_boardKilledAndRestarted_drivesAgainOnFreshCommand(
         n0 = [len(st.snapshot()) for st in states]
         dep.restart("board-base", wait_healthy_s=0)  # type: ignore[attr-defined]
         t_up = time.monotonic()
-        again = []
-        for i, st in enumerate(states):
-            xs = st.wait(lambda xs, i=i: any(x.mode == M.MODE_RUNNING and abs(x.omega_target) > 1  # type: ignore[attr-defined]
-                                              for x in xs[n0[i]:]), 20, "the board driving again")
-            again.append(next(x for x in xs[n0[i]:] if x.mode == M.MODE_RUNNING and abs(x.omega_target) > 1))  # type: ignore[attr-defined]
-    sub.undeclare()  # type: ignore[no-untyped-call]
+        again = driving_again(states, n0, 0, "the board driving again")
+    sent.close()
     took = [x.stamp_ns / 1e9 - t_up for x in again]
     print(f"\nboard restarted on board messages: driving again after {max(took):.2f} s (board's clock)")
     assert max(took) <= 2.0, took
-    with lock:
-        stamp_of = dict(sent)
+    stamp_of = sent.stamps()
     for x in again:
         assert x.seq < old_seq  # a new board: its report sequence started again
         assert stamp_of.get(x.setpoint_seq, 0) > int(t_up * 1e9), "the new board ran on a setpoint from before"
@@ -215,49 +240,35 @@ def test_boardMessages_garbageFloodOnTheBoardsKeys_droppedCounted_wheelsKeepRunn
     assert s is not None
     board = rig.cfg.boards[0]
     rng = random.Random(7)
-    sent_seqs: set[int] = set()
-    lock = threading.Lock()
-
-    def on_sp(sample: zenoh.Sample) -> None:
-        try:
-            m = M.BoardSetpoint.decode(sample.payload.to_bytes())
-        except ValueError:
-            return  # our own garbage
-        with lock:
-            sent_seqs.add(m.seq)
-    sub = s.declare_subscriber(rig.cfg.key("board", board.name, "setpoint"), on_sp)
+    sent = SentSetpoints(s, rig)
     pubs = [s.declare_publisher(rig.cfg.key("board", board.name, "setpoint"))]
     pubs += [s.declare_publisher(rig.cfg.key("wheel", n, "config")) for n in board.wheels]
     with TeleopStream(s, rig.cfg, vx=0.3):
         for st in states:
             st.wait(driving, 30, "every wheel running")
             # from here on every applied setpoint is one we saw the master send
-            st.wait(lambda xs: bool(xs) and xs[-1].setpoint_seq in sent_seqs, 10, "a setpoint we saw applied")  # type: ignore[attr-defined]
+            st.wait(lambda xs: bool(xs) and xs[-1].setpoint_seq in sent.stamps(), 10, "a setpoint we saw applied")  # type: ignore[attr-defined]
         n0 = [len(st.snapshot()) for st in states]
         before = [st.last for st in states]
-        sent = 0
+        flooded = 0
         t_end = time.monotonic() + 2.0
         while time.monotonic() < t_end:
             for pub in pubs:
                 size = M.BoardSetpoint.SIZE if rng.random() < 0.5 else rng.randrange(0, 120)
                 pub.put(bytes(rng.randrange(256) for _ in range(size)))
-                sent += 1
+                flooded += 1
             time.sleep(1 / (10 * RATE_HZ))  # pacing the flood, not a synchronisation
         for i, st in enumerate(states):
             b: M.WheelState = before[i]  # type: ignore[assignment]
             st.wait(lambda xs, b=b: any(x.rx_bad_length + x.rx_bad_version + x.rx_bad_value  # type: ignore[attr-defined]
                                         > b.rx_bad_length + b.rx_bad_version + b.rx_bad_value for x in xs), 20,
                     "the garbage counted")
-        t_end_ns = time.monotonic_ns()
-        for st in states:
-            st.wait(lambda xs: any(x.stamp_ns > t_end_ns and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
-                                   and abs(x.omega_target) > 1 for x in xs), 20, "driving again after the flood")  # type: ignore[attr-defined]
-    sub.undeclare()  # type: ignore[no-untyped-call]
+        driving_again(states, n0, time.monotonic_ns(), "driving again after the flood")
+    sent.close()
     p = rig._deployment.state.proc("board-base")  # type: ignore[attr-defined]
     assert p is not None and os.path.exists(f"/proc/{p.pid}"), "the board process died"
     stopped = 0
-    with lock:
-        seqs = set(sent_seqs)
+    seqs = set(sent.stamps())
     for i, st in enumerate(states):
         during: list[M.WheelState] = st.snapshot()[n0[i]:]  # type: ignore[assignment]
         assert during, f"wheel {i + 1}: no state during or after the flood"
@@ -266,7 +277,7 @@ def test_boardMessages_garbageFloodOnTheBoardsKeys_droppedCounted_wheelsKeepRunn
             if x.mode == M.MODE_RUNNING:
                 assert x.setpoint_seq in seqs, f"wheel {i + 1} ran on setpoint {x.setpoint_seq}, not the master's"
         stopped += sum(1 for x in during if x.mode != M.MODE_RUNNING)
-    print(f"\ngarbage over {BAUD} baud: {sent} payloads in 2 s; states with a wheel stopped by its "
+    print(f"\ngarbage over {BAUD} baud: {flooded} payloads in 2 s; states with a wheel stopped by its "
           f"watchdog meanwhile: {stopped}; none ran on garbage")
 
 
@@ -281,14 +292,7 @@ def test_boardMessages_serialRouterKilledAndRestarted_drivesAgainOnFreshCommand(
     assert s is not None
     dep = rig._deployment
     assert dep is not None
-    sent: dict[int, int] = {}
-    lock = threading.Lock()
-
-    def on_sp(sample: zenoh.Sample) -> None:
-        m = M.BoardSetpoint.decode(sample.payload.to_bytes())
-        with lock:
-            sent[m.seq] = m.stamp_ns
-    sub = s.declare_subscriber(rig.cfg.key("board", rig.cfg.boards[0].name, "setpoint"), on_sp)
+    sent = SentSetpoints(s, rig)
     with TeleopStream(s, rig.cfg, vx=0.3):
         for st in states:
             st.wait(driving, 30, "every wheel running")
@@ -304,18 +308,11 @@ def test_boardMessages_serialRouterKilledAndRestarted_drivesAgainOnFreshCommand(
                   "the board to see its session go")
         dep.restart("serial-router", wait_healthy_s=0)  # type: ignore[attr-defined]
         t_up = time.monotonic()
-        again = []
-        for i, st in enumerate(states):
-            xs = st.wait(lambda xs, i=i: any(x.stamp_ns > t_up * 1e9 and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
-                                              and abs(x.omega_target) > 1 for x in xs[n0[i]:]), 20,  # type: ignore[attr-defined]
-                         "driving again through the new serial router")
-            again.append(next(x for x in xs[n0[i]:] if x.stamp_ns > t_up * 1e9 and x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
-                              and abs(x.omega_target) > 1))  # type: ignore[attr-defined]
-    sub.undeclare()  # type: ignore[no-untyped-call]
+        again = driving_again(states, n0, int(t_up * 1e9), "driving again through the new serial router")
+    sent.close()
     took = [x.stamp_ns / 1e9 - t_up for x in again]
     print(f"\nserial router restarted: driving again after {max(took):.2f} s (board's clock)")
     assert max(took) <= 2.0, took
-    with lock:
-        stamp_of = dict(sent)
+    stamp_of = sent.stamps()
     for x in again:
         assert stamp_of.get(x.setpoint_seq, 0) > int(t_kill * 1e9), "ran on a setpoint from before the router died"
