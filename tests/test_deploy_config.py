@@ -169,7 +169,7 @@ def test_plan_clientMode_startsRouterUnlessOneListens() -> None:
     shared = make_plan(cfg, path, _tools(), sim=True, endpoint="tcp/127.0.0.1:9000", external_router_up=True)
     assert "router" not in [p.kind for p in shared.processes] and not shared.owns_port
     master = shared.processes[0].argv
-    assert master[master.index("--endpoint") + 1] == "tcp/127.0.0.1:9000"
+    assert master[master.index("--connect") + 1] == "tcp/127.0.0.1:9000"
 
 
 def test_localEndpoint_wildcardBecomesLoopback() -> None:

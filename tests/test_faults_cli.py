@@ -81,7 +81,7 @@ def _cases(tmp: Path) -> list[tuple[str, list[str], str]]:
         ]
     for name in ("syntax", "range", "order", "missing"):
         path, _ = cfgs[name]
-        want = {"syntax": "bad table header", "range": "kp out of range", "order": "disable_ms out of range",
+        want = {"syntax": "bad table header", "range": "kp out of range", "order": "disable_ms must be greater than ramp_ms",
                 "missing": "cannot be read"}[name]
         cases.append((f"slave/{name}", [SLAVE, "--robot", "seed", "--wheel", "1", "--connect",
                                         f"tcp/127.0.0.1:{port}", "--config", str(path)], want))

@@ -534,7 +534,9 @@ def _parse(argv: list[str]) -> argparse.Namespace:
         "numbering against the robot config; write the fix into the config. Run with the slaves "
         "(and simulator) up and the master stopped."))
     ap.add_argument("--robot", required=True, help="robot config (TOML); fixes are written here")
-    ap.add_argument("--endpoint", help="override: listen here (router mode) or connect here (client mode)")
+    ap.add_argument("--listen", metavar="LOCATOR", help="the embedded router listens here (zenoh.mode = router)")
+    ap.add_argument("--connect", metavar="LOCATOR", help="join (client mode) or link to (router mode) this router")
+    ap.add_argument("--endpoint", help="old spelling: --listen in router mode, --connect in client mode")
     ap.add_argument("--yes", action="store_true", help="write the fix without asking")
     ap.add_argument("--dry-run", action="store_true", help="measure and show the diff, never write")
     ap.add_argument("--assume-motion", choices=("ok",),
@@ -579,9 +581,13 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_robot(args.robot)
         if args.endpoint:
             cfg = cfg.with_endpoint(check_endpoint(args.endpoint))
+        if args.listen:
+            cfg = cfg.with_listen(check_endpoint(args.listen, "--listen"))
+        if args.connect:
+            cfg = cfg.with_connect(check_endpoint(args.connect, "--connect"))
         text = Path(args.robot).read_text(encoding="utf-8")
         te.wheel_blocks(text)
-    except (ConfigError, te.TomlEditError) as e:
+    except (ConfigError, te.TomlEditError, ValueError) as e:
         print(f"omnirt calibrate: {e}", file=sys.stderr)
         return EXIT_USAGE
     if not 0.05 <= args.speed <= 1.0 or min(args.settle, args.window, args.rest) <= 0:

@@ -25,6 +25,8 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
     "router": ("omnirt.router", "main", "a bare Zenoh router (serial/ locators: the serial router) for boards and fleets"),
     "qemu-bridge": ("omnirt.qemu_bridge", "main", "join a firmware image's wheels in QEMU to the simulator"),
     "deploy": ("omnirt.deploy", "main", "start/stop/check the whole set (same as deploy/omnirt-deploy)"),
+    "echo": ("omnirt.bus", "main_echo", "print the messages on a key, decoded (--rate: how often)"),
+    "topics": ("omnirt.bus", "main_topics", "list what is being published on the robot's keys, at what rate"),
     "info": ("omnirt.cli", "info", "print what is installed"),
 }
 
@@ -32,6 +34,12 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
 def info(argv: list[str] | None = None) -> int:
     """Print the installed versions and where the C build is."""
     import importlib.metadata as md
+    if argv and argv[0] in ("-h", "--help"):
+        print("usage: omnirt info\n\nPrint the installed versions of omnirt and its packages, and where the C build is.")
+        return 0
+    if argv:
+        print(f"omnirt info: takes no arguments, got {' '.join(argv)}", file=sys.stderr)
+        return 2
     from pathlib import Path
 
     for dist in ("omnirt", "eclipse-zenoh", "pymunk", "rerun-sdk", "numpy"):

@@ -228,6 +228,17 @@ class RobotConfig:
     def report_hz_of(self, wheel: int) -> int:
         return self.board_of(wheel).report_hz
 
+    def with_listen(self, endpoint: str) -> "RobotConfig":
+        """A copy whose router (mode router) listens on ``endpoint``; ValueError in client mode."""
+        if self.zenoh.mode != "router":
+            raise ValueError(f"--listen: {self.path} runs the master as a client (zenoh.mode = \"client\"): "
+                             "give --connect")
+        return replace(self, zenoh=replace(self.zenoh, listen=(endpoint,)))
+
+    def with_connect(self, endpoint: str) -> "RobotConfig":
+        """A copy that joins the router at ``endpoint`` (client mode), or whose router links to it."""
+        return replace(self, zenoh=replace(self.zenoh, connect=(endpoint,)))
+
     def with_endpoint(self, endpoint: str) -> "RobotConfig":
         """A copy whose router listens on (mode router) or connects to (client) ``endpoint``."""
         if self.zenoh.mode == "router":

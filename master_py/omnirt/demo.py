@@ -16,16 +16,20 @@ import argparse
 import json
 import os
 import sys
+import shutil
 import tempfile
+import threading
 from dataclasses import asdict
 from pathlib import Path
 
 import zenoh
 
 from .config import ConfigError, check_endpoint, load_robot
-from .drive import load_path, run_path
+from .config import RobotConfig
+from .drive import Summary, load_path, run_path
 from ._signals import stop_on_signals
 from .trajectory import BUILTIN_PATHS, PathError
+from .trajectory import Path as Path_
 from .zconf import client_config
 
 __all__ = ["main", "choose_cpus"]
@@ -46,14 +50,17 @@ def choose_cpus(arg: str, lockstep: bool, allowed: set[int]) -> set[int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="omnirt demo", description=__doc__.split("\n\n")[0] if __doc__ else None)
+    ap = argparse.ArgumentParser(prog="omnirt demo", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                                 description=__doc__.split("\n\n")[0].replace("``", "") if __doc__ else None)
     ap.add_argument("--robot", default=str(DEFAULT_ROBOT), help="robot config (default: the seed robot in the sim)")
     ap.add_argument("--path", default="figure8", help=f"{', '.join(BUILTIN_PATHS)} or a CSV file")
     ap.add_argument("--speed", type=float, default=0.5, help="peak path speed (m/s)")
     ap.add_argument("--size", type=float, default=1.0, help="path size (m)")
     ap.add_argument("--endpoint", help="router endpoint (default: the config's)")
     ap.add_argument("--save", help="also write a rerun recording (.rrd) of the run")
-    ap.add_argument("--run-dir", help="where the processes' logs go (default: a temporary folder)")
+    ap.add_argument("--run-dir", help="where the processes' logs go (default: a temporary folder, removed after "
+                                      "a run that met its targets)")
+    ap.add_argument("--keep-logs", action="store_true", help="keep the temporary log folder even when all went well")
     ap.add_argument("--cpu", default="auto", metavar="N|all",
                     help="CPU for the whole set (auto: one CPU in lockstep, all in realtime)")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -76,28 +83,74 @@ def main(argv: list[str] | None = None) -> int:
     os.sched_setaffinity(0, cpus)
     with stop_on_signals() as stop:
         run_dir = Path(args.run_dir) if args.run_dir else Path(tempfile.mkdtemp(prefix="omnirt-demo-"))
-        where = f"CPU {min(cpus)}" if len(cpus) == 1 else f"{len(cpus)} CPUs"
-        print(f"omnirt demo: starting {cfg.name} in the simulator (sim + {len(cfg.wheels)} C slaves + master, "
-              f"on {where}); logs in {run_dir / 'logs'}", flush=True)
-        try:
-            dep = deploy.up(args.robot, sim=True, run_dir=run_dir / cfg.name, endpoint=endpoint,
-                            log=lambda m: print(f"  {m}", flush=True))
-        except (ConfigError, deploy.DeployError) as e:
-            print(f"omnirt demo: {e}", file=sys.stderr)
-            return 1
-        with dep:
-            ep = dep.endpoint
-            with zenoh.open(client_config(ep)) as session:
-                print(f"omnirt demo: driving a {path.name} ({path.duration:.1f} s of robot time)", flush=True)
-                try:
-                    summary = run_path(session, cfg, ep, path, cfg.sim.clock == "lockstep", stop, args.save)
-                except TimeoutError as e:
-                    print(f"omnirt demo: {e}", file=sys.stderr)
-                    return 1
-    print(json.dumps(asdict(summary)) if args.json else summary.table())
+        rc = _run(args, cfg, path, endpoint, cpus, run_dir, stop)
+    if rc == 0 and not args.run_dir and not args.keep_logs:
+        shutil.rmtree(run_dir, ignore_errors=True)  # all went well: nothing to look at
+    elif not args.run_dir:
+        print(f"omnirt demo: logs kept in {run_dir / cfg.name / 'logs'}", file=sys.stderr if rc else sys.stdout)
+    return rc
+
+
+# What the demo's figures should reach (README "The master and the closed loop").
+TARGET_RMS_TRUTH_M = 0.02
+TARGET_ODOM_DRIFT_PCT = 1.0
+
+
+def verdict(summary: "Summary") -> tuple[bool, list[str]]:
+    """Whether the run worked (the robot moved and the truth came), and a line per figure saying
+    how it compares with its target."""
+    lines = []
+    ok = True
+    rms = summary.rms_error_truth_m
+    if rms is None:
+        lines.append("tracking against truth: no truth received (is the simulator running?)")
+        ok = False
+    else:
+        good = rms <= TARGET_RMS_TRUTH_M
+        lines.append(f"tracking RMS vs truth {rms * 100:.2f} cm: {'OK' if good else 'ABOVE'} the target "
+                     f"(<= {TARGET_RMS_TRUTH_M * 100:.0f} cm)")
+    if summary.odom_drift_pct is not None:
+        good = summary.odom_drift_pct <= TARGET_ODOM_DRIFT_PCT
+        lines.append(f"odometry error {summary.odom_drift_pct:.2f} % of the distance: {'OK' if good else 'ABOVE'} "
+                     f"the target (<= {TARGET_ODOM_DRIFT_PCT:g} %)")
+    if summary.distance_m <= 0.0:
+        ok = False
+        lines.append("the robot did not move")
+    return ok, lines
+
+
+def _run(args: argparse.Namespace, cfg: "RobotConfig", path: "Path_", endpoint: str | None, cpus: set[int],
+         run_dir: Path, stop: "threading.Event") -> int:
+    from . import deploy
+    where = f"CPU {min(cpus)}" if len(cpus) == 1 else f"{len(cpus)} CPUs"
+    print(f"omnirt demo: starting {cfg.name} in the simulator (sim + {len(cfg.wheels)} C slaves + master, "
+          f"on {where}); logs in {run_dir / cfg.name / 'logs'}", flush=True)
+    try:
+        dep = deploy.up(args.robot, sim=True, run_dir=run_dir / cfg.name, endpoint=endpoint,
+                        log=lambda m: print(f"  {m}", flush=True))
+    except (ConfigError, deploy.DeployError) as e:
+        print(f"omnirt demo: {e}", file=sys.stderr)
+        return 1
+    with dep:
+        ep = dep.endpoint
+        with zenoh.open(client_config(ep)) as session:
+            print(f"omnirt demo: driving a {path.name} ({path.duration:.1f} s of robot time)", flush=True)
+            try:
+                summary = run_path(session, cfg, ep, path, cfg.sim.clock == "lockstep", stop, args.save)
+            except TimeoutError as e:
+                print(f"omnirt demo: {e}", file=sys.stderr)
+                return 1
+    if args.json:
+        print(json.dumps(asdict(summary)))
+        return 0 if verdict(summary)[0] else 1
+    print(summary.table())
+    ok, lines = verdict(summary)
+    print("\n".join(lines))
     if args.save:
         print(f"recording: {args.save} (open it with: .venv/bin/rerun {args.save})")
-    return 0
+    print("next: --save run.rrd records a run; `deploy/omnirt-deploy up deploy/robots/seed-sim.toml --sim` "
+          "leaves the robot up for `omnirt drive`, `omnirt teleop` and `omnirt monitor`")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

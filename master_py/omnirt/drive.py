@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import math
 import sys
 import threading
@@ -202,23 +203,39 @@ def run_path(session: zenoh.Session, cfg: RobotConfig, endpoint: str, path: Path
 
 
 def load_path(spec: str, speed: float, size: float) -> Path:
-    return builtin_path(spec, speed, size) if spec in BUILTIN_PATHS else csv_path(spec)
+    if spec in BUILTIN_PATHS:
+        return builtin_path(spec, speed, size)
+    if not spec.lower().endswith(".csv") and not os.path.exists(spec):
+        raise PathError(f"--path {spec}: no such path; the built-in paths are {', '.join(BUILTIN_PATHS)}, "
+                        "or give a CSV file with a header t,x,y[,theta]")
+    return csv_path(spec)
+
+
+def no_router_message(prog: str, endpoint: str, cfg: RobotConfig) -> str:
+    """What to say when the robot's router cannot be reached (never zenoh's own error text)."""
+    return (f"{prog}: no router at {endpoint}: is the robot up? Start it with `omnirt-deploy up {cfg.path} --sim` "
+            f"(the simulated robot) or `omnirt-deploy up {cfg.path}`, or give --connect LOCATOR")
+
+
+DRIVE_TOKEN = "drive/active"  # liveliness key of the drive that is following a path
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="omnirt drive", description="Follow a path with the robot.")
+    ap = argparse.ArgumentParser(prog="omnirt drive", description="Follow a path with the robot.",
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--robot", required=True, help="robot config (TOML)")
     ap.add_argument("--path", default="figure8", help=f"{', '.join(BUILTIN_PATHS)} or a CSV file t,x,y[,theta]")
     ap.add_argument("--speed", type=float, default=0.5, help="peak path speed (m/s)")
     ap.add_argument("--size", type=float, default=1.0, help="path size (m)")
-    ap.add_argument("--endpoint", help="router to connect to (default: the robot's)")
+    ap.add_argument("--connect", "--endpoint", dest="connect", metavar="LOCATOR",
+                    help="router to join (default: the robot file's; --endpoint is the old spelling)")
     ap.add_argument("--clock", choices=("auto", "sim", "monotonic"), default="auto")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
     ap.add_argument("--save", help="also write a rerun recording (.rrd) of the run")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         cfg = load_robot(args.robot)
-        endpoint = check_endpoint(args.endpoint) if args.endpoint else cfg.zenoh.slave_endpoint()
+        endpoint = check_endpoint(args.connect, "--connect") if args.connect else cfg.zenoh.slave_endpoint()
         path = load_path(args.path, args.speed, args.size)
     except (ConfigError, PathError) as e:
         print(f"omnirt drive: {e}", file=sys.stderr)
@@ -226,17 +243,30 @@ def main(argv: list[str] | None = None) -> int:
     with stop_on_signals() as stop:
         use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
         try:
-            session = zenoh.open(client_config(endpoint))
-        except zenoh.ZError as e:
-            print(f"omnirt drive: cannot connect to {endpoint}: {e}", file=sys.stderr)
+            session = zenoh.open(client_config(endpoint, 3.0))
+        except zenoh.ZError:
+            print(no_router_message("omnirt drive", endpoint, cfg), file=sys.stderr)
             return 1
         with session:
+            # One drive at a time: two would fight over cmd/ (seen: 28 and 60 cm RMS).
+            busy = list(session.liveliness().get(cfg.key(*DRIVE_TOKEN.split("/")), timeout=1.0))
+            if any(r.ok is not None for r in busy):
+                print("omnirt drive: another omnirt drive is following a path on this robot; stop it first "
+                      "(Ctrl-C in its terminal)", file=sys.stderr)
+                return 1
+            token = session.liveliness().declare_token(cfg.key(*DRIVE_TOKEN.split("/")))
             try:
                 summary = run_path(session, cfg, endpoint, path, use_sim, stop, args.save)
             except TimeoutError as e:
                 print(f"omnirt drive: {e}", file=sys.stderr)
                 return 1
+            finally:
+                token.undeclare()  # type: ignore[no-untyped-call]
     print(json.dumps(asdict(summary)) if args.json else summary.table())
+    if summary.samples == 0 or summary.distance_m <= 0.0:
+        print(f"omnirt drive: the robot did not move ({summary.samples} samples, {summary.distance_m:.2f} m): "
+              "is the master up and every wheel healthy (omnirt-deploy status)?", file=sys.stderr)
+        return 1
     return 0
 
 

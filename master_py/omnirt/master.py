@@ -434,7 +434,9 @@ class Master:
 def _parse(argv: list[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="omnirt master", description="Run the master of one robot.")
     ap.add_argument("--robot", required=True, help="robot config (TOML)")
-    ap.add_argument("--endpoint", help="override: listen here (router mode) or connect here (client mode)")
+    ap.add_argument("--listen", metavar="LOCATOR", help="the embedded router listens here (zenoh.mode = router)")
+    ap.add_argument("--connect", metavar="LOCATOR", help="join (client mode) or link to (router mode) this router")
+    ap.add_argument("--endpoint", help="old spelling: --listen in router mode, --connect in client mode")
     ap.add_argument("--clock", choices=("auto", "sim", "monotonic"), default="auto",
                     help="auto: sim time when the config's sim.clock is lockstep, else monotonic")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
@@ -449,7 +451,11 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_robot(args.robot)
         if args.endpoint:
             cfg = cfg.with_endpoint(check_endpoint(args.endpoint))
-    except ConfigError as e:
+        if args.listen:
+            cfg = cfg.with_listen(check_endpoint(args.listen, "--listen"))
+        if args.connect:
+            cfg = cfg.with_connect(check_endpoint(args.connect, "--connect"))
+    except (ConfigError, ValueError) as e:
         print(f"omnirt master: {e}", file=sys.stderr)
         return 2
     with stop_on_signals() as stop:

@@ -1,6 +1,6 @@
 """``omnirt teleop``: drive the robot from the keyboard or a gamepad by publishing ``cmd/twist``.
 
-    omnirt teleop --robot ROBOT.toml [--endpoint EP] [--keyboard | --device /dev/input/eventN]
+    omnirt teleop --robot ROBOT.toml [--connect LOCATOR] [--keyboard | --device /dev/input/eventN]
 
 Keyboard (a terminal, raw mode, restored on any exit): w/s forward/back, a/d left/right, q/e
 turn left/right, space stop, +/- speed scale, x or Ctrl-C quit. A terminal reports key presses,
@@ -443,7 +443,8 @@ def run_gamepad(cfg: RobotConfig, pub: TwistPublisher, ticker: _Ticker, stop: th
 def _parse(argv: list[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="omnirt teleop", description="Drive with the keyboard or a gamepad (cmd/twist).")
     ap.add_argument("--robot", required=True, help="robot config (TOML): name, endpoint, speed limits")
-    ap.add_argument("--endpoint", help="router to connect to (default: the config's slave endpoint)")
+    ap.add_argument("--connect", "--endpoint", dest="connect", metavar="LOCATOR",
+                    help="router to join (default: the robot file's; --endpoint is the old spelling)")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--device", help="gamepad event device, e.g. /dev/input/event5")
     src.add_argument("--keyboard", action="store_true", help="keyboard in this terminal (the default)")
@@ -459,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parse(sys.argv[1:] if argv is None else argv)
     try:
         cfg = load_robot(args.robot)
-        endpoint = check_endpoint(args.endpoint) if args.endpoint else cfg.zenoh.slave_endpoint()
+        endpoint = check_endpoint(args.connect, "--connect") if args.connect else cfg.zenoh.slave_endpoint()
     except ConfigError as e:
         print(f"omnirt teleop: {e}", file=sys.stderr)
         return 2
@@ -485,9 +486,10 @@ def main(argv: list[str] | None = None) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         try:
-            session = zenoh.open(client_config(endpoint))
-        except zenoh.ZError as e:
-            print(f"omnirt teleop: cannot connect to {endpoint}: {e}", file=sys.stderr)
+            session = zenoh.open(client_config(endpoint, 3.0))
+        except zenoh.ZError:
+            from .drive import no_router_message
+            print(no_router_message("omnirt teleop", endpoint, cfg), file=sys.stderr)
             return 1
         with session:
             sim = SimTime(session, cfg.key("clock"))

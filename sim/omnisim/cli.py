@@ -29,8 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 "motors and encoders of one robot (DESIGN.md, docs/sim.md)")
     p.add_argument("--robot", required=True, metavar="FILE", help="robot config (TOML)")
     p.add_argument("--clock", choices=("lockstep", "realtime"), help="default: the config's sim.clock")
-    p.add_argument("--endpoint", metavar="tcp/HOST:PORT",
-                   help="router to connect to (default: the config's slave endpoint)")
+    p.add_argument("--connect", "--endpoint", dest="endpoint", metavar="LOCATOR",
+                   help="router to join (default: the config's slave endpoint; --endpoint is the old spelling)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help=f"inject a fault, repeatable: {', '.join(FAULT_KINDS)} (docs/sim.md)")
     p.add_argument("--seed", type=int, help="RNG seed for encoder noise (default: sim.seed)")

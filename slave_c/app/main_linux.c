@@ -1,7 +1,7 @@
 /* main_linux.c - omnirt-slave: one board's wheel slaves (1 to 4) as a Linux process, on the
  * sim HAL.
  *
- *   omnirt-slave --robot NAME (--wheel N | --wheels 1,2,3,4) --connect LOCATOR [--hal sim]
+ *   omnirt-slave --robot NAME|FILE.toml (--wheel N | --wheels 1,2,3,4) --connect LOCATOR [--hal sim]
  *                [--sim-connect LOCATOR] [--prefix omni] [--config FILE]
  *                [--clock auto|lockstep|realtime] [--pid-hz HZ] [--stamp-check auto|on|off]
  *                [--silence-ms MS] [--board NAME] [--user NAME --password-file FILE]
@@ -76,7 +76,7 @@ static void on_signal(int sig) {
 
 static void usage(FILE *f) {
     (void)fprintf(f,
-                  "usage: omnirt-slave --robot NAME (--wheel N | --wheels 1,2,3,4) --connect LOCATOR\n"
+                  "usage: omnirt-slave --robot NAME|FILE.toml (--wheel N | --wheels 1,2,3,4) --connect LOCATOR\n"
                   "                    [--hal sim] [--sim-connect LOCATOR] [--prefix omni] [--config FILE]\n"
                   "                    [--clock auto|lockstep|realtime] [--pid-hz HZ]\n"
                   "                    [--stamp-check auto|on|off] [--silence-ms MS] [--board NAME]\n"
@@ -234,6 +234,18 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
             return -1;
         }
     }
+    if (a->robot != NULL && a->config == NULL && strlen(a->robot) > 5u &&
+        strcmp(a->robot + strlen(a->robot) - 5u, ".toml") == 0) {
+        /* --robot FILE: the robot file gives the name and the configuration */
+        static char name[64];
+        char err[256];
+        if (om_cfgfile_robot_name(a->robot, name, sizeof name, err, sizeof err) != 0) {
+            (void)fprintf(stderr, "omnirt-slave: --robot %s\n", err);
+            return -1;
+        }
+        a->config = a->robot;
+        a->robot = name;
+    }
     if (a->print_config && a->robot != NULL && a->n != 0u) {
         return 0; /* nothing to connect to */
     }
@@ -390,8 +402,11 @@ int main(int argc, char **argv) {
         const char *bad = NULL;
         const om_err_t crc = om_cfg_check(&app->cfg[i], &bad);
         if (crc != OM_OK) {
-            (void)fprintf(stderr, "omnirt-slave: wheel %u configuration: %s out of range (error %d)\n",
-                          (unsigned)app->args.wheels[i], bad != NULL ? bad : "?", crc);
+            (void)fprintf(stderr, "omnirt-slave: %s: wheel %u: %s %s (error %d; the ranges are in "
+                          "schemas/messages.toml, WheelConfig)\n",
+                          app->args.config != NULL ? app->args.config : "built-in configuration",
+                          (unsigned)app->args.wheels[i], bad != NULL ? bad : "?",
+                          crc == OM_ERR_CFG_ORDER ? "must be greater than ramp_ms" : "out of range", crc);
             return 2;
         }
     }

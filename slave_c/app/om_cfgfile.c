@@ -200,3 +200,44 @@ int om_cfgfile_load(const char *path, uint8_t wheel, om_wheel_config_t *cfg, uin
     }
     return rc;
 }
+
+int om_cfgfile_robot_name(const char *path, char *name, size_t cap, char *err, size_t err_cap) {
+    FILE *f = fopen(path, "r");
+    if (f == NULL) {
+        (void)snprintf(err, err_cap, "%s: cannot be read: %s", path, strerror(errno));
+        return -1;
+    }
+    char line[256];
+    int rc = -1;
+    while (fgets(line, (int)sizeof line, f) != NULL) {
+        char *t = om_trim(line);
+        if (t[0] == '[') {
+            break; /* the name is a top-level key */
+        }
+        if (strncmp(t, "name", 4u) != 0) {
+            continue;
+        }
+        char *eq = om_trim(t + 4);
+        if (eq[0] != '=') {
+            continue;
+        }
+        char *v = om_trim(eq + 1);
+        char *hash = strchr(v, '#');
+        if (hash != NULL) {
+            *hash = '\0';
+            v = om_trim(v);
+        }
+        const size_t n = strlen(v);
+        if (n >= 2u && v[0] == '"' && v[n - 1u] == '"' && n - 2u < cap && n > 2u) {
+            memcpy(name, v + 1, n - 2u);
+            name[n - 2u] = '\0';
+            rc = 0;
+        }
+        break;
+    }
+    (void)fclose(f);
+    if (rc != 0) {
+        (void)snprintf(err, err_cap, "%s: no robot name (name = \"...\" before the first [table])", path);
+    }
+    return rc;
+}

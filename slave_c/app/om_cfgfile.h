@@ -25,4 +25,10 @@
 int om_cfgfile_load(const char *path, uint8_t wheel, om_wheel_config_t *cfg, uint32_t *pid_hz,
                     char *err, size_t err_cap);
 
+/**
+ * The robot's name from a robot file (its top-level name = "..."), for --robot FILE.
+ * @return 0, or -1 with a message in err (cannot read, no name before the first table)
+ */
+int om_cfgfile_robot_name(const char *path, char *name, size_t cap, char *err, size_t err_cap);
+
 #endif /* OMNI_APP_OM_CFGFILE_H */

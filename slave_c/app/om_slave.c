@@ -198,6 +198,19 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
                    (unsigned)s->wheel.wheel, rc);
     }
     const uint32_t refused = zw_counters(s->zs)->auth_refused;
+    const uint32_t fails = zw_counters(s->zs)->connect_failures;
+    if (s->owner && fails != s->connect_failures_seen && refused == s->auth_refused_seen) {
+        /* Every failed attempt for a while, then every tenth: a wrong port is seen at once. */
+        if (fails <= 5u || fails % 10u == 0u) {
+            const uint64_t next = s->zs->next_connect_ms > now_ms ? s->zs->next_connect_ms - now_ms : 0u;
+            om_hal_log(OM_LOG_WARN, "cannot open a session to %s (attempt %u: %s, %d): retrying in %u ms",
+                       s->locator != NULL ? s->locator : "the router", (unsigned)fails,
+                       zw_strerror(s->zs->last_connect_error), (int)s->zs->last_connect_error, (unsigned)next);
+        }
+    }
+    if (s->owner) {
+        s->connect_failures_seen = fails;
+    }
     if (s->owner && refused != s->auth_refused_seen) {
         if (refused <= 3u || refused % 20u == 0u) { /* the first few, then now and then */
             om_hal_log(OM_LOG_ERROR, "authentication refused by %s (%u times): check the board's user and "

@@ -27,6 +27,24 @@ static uint64_t min_u64(uint64_t a, uint64_t b) { return a < b ? a : b; }
 
 /* ---------------------------------------------------------------- options */
 
+const char *zw_strerror(zw_result_t rc) {
+    switch (rc) {
+    case ZW_OK: return "ok";
+    case ZW_ERR_CONNECT: return "connection refused or unreachable";
+    case ZW_ERR_TIMEOUT: return "timed out";
+    case ZW_ERR_RESOLVE: return "host name not found";
+    case ZW_ERR_REFUSED: return "refused by the router";
+    case ZW_ERR_PROTOCOL: return "protocol error";
+    case ZW_ERR_PEER_CLOSED: return "closed by the peer";
+    case ZW_ERR_IO: return "I/O error";
+    case ZW_ERR_LEASE: return "lease expired";
+    case ZW_ERR_UNSUPPORTED: return "unsupported by this client";
+    case ZW_ERR_MALFORMED:
+    case ZW_ERR_TRUNCATED: return "malformed answer";
+    default: return "error";
+    }
+}
+
 void zw_options_default(zw_options_t *opts) {
     opts->lease_ms = 10000u;
     opts->connect_timeout_ms = 2000u;
@@ -544,6 +562,8 @@ zw_result_t zw_open(zw_session_t *s, const char *locator, const zw_options_t *op
             return rc; /* link dropped while re-declaring: poll() reconnects */
         }
         s->state = s->opts.reconnect ? ZW_STATE_DISCONNECTED : ZW_STATE_IDLE;
+        s->counters.connect_failures++;
+        s->last_connect_error = rc;
         schedule_retry(s);
     }
     return rc;
@@ -1000,6 +1020,8 @@ zw_result_t zw_poll(zw_session_t *s, uint64_t now_ms, uint32_t timeout_ms) {
             if (s->state != ZW_STATE_CONNECTED) {
                 s->state = ZW_STATE_DISCONNECTED;
             }
+            s->counters.connect_failures++;
+            s->last_connect_error = rc;
             schedule_retry(s);
             return rc;
         }

@@ -14,7 +14,7 @@ from ._firmware import FirmwareError, build_firmware
 from ._paths import Tools
 from ._plan import ROUTER_CHOICES, parse_endpoint
 from ._runner import DeployError, StatusReport
-from ._state import StateError, load_state
+from ._state import NothingDeployed, StateError, load_state
 from ._systemd import install
 
 __all__ = ["main", "build_parser", "format_status"]
@@ -59,13 +59,19 @@ def _run_dir_args(p: argparse.ArgumentParser, positional: bool) -> None:
                    help="run dir of the deployment (default: run/<robot>, or the only one there)")
 
 
+def _config_args(p: argparse.ArgumentParser) -> None:
+    """The robot file, positional or as --robot FILE (the spelling every omnirt tool takes)."""
+    p.add_argument("config", nargs="?", metavar="ROBOT.toml", help="the robot file (or --robot FILE)")
+    p.add_argument("--robot", dest="robot_file", metavar="FILE", help="the robot file")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="omnirt-deploy", description="start, check, stop and install the "
                                  "processes of an omnirt robot (docs/deploy.md)")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     p = sub.add_parser("up", help="validate a robot config, start its processes, wait until healthy")
-    p.add_argument("config", metavar="ROBOT.toml")
+    _config_args(p)
     p.add_argument("--sim", action="store_true", help="run the simulator in place of motors and encoders")
     p.add_argument("--run-dir", type=Path, metavar="DIR", help="default: $OMNIRT_RUN_DIR/<robot> or run/<robot>")
     p.add_argument("--endpoint", metavar="tcp/HOST:PORT", help="router endpoint replacing the config's")
@@ -97,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wait this long for every wheel to be healthy again (0: don't wait)")
 
     p = sub.add_parser("install", help="write systemd units and /etc/omnirt/<robot>.toml")
-    p.add_argument("config", metavar="ROBOT.toml")
+    _config_args(p)
     p.add_argument("--root", type=Path, metavar="DIR", help="write under DIR (nothing is enabled)")
     p.add_argument("--user", metavar="USER", help="User= of the services (default: the invoking user)")
     p.add_argument("--venv", type=Path, metavar="DIR", help="venv whose bin/omnirt the units run")
@@ -108,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-router", dest="router", action="store_false")
 
     p = sub.add_parser("firmware", help="build one board's MCU firmware and print its size and how to flash it")
-    p.add_argument("config", metavar="ROBOT.toml")
+    _config_args(p)
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--board", metavar="NAME", help="the [[boards]] name")
     g.add_argument("--wheel", type=int, metavar="N", help="the board that carries wheel N")
@@ -171,7 +177,14 @@ def _logs(run_dir: Path, process: str | None, n: int, follow: bool, out: TextIO)
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``omnirt-deploy`` / ``python -m omnirt.deploy``; returns the exit code."""
-    args = build_parser().parse_args(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.cmd in ("up", "install", "firmware"):
+        if args.config and args.robot_file and args.config != args.robot_file:
+            ap.error(f"{args.cmd}: two robot files ({args.config}, --robot {args.robot_file}): give one")
+        args.config = args.config or args.robot_file
+        if not args.config:
+            ap.error(f"{args.cmd}: give the robot file (ROBOT.toml or --robot FILE)")
     try:
         if args.cmd == "up":
             if args.endpoint is not None:
@@ -193,7 +206,13 @@ def main(argv: list[str] | None = None) -> int:
             return _logs(_runner.resolve_run_dir(args.run_dir, args.robot), args.process, args.n,
                          args.follow, sys.stdout)
         if args.cmd == "down":
-            for line in _runner.down(_runner.resolve_run_dir(args.run_dir, args.robot), args.grace):
+            rdir = _runner.resolve_run_dir(args.run_dir, args.robot)
+            try:
+                lines = _runner.down(rdir, args.grace)
+            except NothingDeployed as e:
+                print(f"{e}: nothing to stop")
+                return EXIT_OK
+            for line in lines:
                 print(line)
             return EXIT_OK
         if args.cmd == "restart":

@@ -106,8 +106,8 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
         procs.append(ProcessSpec("router", "router",
                                  (str(tools.python), "-m", "omnirt.router", "--listen", ep)))
     procs.append(ProcessSpec("master", "master",
-                             (str(tools.omnirt), "master", "--robot", cfg_arg, "--endpoint",
-                              ep if z.mode == "router" else connect)))
+                             (str(tools.omnirt), "master", "--robot", cfg_arg,
+                              *(("--listen", ep) if z.mode == "router" else ("--connect", connect)))))
     serial_links: list[str] = []
     slaves: list[ProcessSpec] = []
     for b in cfg.boards:
@@ -142,6 +142,6 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     procs.extend(slaves)
     if sim:
         procs.append(ProcessSpec("sim", "sim",
-                                 (str(tools.omnirt), "sim", "--robot", cfg_arg, "--endpoint", connect)))
+                                 (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect)))
     return Plan(robot=cfg.name, endpoint=ep, connect=connect,
                 owns_port=z.mode == "router" or start_router, processes=tuple(procs))

@@ -21,6 +21,10 @@ class StateError(RuntimeError):
     """The state file is missing or unreadable."""
 
 
+class NothingDeployed(StateError):
+    """The run folder has no state file: nothing was started there (or it was stopped)."""
+
+
 @dataclass
 class ProcRecord:
     name: str  # unique; logs/<name>.log
@@ -79,7 +83,7 @@ def load_state(run_dir: Path) -> DeployState:
     try:
         data: dict[str, Any] = json.loads(path.read_text())
     except FileNotFoundError:
-        raise StateError(f"nothing deployed in {run_dir} (no {STATE_FILE})") from None
+        raise NothingDeployed(f"nothing deployed in {run_dir} (no {STATE_FILE})") from None
     except (OSError, json.JSONDecodeError) as e:
         raise StateError(f"{path}: unreadable state file ({e}); remove it after checking no "
                          "omnirt process runs") from None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -22,8 +23,9 @@ def parser() -> argparse.ArgumentParser:
         prog="omnirt monitor",
         description="Subscribe to one robot over Zenoh and show it in rerun (live viewer, web viewer or .rrd file).",
     )
-    p.add_argument("config", nargs="?", help="robot config (deploy/robots/*.toml): name, prefix, endpoint, geometry")
-    p.add_argument("--robot", help="robot name, when no config file is given")
+    p.add_argument("config", nargs="?", help="robot file (deploy/robots/*.toml), as --robot FILE")
+    p.add_argument("--robot", metavar="FILE", help="robot file: name, prefix, endpoint, geometry (a bare robot "
+                   "name, with --connect, still works: the old spelling)")
     p.add_argument("--connect", metavar="ENDPOINT", help="Zenoh router to connect to, e.g. tcp/127.0.0.1:7447 (default: from the config)")
     p.add_argument("--prefix", help="key prefix (default: the config's, else 'omni')")
     p.add_argument("--wheels", type=int, default=4, help="wheel count when no config file is given (default 4)")
@@ -44,6 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.duration is not None and not args.duration > 0:
         print(f"omnirt monitor: --duration must be > 0, got {args.duration:g}", file=sys.stderr)
         return 2
+    if args.robot and not args.config and (args.robot.endswith(".toml") or os.path.isfile(args.robot)):
+        args.config, args.robot = args.robot, None  # --robot FILE: the robot file
     if args.config:
         try:
             cfg = load_robot(args.config)

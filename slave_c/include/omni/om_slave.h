@@ -73,6 +73,7 @@ typedef struct {
     uint64_t last_sample_ms; /* when rx_samples last moved, or the session came up */
     uint32_t silent_restarts;
     uint32_t auth_refused_seen;
+    uint32_t connect_failures_seen;
     const char *locator;
     char alive_key[ZW_MAX_KEY_LEN + 1];
     uint16_t state_kid;

@@ -144,6 +144,9 @@ typedef struct {
     const char *auth_password;
 } zw_options_t;
 
+/** A few words on what a zw_result_t means ("connection refused or unreachable", ...). */
+const char *zw_strerror(zw_result_t rc);
+
 /** Longest usrpwd user name or password (bytes). */
 #define ZW_AUTH_MAX 128u
 
@@ -171,6 +174,7 @@ typedef struct {
     uint32_t link_lost;    /**< links dropped (lease, I/O error, CLOSE, bad batch) */
     uint32_t rx_bad_frames; /**< serial: frames refused (COBS, length or CRC error); each drops the link */
     uint32_t auth_refused;  /**< opens the router closed after our credentials (or for want of them) */
+    uint32_t connect_failures; /**< reconnect attempts that failed (router unreachable, refused, ...) */
 } zw_counters_t;
 
 typedef struct {
@@ -246,6 +250,7 @@ typedef struct {
     uint8_t ser_len;
 
     zw_counters_t counters;
+    zw_result_t last_connect_error; /* why the last failed (re)connect failed */
 
     uint8_t rx_buf[ZW_BATCH_SIZE];
     uint8_t tx_buf[ZW_TX_BUF_SIZE];

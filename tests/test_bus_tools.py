@@ -1,0 +1,112 @@
+"""omnirt echo / omnirt topics (issue: first-day defects, item 9): look at the bus as `ros2 topic
+echo` and `ros2 topic list`/`hz` do, against the lockstep simulator and four C slaves."""
+
+from __future__ import annotations
+
+import subprocess
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from conftest import OMNIRT, ROOT
+from omnirt import messages as M
+from omnirt.bus import describe, message_type
+from rig import Rig, robot_copy
+
+
+@pytest.fixture(scope="module")
+def robot(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    work = tmp_path_factory.mktemp("bus")
+    with Rig(robot_copy(work), work) as rig:
+        rig.push_configs()
+        yield rig
+
+
+def run(rig: Rig, *args: str, timeout: float = 30) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*OMNIRT, *args, "--robot", str(rig.cfg_path), "--connect", rig.endpoint],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT, check=False)
+
+
+def test_echo_wheelState_decodedByKey(robot: Rig) -> None:
+    r = run(robot, "echo", "wheel/2/state", "--count", "3")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 3, r.stdout
+    for line in lines:
+        assert line.startswith("wheel/2/state: WheelState wheel=2 seq="), line
+        assert "omega_measured=" in line and "config_id=" in line
+
+
+def test_echo_wildcard_everyWheelsEncoder(robot: Rig) -> None:
+    r = run(robot, "echo", "sim/wheel/*/encoder", "--count", "40")
+    assert r.returncode == 0, r.stderr
+    keys = {line.split(":", 1)[0] for line in r.stdout.splitlines()}
+    assert keys == {f"sim/wheel/{n}/encoder" for n in (1, 2, 3, 4)}, keys
+    assert all("SimEncoder " in line for line in r.stdout.splitlines())
+
+
+def test_echo_badPayload_shownAndCounted_notFatal(robot: Rig) -> None:
+    """A payload that does not decode is a line of its own, never a crash."""
+    s = robot.session
+    assert s is not None
+    pub = s.declare_publisher(robot.cfg.key("cmd", "twist"))
+    stop = threading.Event()
+
+    def flood() -> None:
+        seq = 0
+        while not stop.is_set():
+            seq += 1
+            pub.put(b"\x01\x02\x03" if seq % 2 else M.Twist(seq=seq, vx=0.1).encode())
+            stop.wait(0.02)  # pacing the publisher, not a synchronisation
+    t = threading.Thread(target=flood, daemon=True)
+    t.start()
+    try:
+        r = run(robot, "echo", "cmd/twist", "--count", "6")
+    finally:
+        stop.set()
+        t.join(5)
+    pub.undeclare()  # type: ignore[no-untyped-call]
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert any("! undecodable Twist (3 bytes)" in x and "length 3, expected" in x for x in lines), r.stdout
+    assert any("Twist seq=" in x and "vx=0.1" in x for x in lines), r.stdout
+
+
+def test_echo_rate_printsHz(robot: Rig) -> None:
+    r = run(robot, "echo", "clock", "--rate", "--seconds", "2.5")
+    assert r.returncode == 0, r.stderr
+    rates = [line for line in r.stdout.splitlines() if line.startswith("clock: ")]
+    assert rates, r.stdout
+    hz = int(rates[-1].split()[1])
+    assert hz > 50  # lockstep runs the 1 kHz clock flat out; any live stream shows well above this
+
+
+def test_topics_listsTheRobotsKeysWithTypes(robot: Rig) -> None:
+    r = run(robot, "topics", "--seconds", "1.5")
+    assert r.returncode == 0, r.stderr
+    rows = {line.split()[0]: line.split()[1] for line in r.stdout.splitlines()[1:]}
+    for n in (1, 2, 3, 4):
+        assert rows.get(f"wheel/{n}/state") == "WheelState", r.stdout
+        assert rows.get(f"sim/wheel/{n}/encoder") == "SimEncoder", r.stdout
+        assert rows.get(f"sim/wheel/{n}/drive") == "SimDrive", r.stdout
+    assert rows.get("clock") == "Clock"
+
+
+def test_noRobotUp_clearErrorExit2(tmp_path: Path) -> None:
+    cfg = robot_copy(tmp_path)
+    r = subprocess.run([*OMNIRT, "echo", "odom", "--robot", str(cfg), "--connect", "tcp/127.0.0.1:9"],
+                       capture_output=True, text=True, timeout=30, cwd=ROOT, check=False)
+    assert r.returncode == 2 and "no router at tcp/127.0.0.1:9" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and ".rs:" not in r.stderr
+
+
+def test_keyTable_coversEveryMessage() -> None:
+    """Every message of the schema has a key echo can decode it on."""
+    keys = {"cmd/twist", "cmd/polar", "wheel/1/setpoint", "wheel/1/state", "wheel/1/config", "wheel/1/test",
+            "board/base/setpoint", "board/base/state", "odom", "status", "sim/wheel/1/encoder",
+            "sim/wheel/1/drive", "clock"}
+    assert {message_type(k) for k in keys} == set(M.MESSAGES)
+    ok, line = describe("odom", M.Odometry(seq=7, x=1.5).encode())
+    assert ok and line.startswith("Odometry seq=7 ") and "x=1.5" in line
