@@ -146,7 +146,7 @@ def config(**kw: object) -> m.WheelConfig:
     base = dict(config_id=1, kp=0.02, ki=0.6, kd=0.0, kv=0.025, ks=0.01, d_filter_hz=100.0, i_limit=0.5,
                 duty_limit=1.0, accel_limit=400.0, max_speed=32.0, counts_per_rev=CPR, speed_filter_hz=200.0,
                 ramp_ms=200, disable_ms=500, report_hz=100, flags=0, encoder_bits=32, stall_duty=0.6,
-                stall_ms=300)
+                stall_ms=300, pid_hz=1000)
     base.update(kw)
     return m.WheelConfig(**base)  # type: ignore[arg-type]
 

@@ -120,3 +120,15 @@ def test_disableNotAfterRamp_bothRefuseNamingDisable(tmp_path: Path) -> None:
     text = SEED_SIM.read_text().replace("setpoint_disable_ms = 500", "setpoint_disable_ms = 200", 1)
     with pytest.raises(ConfigError, match="setpoint_disable_ms"):
         parse_robot(tomllib.loads(text), "r.toml")
+
+
+def test_pidHz_goesOverTheWire_andTheSlaveReadsItFromTheFile(tmp_path: Path) -> None:
+    """pid_hz travels in WheelConfig (a firmware board refuses another rate: test_om_wheel), and
+    the slave's own configuration from the same file carries it too."""
+    text = SEED_SIM.read_text().replace("pid_hz = 1000", "pid_hz = 500", 1)
+    f = tmp_path / "r.toml"
+    f.write_text(text)
+    cfg = parse_robot(tomllib.loads(text), str(f))
+    assert wheel_config_message(cfg, 1).pid_hz == 500
+    rc, got, err = slave_config("--config", str(f))
+    assert rc == 0 and got["pid_hz"] == 500, err

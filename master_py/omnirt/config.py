@@ -544,7 +544,7 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     rates = RatesConfig(
         control_hz=ra.int_("control_hz", 100, lo=1, hi=2000),
         report_hz=ra.wire_int("report_hz"),
-        pid_hz=ra.int_("pid_hz", 1000, lo=10, hi=20000),
+        pid_hz=ra.wire_int("pid_hz"),
         sim_dt_ms=ra.int_("sim_dt_ms", 1, lo=1, hi=20),
         status_hz=ra.int_("status_hz", 10, lo=1, hi=100),
     )

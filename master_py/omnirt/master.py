@@ -58,7 +58,7 @@ def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
         counts_per_rev=w.counts_per_rev, speed_filter_hz=p.speed_filter_hz,
         ramp_ms=cfg.timeouts.setpoint_ramp_ms, disable_ms=cfg.timeouts.setpoint_disable_ms,
         report_hz=cfg.report_hz_of(number), flags=flags, encoder_bits=bits,
-        stall_duty=p.stall_duty, stall_ms=p.stall_ms,
+        stall_duty=p.stall_duty, stall_ms=p.stall_ms, pid_hz=cfg.rates.pid_hz,
     )
     msg.config_id = (zlib.crc32(msg.encode() + bytes([number])) & 0x7FFFFFFF) or 1
     return msg

@@ -582,6 +582,7 @@ class WheelConfig:
     encoder_bits: u8, bits. hardware counter width: 16 or 32
     stall_duty: f32, 1. |duty| above which a still encoder is a fault
     stall_ms: u16, ms. how long the encoder may stay still at stall_duty
+    pid_hz: u16, Hz. control step rate this configuration is meant for: a board whose timer runs at another rate refuses it (naming pid_hz); the Linux slave in real time adopts it
     """
 
     config_id: int = 0
@@ -604,12 +605,13 @@ class WheelConfig:
     encoder_bits: int = 0
     stall_duty: float = 0.0
     stall_ms: int = 0
+    pid_hz: int = 0
 
-    VERSION: ClassVar[int] = 1
-    SIZE: ClassVar[int] = 67
-    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIffffffffffffHHHBBfH")
-    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "UInt16", "UInt16", "UInt16", "UInt8", "UInt8", "Float32", "UInt16")
-    FIELDS: ClassVar[tuple[str, ...]] = ('config_id', 'kp', 'ki', 'kd', 'kv', 'ks', 'd_filter_hz', 'i_limit', 'duty_limit', 'accel_limit', 'max_speed', 'counts_per_rev', 'speed_filter_hz', 'ramp_ms', 'disable_ms', 'report_hz', 'flags', 'encoder_bits', 'stall_duty', 'stall_ms',)
+    VERSION: ClassVar[int] = 2
+    SIZE: ClassVar[int] = 69
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIffffffffffffHHHBBfHH")
+    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "UInt16", "UInt16", "UInt16", "UInt8", "UInt8", "Float32", "UInt16", "UInt16")
+    FIELDS: ClassVar[tuple[str, ...]] = ('config_id', 'kp', 'ki', 'kd', 'kv', 'ks', 'd_filter_hz', 'i_limit', 'duty_limit', 'accel_limit', 'max_speed', 'counts_per_rev', 'speed_filter_hz', 'ramp_ms', 'disable_ms', 'report_hz', 'flags', 'encoder_bits', 'stall_duty', 'stall_ms', 'pid_hz',)
     LIMITS: ClassVar[dict[str, Limit]] = {
         "kp": Limit(0.08, lo=0.0, hi=100.0),
         "ki": Limit(1.0, lo=0.0, hi=1000.0),
@@ -630,6 +632,7 @@ class WheelConfig:
         "encoder_bits": Limit(32, choices=(16, 32)),
         "stall_duty": Limit(0.6, lo=0.0, hi=1.0, lo_open=True),
         "stall_ms": Limit(300, lo=10, hi=60000),
+        "pid_hz": Limit(1000, lo=100, hi=20000),
     }
 
     @classmethod
@@ -648,17 +651,17 @@ class WheelConfig:
 
     def encode(self) -> bytes:
         try:
-            return self.STRUCT.pack(1, self.config_id, self.kp, self.ki, self.kd, self.kv, self.ks, self.d_filter_hz, self.i_limit, self.duty_limit, self.accel_limit, self.max_speed, self.counts_per_rev, self.speed_filter_hz, self.ramp_ms, self.disable_ms, self.report_hz, self.flags, self.encoder_bits, self.stall_duty, self.stall_ms)
+            return self.STRUCT.pack(2, self.config_id, self.kp, self.ki, self.kd, self.kv, self.ks, self.d_filter_hz, self.i_limit, self.duty_limit, self.accel_limit, self.max_speed, self.counts_per_rev, self.speed_filter_hz, self.ramp_ms, self.disable_ms, self.report_hz, self.flags, self.encoder_bits, self.stall_duty, self.stall_ms, self.pid_hz)
         except (struct.error, OverflowError, TypeError) as e:
             raise EncodeError(f"WheelConfig: {e} in {self!r}") from None
 
     @classmethod
     def decode(cls, data: Buffer) -> WheelConfig:
-        if len(data) != 67:
-            raise BadLength("WheelConfig", "(payload)", f"length {len(data)}, expected 67")
+        if len(data) != 69:
+            raise BadLength("WheelConfig", "(payload)", f"length {len(data)}, expected 69")
         v = cls.STRUCT.unpack(data)
-        if v[0] != 1:
-            raise BadVersion("WheelConfig", "version", f"version {v[0]}, expected 1")
+        if v[0] != 2:
+            raise BadVersion("WheelConfig", "version", f"version {v[0]}, expected 2")
         _finite("WheelConfig", "kp", v[2])
         _finite("WheelConfig", "ki", v[3])
         _finite("WheelConfig", "kd", v[4])
@@ -672,7 +675,7 @@ class WheelConfig:
         _finite("WheelConfig", "counts_per_rev", v[12])
         _finite("WheelConfig", "speed_filter_hz", v[13])
         _finite("WheelConfig", "stall_duty", v[19])
-        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19], v[20])
+        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21])
 
 
 @dataclass(slots=True)

@@ -298,7 +298,7 @@ static int read_password(const char *path) {
 
 /* --print-config: every WheelConfig field of each wheel, "wheel N FIELD VALUE" a line (the
  * schema's defaults, then the --config file's values; tests compare them with the master's). */
-static void print_configs(const app_t *app, uint32_t pid_hz) {
+static void print_configs(const app_t *app) {
     const om_msg_desc_t *d = om_msg_desc_find("WheelConfig");
     for (uint8_t i = 0; d != NULL && i < app->args.n; i++) {
         const char *base = (const char *)&app->cfg[i];
@@ -331,7 +331,6 @@ static void print_configs(const app_t *app, uint32_t pid_hz) {
                 break;
             }
         }
-        (void)printf("wheel %u pid_hz %u\n", (unsigned)app->args.wheels[i], (unsigned)pid_hz);
     }
 }
 
@@ -412,9 +411,12 @@ int main(int argc, char **argv) {
     }
     if (app->args.pid_hz != 0u) {
         pid_hz = app->args.pid_hz;
+        for (uint8_t i = 0; i < n; i++) {
+            app->cfg[i].pid_hz = (uint16_t)pid_hz;
+        }
     }
     if (app->args.print_config) {
-        print_configs(app, pid_hz);
+        print_configs(app);
         return 0;
     }
     if (app->args.password_file != NULL && read_password(app->args.password_file) != 0) {
@@ -509,7 +511,7 @@ int main(int argc, char **argv) {
                    (unsigned)c->ramp_ms, (unsigned)c->disable_ms, (unsigned)c->report_hz,
                    (unsigned)c->flags);
     }
-    const int64_t period = 1000000000LL / (int64_t)pid_hz;
+    int64_t period = 1000000000LL / (int64_t)pid_hz;
     int64_t next_step = om_hal_now_ns();
     while (!g_stop) {
         const bool realtime = app->args.clock == APP_CLOCK_REALTIME || app->realtime_ticks;
@@ -517,6 +519,14 @@ int main(int argc, char **argv) {
             /* Lockstep: everything happens in callbacks; wake on data at once. */
             poll_all(50u);
             continue;
+        }
+        const uint16_t want_hz = g_slave[0].wheel.cfg.pid_hz;
+        if (want_hz != 0u && want_hz != pid_hz) {
+            /* The master's configuration names the PID rate: a Linux board adopts it. */
+            om_hal_log(OM_LOG_INFO, "pid rate %u Hz (was %u Hz), from config %u", (unsigned)want_hz,
+                       (unsigned)pid_hz, (unsigned)g_slave[0].wheel.cfg.config_id);
+            pid_hz = want_hz;
+            period = 1000000000LL / (int64_t)pid_hz;
         }
         int64_t now = om_hal_now_ns();
         if (now >= next_step) {

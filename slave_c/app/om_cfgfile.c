@@ -102,8 +102,9 @@ static int om_set(const om_key_t *k, const char *val, om_wheel_config_t *cfg, ui
     } else if (k->kind == K_U8 && v <= 255) {
         const uint8_t u = (uint8_t)v;
         memcpy((char *)cfg + k->offset, &u, sizeof u);
-    } else if (k->kind == K_PIDHZ && v >= 1 && v <= 100000) {
+    } else if (k->kind == K_PIDHZ && v >= 1 && v <= 65535) {
         *pid_hz = (uint32_t)v;
+        cfg->pid_hz = (uint16_t)v; /* checked with the rest (om_cfg_check) */
     } else {
         return -1;
     }

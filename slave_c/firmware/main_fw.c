@@ -116,6 +116,7 @@ int main(void) {
             om_hal_log(OM_LOG_ERROR, "bad baked settings: check OM_FW_* and key lengths");
             halt();
         }
+        om_wheel_set_loop_hz(&g_slave[i].wheel, (uint16_t)OM_FW_PID_HZ); /* SysTick is fixed at build */
         if (i == 0u) {
             zrc = rc;
         }

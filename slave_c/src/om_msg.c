@@ -371,6 +371,7 @@ int om_wheel_config_pack(const om_wheel_config_t *m, uint8_t *buf, size_t cap) {
     put_u8(buf + 60, m->encoder_bits);
     put_f32(buf + 61, m->stall_duty);
     put_u16(buf + 65, m->stall_ms);
+    put_u16(buf + 67, m->pid_hz);
     return OM_WHEEL_CONFIG_SIZE;
 }
 
@@ -412,6 +413,7 @@ om_err_t om_wheel_config_unpack(om_wheel_config_t *out, const uint8_t *buf, size
     v.stall_duty = get_f32(buf + 61);
     if (!isfinite(v.stall_duty)) { return OM_ERR_MSG_VALUE; }
     v.stall_ms = get_u16(buf + 65);
+    v.pid_hz = get_u16(buf + 67);
     *out = v;
     return OM_OK;
 }
@@ -437,6 +439,7 @@ void om_wheel_config_defaults(om_wheel_config_t *m) {
     m->encoder_bits = 32u;
     m->stall_duty = 0.6f;
     m->stall_ms = 300u;
+    m->pid_hz = 1000u;
 }
 
 om_err_t om_wheel_config_check_limits(const om_wheel_config_t *m, const char **bad_field) {
@@ -516,6 +519,10 @@ om_err_t om_wheel_config_check_limits(const om_wheel_config_t *m, const char **b
     }
     if (bad == NULL && !(m->stall_ms >= 10u && m->stall_ms <= 60000u)) {
         bad = "stall_ms";
+        rc = OM_ERR_CFG_RANGE;
+    }
+    if (bad == NULL && !(m->pid_hz >= 100u && m->pid_hz <= 20000u)) {
+        bad = "pid_hz";
         rc = OM_ERR_CFG_RANGE;
     }
     if (bad == NULL && !(m->disable_ms > m->ramp_ms)) {

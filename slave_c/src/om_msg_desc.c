@@ -173,6 +173,7 @@ static const om_field_desc_t wheel_config_fields[] = {
     {"encoder_bits", OM_T_U8, offsetof(om_wheel_config_t, encoder_bits)},
     {"stall_duty", OM_T_F32, offsetof(om_wheel_config_t, stall_duty)},
     {"stall_ms", OM_T_U16, offsetof(om_wheel_config_t, stall_ms)},
+    {"pid_hz", OM_T_U16, offsetof(om_wheel_config_t, pid_hz)},
 };
 static int wheel_config_pack(const void *m, uint8_t *buf, size_t cap) {
     return om_wheel_config_pack((const om_wheel_config_t *)m, buf, cap);
@@ -270,7 +271,7 @@ const om_msg_desc_t om_msg_descs[OM_MSG_COUNT] = {
     {"BoardSetpoint", OM_BOARD_SETPOINT_SIZE, sizeof(om_board_setpoint_t), 14, board_setpoint_fields, board_setpoint_pack, board_setpoint_unpack},
     {"BoardState", OM_BOARD_STATE_SIZE, sizeof(om_board_state_t), 32, board_state_fields, board_state_pack, board_state_unpack},
     {"WheelTest", OM_WHEEL_TEST_SIZE, sizeof(om_wheel_test_t), 3, wheel_test_fields, wheel_test_pack, wheel_test_unpack},
-    {"WheelConfig", OM_WHEEL_CONFIG_SIZE, sizeof(om_wheel_config_t), 20, wheel_config_fields, wheel_config_pack, wheel_config_unpack},
+    {"WheelConfig", OM_WHEEL_CONFIG_SIZE, sizeof(om_wheel_config_t), 21, wheel_config_fields, wheel_config_pack, wheel_config_unpack},
     {"Odometry", OM_ODOMETRY_SIZE, sizeof(om_odometry_t), 9, odometry_fields, odometry_pack, odometry_unpack},
     {"Status", OM_STATUS_SIZE, sizeof(om_status_t), 15, status_fields, status_pack, status_unpack},
     {"SimEncoder", OM_SIM_ENCODER_SIZE, sizeof(om_sim_encoder_t), 5, sim_encoder_fields, sim_encoder_pack, sim_encoder_unpack},

@@ -127,6 +127,10 @@ om_err_t om_wheel_setpoint_rx(om_wheel_t *w, int64_t now_ns, const uint8_t *buf,
     return om_wheel_setpoint_apply(w, now_ns, &sp);
 }
 
+void om_wheel_set_loop_hz(om_wheel_t *w, uint16_t hz) {
+    w->loop_hz = hz;
+}
+
 om_err_t om_wheel_config_apply(om_wheel_t *w, const om_wheel_config_t *cfg, const char **bad_field) {
     const char *field = NULL;
     om_err_t rc;
@@ -135,6 +139,10 @@ om_err_t om_wheel_config_apply(om_wheel_t *w, const om_wheel_config_t *cfg, cons
         field = "config_id";
     } else {
         rc = om_cfg_check(cfg, &field);
+    }
+    if (rc == OM_OK && w->loop_hz != 0u && cfg->pid_hz != w->loop_hz) {
+        rc = OM_ERR_CFG_RANGE; /* this board's timer steps at loop_hz: gains for another rate would be off */
+        field = "pid_hz";
     }
     if (bad_field != NULL) {
         *bad_field = field;

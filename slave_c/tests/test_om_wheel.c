@@ -515,6 +515,27 @@ void test_om_wheel_test_rx_StalledEncoder_DisablesAsForAnyDrive(void) {
     TEST_ASSERT_EQUAL_INT(OM_ERR_ARG, send_test(9, 0.2f, 100)); /* disabled: no test */
 }
 
+/* A board whose timer is fixed (firmware) refuses a configuration for another PID rate, and
+ * the running configuration stays; the same rate is taken; a host (loop_hz 0) takes any. */
+void test_om_wheel_config_apply_PidHzNotTheBoardsRate_RefusedNamingPidHz(void) {
+    om_wheel_config_t c = plant_config();
+    c.config_id = 7u;
+    c.pid_hz = 500u;
+    om_wheel_set_loop_hz(&w, 200u);
+    const char *bad = NULL;
+    TEST_ASSERT_EQUAL_INT(OM_ERR_CFG_RANGE, om_wheel_config_apply(&w, &c, &bad));
+    TEST_ASSERT_EQUAL_STRING("pid_hz", bad);
+    TEST_ASSERT_EQUAL_UINT32(0u, om_wheel_config(&w)->config_id);
+    TEST_ASSERT_EQUAL_UINT32(7u, w.config_refused_id);
+    c.pid_hz = 200u;
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_config_apply(&w, &c, &bad));
+    TEST_ASSERT_EQUAL_UINT32(7u, om_wheel_config(&w)->config_id);
+    om_wheel_set_loop_hz(&w, 0u);
+    c.config_id = 8u;
+    c.pid_hz = 5000u;
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_config_apply(&w, &c, &bad));
+}
+
 int main(void) {
     UNITY_BEGIN();
     RUN_TEST(test_om_wheel_test_rx_NoMaster_RunsTheDutyForItsDurationThenStops);
@@ -546,5 +567,6 @@ int main(void) {
     RUN_TEST(test_om_wheel_step_ClockBackwards_NoJumpNoNaN);
     RUN_TEST(test_om_wheel_report_due_100Hz_EveryTenMilliseconds);
     RUN_TEST(test_om_wheel_report_Sequence_IncrementsPerReport);
+    RUN_TEST(test_om_wheel_config_apply_PidHzNotTheBoardsRate_RefusedNamingPidHz);
     return UNITY_END();
 }

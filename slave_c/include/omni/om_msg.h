@@ -177,8 +177,8 @@ OM_MUST_USE int om_wheel_test_pack(const om_wheel_test_t *m, uint8_t *buf, size_
 OM_MUST_USE om_err_t om_wheel_test_unpack(om_wheel_test_t *out, const uint8_t *buf, size_t len);
 
 /* WheelConfig: Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. Each field's default is what a slave runs before any config arrives (config_id 0) and what a robot file that leaves it out gets; min/max (min_open: min excluded), choices, mask and above are what the slave accepts and the robot file must meet (both generated from here). */
-#define OM_WHEEL_CONFIG_VERSION 1
-#define OM_WHEEL_CONFIG_SIZE 67
+#define OM_WHEEL_CONFIG_VERSION 2
+#define OM_WHEEL_CONFIG_SIZE 69
 typedef struct {
     uint32_t config_id; /* 1: non-zero id chosen by the master */
     float kp; /* duty/(rad/s): proportional gain */
@@ -200,6 +200,7 @@ typedef struct {
     uint8_t encoder_bits; /* bits: hardware counter width: 16 or 32 */
     float stall_duty; /* 1: |duty| above which a still encoder is a fault */
     uint16_t stall_ms; /* ms: how long the encoder may stay still at stall_duty */
+    uint16_t pid_hz; /* Hz: control step rate this configuration is meant for: a board whose timer runs at another rate refuses it (naming pid_hz); the Linux slave in real time adopts it */
 } om_wheel_config_t;
 
 /* Write *m to buf (cap >= OM_WHEEL_CONFIG_SIZE). Returns OM_WHEEL_CONFIG_SIZE or OM_ERR_ARG/OM_ERR_BUFFER. */

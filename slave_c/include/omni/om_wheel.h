@@ -65,6 +65,7 @@ typedef struct {
     bool seq_known; /* sp_seq is a bound for new setpoints */
     bool armed;     /* at least one setpoint accepted: the watchdog runs */
     bool stamp_check;
+    uint16_t loop_hz; /* the control step rate this wheel is stepped at, fixed (0: not fixed) */
 
     /* control */
     int64_t now_ns;  /* time of the last step */
@@ -133,6 +134,12 @@ void om_wheel_count_rx_error(om_wheel_t *w, om_err_t rc);
 
 /** Age (ms) of the newest accepted setpoint at the last step; 65535: none, or older. */
 uint16_t om_wheel_setpoint_age_ms(const om_wheel_t *w);
+
+/**
+ * The wheel is stepped at a fixed hz (a firmware timer): a configuration for another pid_hz is
+ * refused, naming pid_hz. 0 (the default) takes any pid_hz (a host that adopts it).
+ */
+void om_wheel_set_loop_hz(om_wheel_t *w, uint16_t hz);
 
 /** Apply an already decoded setpoint (same rules and counters as om_wheel_setpoint_rx). */
 om_err_t om_wheel_setpoint_apply(om_wheel_t *w, int64_t now_ns, const om_wheel_setpoint_t *sp);
