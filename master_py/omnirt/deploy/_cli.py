@@ -113,6 +113,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also a router unit (default: when the config is in client mode)")
     g.add_argument("--no-router", dest="router", action="store_false")
 
+    p = sub.add_parser("keys", help="make each part's credentials (usrpwd) outside the repository")
+    _config_args(p)
+    p.add_argument("--dir", type=Path, metavar="DIR", help="default: $OMNIRT_KEYS/<robot> or ~/.config/omnirt/keys/<robot>")
+    p.add_argument("--rotate", action="store_true", help="new passwords for every part (the old ones stop working)")
+    p.add_argument("--for", dest="part", metavar="PART", help="with --export: the part to export (e.g. teleop)")
+    p.add_argument("--export", type=Path, metavar="FILE", help="write PART's user and password to FILE (0600)")
+
     p = sub.add_parser("firmware", help="build one board's MCU firmware and print its size and how to flash it")
     _config_args(p)
     g = p.add_mutually_exclusive_group(required=True)
@@ -120,6 +127,32 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--wheel", type=int, metavar="N", help="the board that carries wheel N")
     p.add_argument("--out", type=Path, metavar="DIR", help="default: build/firmware/<robot>/<board>")
     return ap
+
+
+def _keys_cmd(args: argparse.Namespace) -> int:
+    from ..config import load_robot
+    from . import _keys
+    cfg = load_robot(args.config)
+    try:
+        if args.export is not None or args.part is not None:
+            if args.export is None or args.part is None:
+                _err("keys: --for PART and --export FILE go together")
+                return EXIT_USAGE
+            out = _keys.export_part(cfg, args.part, args.export, args.dir)
+            print(f"{args.part}'s credentials for {cfg.name} written to {out} (mode 0600); copy it to the "
+                  "other machine and remove it here")
+            return EXIT_OK
+        rep = _keys.make_keys(cfg, args.dir, rotate=args.rotate)
+    except _keys.KeyError_ as e:
+        _err(str(e))
+        return EXIT_USAGE
+    print(f"credentials of {cfg.name} in {rep.folder} (mode 0700; files 0600; never in the repository)")
+    for part in _keys.parts_of(cfg):
+        pw = _keys.read_password(rep.folder / f"{part}.pw")
+        how = "new" if part in rep.created else "kept"
+        print(f"  {part:16} {_keys.masked(pw):8} {how}")
+    print(f"  users.txt        the routers' usrpwd dictionary")
+    return EXIT_OK
 
 
 def _err(msg: str) -> None:
@@ -179,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``omnirt-deploy`` / ``python -m omnirt.deploy``; returns the exit code."""
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.cmd in ("up", "install", "firmware"):
+    if args.cmd in ("up", "install", "firmware", "keys"):
         if args.config and args.robot_file and args.config != args.robot_file:
             ap.error(f"{args.cmd}: two robot files ({args.config}, --robot {args.robot_file}): give one")
         args.config = args.config or args.robot_file
@@ -233,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
             for note in res.notes:
                 print(note)
             return EXIT_OK
+        if args.cmd == "keys":
+            return _keys_cmd(args)
         if args.cmd == "firmware":
             fw = build_firmware(args.config, board=args.board, wheel=args.wheel, out_dir=args.out)
             if fw.output:

@@ -124,10 +124,16 @@ def build_firmware(cfg_path: Path | str, board: str | None = None, wheel: int | 
     out.mkdir(parents=True, exist_ok=True)
     header = out / "om_fw_configs.h"
     header.write_text(configs_header(cfg, b))
+    from ._keys import keys_dir, read_password
+    creds = keys_dir(cfg) / f"board-{b.name}.pw"
+    auth: list[str] = []
+    if creds.exists():
+        read_password(creds)  # refuses a file others may read
+        auth = ["--user", f"board-{b.name}", "--password-file", str(creds)]
     argv = [str(script), "--board", b.kind, "--name", b.name, "--robot", cfg.name, "--prefix", cfg.prefix,
             "--wheels", ",".join(map(str, b.wheels)), "--link", f"serial/link#baudrate={b.baudrate}",
             "--pid-hz", str(cfg.rates.pid_hz), "--configs", str(header), "--messages", b.messages,
-            "--out", str(out)]
+            *auth, "--out", str(out)]
     r = subprocess.run(argv, capture_output=True, text=True, check=False)
     text = (r.stdout + r.stderr).strip()
     if r.returncode != 0:

@@ -10,6 +10,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from ._keys import keys_dir
 from ..config import ConfigError, RobotConfig
 from ._paths import Tools
 
@@ -127,6 +128,9 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
                 "--prefix", cfg.prefix, "--config", cfg_arg]
         if b.messages == "board":
             argv += ["--board", b.name]
+        creds = keys_dir(cfg) / f"board-{b.name}.pw"
+        if creds.exists():  # omnirt-deploy keys made this board's credentials
+            argv += ["--user", f"board-{b.name}", "--password-file", str(creds)]
         if sim:
             argv += ["--hal", "sim"]
             if board_connect != connect:

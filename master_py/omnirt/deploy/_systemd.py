@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+from ._keys import keys_dir
 from ..config import RobotConfig, load_robot
 from ._paths import Tools
 from ._plan import local_endpoint, parse_endpoint
@@ -109,10 +110,12 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
         if w.host != "linux":
             continue
         dep = [names["master"]] + upstream
+        creds = keys_dir(cfg) / f"board-{cfg.board_of(w.number).name}.pw"
+        auth = ["--user", f"board-{cfg.board_of(w.number).name}", "--password-file", str(creds)] if creds.exists() else []
         units[names[f"slave-{w.number}"]] = _service(
             f"omnirt slave of robot {cfg.name}, wheel {w.number} ({w.name})", target, dep, dep,
             [str(tools.slave), "--robot", cfg.name, "--wheel", str(w.number), "--connect", connect,
-             "--prefix", cfg.prefix, "--config", str(config_path)], user)
+             "--prefix", cfg.prefix, "--config", str(config_path), *auth], user)
     members = [n for role, n in names.items() if role != "target"]
     units[target] = "\n".join([
         "[Unit]", f"Description=omnirt robot {cfg.name} (all its processes)",

@@ -1,0 +1,125 @@
+"""Credentials per part of a robot (issue: only the robot's own parts may drive it, item 1).
+
+    omnirt-deploy keys ROBOT.toml [--dir DIR] [--rotate] [--for PART --export FILE]
+
+Each part (the master, every board, the simulator, drive, teleop, the monitor, calibrate,
+wheel-test, the serial router) gets its own user name and a long random password, in a folder
+outside the repository: ``$OMNIRT_KEYS`` or ``~/.config/omnirt/keys/<robot>/`` (mode 0700), one
+``<part>.pw`` file each (mode 0600, the password on its first line) and ``users.txt``, the usrpwd
+dictionary a router reads (``user:password`` a line, mode 0600). Existing credentials are kept
+unless ``--rotate``; passwords are never printed in full. ``--for PART --export FILE`` writes one
+part's user and password for another machine (a laptop's teleop).
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import stat
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..config import RobotConfig
+
+__all__ = ["KeyError_", "keys_dir", "parts_of", "make_keys", "read_password", "export_part"]
+
+TOOL_PARTS = ("master", "sim", "drive", "teleop", "monitor", "calibrate", "wheel-test")
+PASSWORD_BYTES = 24  # 32 URL-safe characters: no offline guessing from a sniffed nonce and HMAC
+
+
+class KeyError_(RuntimeError):
+    """A credentials folder or file that cannot be used (with the reason)."""
+
+
+def keys_dir(cfg: RobotConfig, override: Path | str | None = None) -> Path:
+    """Where the robot's credentials live: ``override``, $OMNIRT_KEYS, else ~/.config/omnirt/keys/<robot>."""
+    if override is not None:
+        return Path(override)
+    env = os.environ.get("OMNIRT_KEYS")
+    if env:
+        return Path(env) / cfg.name
+    base = Path(os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config")
+    return base / "omnirt" / "keys" / cfg.name
+
+
+def parts_of(cfg: RobotConfig) -> list[str]:
+    """Every part that opens a session: the tools, each board, and the serial router if any."""
+    parts = list(TOOL_PARTS)
+    parts += [f"board-{b.name}" for b in cfg.boards]
+    if any(b.serial for b in cfg.boards):
+        parts.append("serial-router")
+    return parts
+
+
+def _check_private(path: Path, mode: int) -> None:
+    st = path.stat()
+    if st.st_mode & 0o077:
+        raise KeyError_(f"{path}: readable by others (mode {stat.S_IMODE(st.st_mode):03o}); chmod {mode:o} it")
+
+
+def _write_private(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.fchmod(fd, 0o600)
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
+
+
+def read_password(path: Path) -> str:
+    """The password in a part's file (its first line); KeyError_ if others may read it or it is empty."""
+    _check_private(path, 0o600)
+    pw = path.read_text(encoding="utf-8").splitlines()[0].strip() if path.stat().st_size else ""
+    if not pw:
+        raise KeyError_(f"{path}: empty password")
+    return pw
+
+
+@dataclass(frozen=True)
+class KeysReport:
+    folder: Path
+    created: list[str]
+    kept: list[str]
+
+
+def make_keys(cfg: RobotConfig, folder: Path | str | None = None, rotate: bool = False) -> KeysReport:
+    """Create the missing credentials (all of them with ``rotate``) and rewrite users.txt."""
+    d = keys_dir(cfg, folder)
+    repo = Path(__file__).resolve().parents[3]
+    if d.resolve().is_relative_to(repo):
+        raise KeyError_(f"{d}: inside the repository; credentials must live outside it (--dir or $OMNIRT_KEYS)")
+    d.mkdir(parents=True, exist_ok=True, mode=0o700)
+    os.chmod(d, 0o700)
+    created, kept = [], []
+    users = []
+    for part in parts_of(cfg):
+        f = d / f"{part}.pw"
+        if f.exists() and not rotate:
+            pw = read_password(f)
+            kept.append(part)
+        else:
+            pw = secrets.token_urlsafe(PASSWORD_BYTES)
+            _write_private(f, pw + "\n")
+            created.append(part)
+        users.append(f"{part}:{pw}")
+    _write_private(d / "users.txt", "\n".join(users) + "\n")
+    return KeysReport(d, created, kept)
+
+
+def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str | None = None) -> Path:
+    """Write ``part``'s user and password (``user = ...``, ``password = ...``) to ``out`` (0600)."""
+    if part not in parts_of(cfg):
+        raise KeyError_(f"--for {part}: not a part of {cfg.name} ({', '.join(parts_of(cfg))})")
+    d = keys_dir(cfg, folder)
+    f = d / f"{part}.pw"
+    if not f.exists():
+        raise KeyError_(f"{f}: no credentials yet: run omnirt-deploy keys {cfg.path} first")
+    pw = read_password(f)
+    path = Path(out)
+    _write_private(path, f'user = "{part}"\npassword = "{pw}"\nrobot = "{cfg.name}"\n')
+    return path
+
+
+def masked(pw: str) -> str:
+    """What may be shown of a password: its first four characters."""
+    return pw[:4] + "…"
