@@ -36,6 +36,16 @@ def unwrap32(last: int, low: int) -> int:
     return last + ((low - last + 2**31) % 2**32 - 2**31)
 
 
+def slot_state(msg: M.BoardState, k: int, base: M.WheelState, position: int) -> M.WheelState:
+    """Slot k's WheelState: ``base`` (the wheel's last full WheelState) with the BoardState's
+    fast fields and ``position`` (its low 32 bits unwrapped by the caller)."""
+    return replace(base, wheel=getattr(msg, f"wheel_{k}"), seq=msg.seq, stamp_ns=msg.stamp_ns,
+                   setpoint_seq=msg.setpoint_seq, setpoint_age_ms=msg.setpoint_age_ms, position=position,
+                   omega_target=getattr(msg, f"omega_target_{k}"),
+                   omega_measured=getattr(msg, f"omega_measured_{k}"), duty=getattr(msg, f"duty_{k}"),
+                   faults=getattr(msg, f"faults_{k}"), mode=getattr(msg, f"mode_{k}"))
+
+
 class BoardStates:
     """Per-wheel WheelStates from the BoardStates of ``boards`` (those on board messages)."""
 
@@ -71,12 +81,7 @@ class BoardStates:
             pos = low if last is None or restarted else unwrap32(last, low)
             self._pos[number] = pos
             base = self._slow.get(number) or M.WheelState(wheel=number, setpoint_age_ms=65535)
-            out.append(replace(base, wheel=number, seq=msg.seq, stamp_ns=msg.stamp_ns,
-                               setpoint_seq=msg.setpoint_seq, setpoint_age_ms=msg.setpoint_age_ms,
-                               position=pos, omega_target=getattr(msg, f"omega_target_{k}"),
-                               omega_measured=getattr(msg, f"omega_measured_{k}"),
-                               duty=getattr(msg, f"duty_{k}"), faults=getattr(msg, f"faults_{k}"),
-                               mode=getattr(msg, f"mode_{k}")))
+            out.append(slot_state(msg, k, base, pos))
         return out
 
 

@@ -121,10 +121,16 @@ class _Listener:
         self._sub.undeclare()  # type: ignore[no-untyped-call]
 
 
-def _open(cfg: RobotConfig, connect: str | None, prog: str) -> zenoh.Session | None:
-    endpoint = connect or cfg.zenoh.slave_endpoint()
+def _robot_session(args: argparse.Namespace, prog: str) -> tuple[RobotConfig, zenoh.Session] | None:
+    """The robot file and a session to its router; None (the reason printed) when either fails."""
     try:
-        return zenoh.open(client_config(endpoint, 3.0))
+        cfg = load_robot(args.robot)
+    except ConfigError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return None
+    endpoint = args.connect or cfg.zenoh.slave_endpoint()
+    try:
+        return cfg, zenoh.open(client_config(endpoint, 3.0))
     except zenoh.ZError:
         print(f"{prog}: no router at {endpoint}: is the robot up (omnirt-deploy up {cfg.path})? "
               "Or give --connect LOCATOR", file=sys.stderr)
@@ -156,17 +162,13 @@ def main_echo(argv: list[str] | None = None) -> int:
     if args.count < 0 or args.seconds < 0:
         print("omnirt echo: --count and --seconds must not be negative", file=sys.stderr)
         return 2
-    try:
-        cfg = load_robot(args.robot)
-    except ConfigError as e:
-        print(f"omnirt echo: {e}", file=sys.stderr)
+    opened = _robot_session(args, "omnirt echo")
+    if opened is None:
         return 2
+    cfg, session = opened
     rel0 = args.key[len(f"{cfg.prefix}/{cfg.name}/"):] if args.key.startswith(f"{cfg.prefix}/{cfg.name}/") else args.key
     if "*" not in rel0 and message_type(rel0) is None:
         print(f"omnirt echo: note: {rel0!r} is not one of omnirt's keys (DESIGN.md); showing raw bytes", file=sys.stderr)
-    session = _open(cfg, args.connect, "omnirt echo")
-    if session is None:
-        return 2
     done = threading.Event()
     printed = [0]
     out_lock = threading.Lock()
@@ -209,14 +211,10 @@ def main_topics(argv: list[str] | None = None) -> int:
     if not 0.1 <= args.seconds <= 600:
         print("omnirt topics: --seconds must be 0.1..600", file=sys.stderr)
         return 2
-    try:
-        cfg = load_robot(args.robot)
-    except ConfigError as e:
-        print(f"omnirt topics: {e}", file=sys.stderr)
+    opened = _robot_session(args, "omnirt topics")
+    if opened is None:
         return 2
-    session = _open(cfg, args.connect, "omnirt topics")
-    if session is None:
-        return 2
+    cfg, session = opened
     with session:
         lst = _Listener(session, cfg, "**")
         t0 = time.monotonic()

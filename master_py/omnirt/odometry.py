@@ -47,13 +47,13 @@ class Odometry:
     (or to ``reset(..., gyro_yaw=...)`` if given there).
     """
 
-    __slots__ = ("_cols", "_n", "_x", "_y", "_theta", "_distance", "_twist", "_gyro_offset")
+    __slots__ = ("_geometry", "_n", "_x", "_y", "_theta", "_distance", "_twist", "_gyro_offset")
 
     def __init__(self, geometry: Geometry, pose: Pose2d | None = None) -> None:
         if geometry.center_of_rotation != (0.0, 0.0):
             geometry = geometry.with_center_of_rotation(0.0, 0.0)
-        self._cols = geometry.forward_columns
-        self._n = len(self._cols)
+        self._geometry = geometry
+        self._n = len(geometry.forward_columns)
         self._x = self._y = self._theta = 0.0
         self._distance = 0.0
         self._twist: ChassisSpeeds | None = None
@@ -103,7 +103,7 @@ class Odometry:
                 f"wheel position deltas must have {self._n} entries (one per wheel), "
                 f"got {len(deltas)}"
             )
-        dx, dy, dth = self._forward(deltas)
+        dx, dy, dth = self._geometry.forward_raw(deltas)
         if not math.isfinite(dx + dy + dth):
             raise ValueError(f"wheel position deltas must be finite numbers, got {list(deltas)!r}")
         if dt is not None and not (math.isfinite(dt) and dt > 0.0):
@@ -137,16 +137,8 @@ class Odometry:
             raise ValueError(
                 f"wheel rates must have {self._n} entries (one per wheel), got {len(wheel_rates_rad_s)}"
             )
-        return ChassisSpeeds(*self._forward(wheel_rates_rad_s))
+        return ChassisSpeeds(*self._geometry.forward_raw(wheel_rates_rad_s))
 
-    def _forward(self, per_wheel: Sequence[float]) -> tuple[float, float, float]:
-        """The forward map: per-wheel values (rotations or speeds) to (x, y, theta) of the body."""
-        x = y = th = 0.0
-        for (a, b, c), v in zip(self._cols, per_wheel):
-            x += a * v
-            y += b * v
-            th += c * v
-        return x, y, th
 
 
 class WheelRates:

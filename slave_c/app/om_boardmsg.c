@@ -144,10 +144,7 @@ void om_boardmsg_report(om_boardmsg_t *b, int64_t now_ns) {
         due = true;
         /* Keep the phase; after a gap longer than a period restart from now. */
         const bool in_phase = b->reported && now_ns - b->next_report_ns < period;
-        b->next_report_ns = (in_phase ? b->next_report_ns : now_ns) + period;
-        if (b->next_report_ns <= now_ns) {
-            b->next_report_ns = now_ns + period;
-        }
+        b->next_report_ns = (in_phase ? b->next_report_ns : now_ns) + period; /* > now_ns either way */
         b->reported = true;
         memset(&st, 0, sizeof st);
         st.seq = ++b->seq;

@@ -124,11 +124,12 @@ class Geometry:
         Raises ValueError if the count is wrong or any speed is NaN/inf.
         """
         finite_vector("wheel speeds", wheel_speeds, len(self._inverse))
-        vx, vy, w = self._forward_raw(wheel_speeds)
+        vx, vy, w = self.forward_raw(wheel_speeds)
         return ChassisSpeeds(vx, vy, w)
 
-    def _forward_raw(self, wheel_values: Sequence[float]) -> tuple[float, float, float]:
-        """Forward map without checks (wheel_values already validated)."""
+    def forward_raw(self, wheel_values: Sequence[float]) -> tuple[float, float, float]:
+        """Forward map without checks (wheel_values already validated): per-wheel values
+        (speeds, or rotations for odometry) to (x, y, theta) of the body."""
         vx = vy = w = 0.0
         for (a, b, c), s in zip(self._forward_cols, wheel_values):
             vx += a * s

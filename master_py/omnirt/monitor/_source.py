@@ -13,13 +13,13 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Union
 
 import zenoh
 
 from .. import messages as m
-from ..boards import unwrap32
+from ..boards import slot_state, unwrap32
 from ..zconf import client_config
 
 __all__ = ["Path", "Item", "KINDS", "open_session", "Source"]
@@ -150,11 +150,7 @@ class Source:
                 pos = low if last is None else unwrap32(last, low)
                 self._pos[n] = pos
                 base = self._full.get(n) or m.WheelState(wheel=n)
-            msg = replace(base, wheel=n, seq=b.seq, stamp_ns=b.stamp_ns, setpoint_seq=b.setpoint_seq,
-                          setpoint_age_ms=b.setpoint_age_ms, position=pos,
-                          omega_target=getattr(b, f"omega_target_{k}"),
-                          omega_measured=getattr(b, f"omega_measured_{k}"), duty=getattr(b, f"duty_{k}"),
-                          faults=getattr(b, f"faults_{k}"), mode=getattr(b, f"mode_{k}"))
+            msg = slot_state(b, k, base, pos)
             self._count("state", True)
             self._out.put(("state", n, msg, t))
 
