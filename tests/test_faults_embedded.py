@@ -29,7 +29,10 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             wait_wall(lambda: all(slave_log_events(rig.log(f"slave-{w.number}"), "session lost")
                                   for w in cfg.wheels), 30, "every slave to see the link go")
             status_seq_before = max(x.seq for x in rig.status.snapshot())  # type: ignore[attr-defined]
-            n_sps = [len(sp.snapshot()) for sp in rig.setpoints]
+            # The old master's line: in lockstep it sends seq n at start + n periods (a member of
+            # the barrier misses no period), so stamp - seq * period is its constant.
+            period = 1_000_000_000 // cfg.rates.control_hz
+            old_line = [sp.last.stamp_ns - sp.last.seq * period for sp in rig.setpoints]  # type: ignore[attr-defined]
             rig.dep.restart("master", wait_healthy_s=0)  # type: ignore[union-attr]
             t_back, t_back_unix = time.monotonic(), time.time()
             # Samples the old router sent may still be in our session's hands after the kill. Our
@@ -40,7 +43,6 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             rig.status.wait(lambda xs: any(x.seq < status_seq_before for x in xs[-5:]), UP_TIMEOUT_S,  # type: ignore[attr-defined]
                             "the new master's first Status")
             n_states = [len(st.snapshot()) for st in rig.states]
-            seq_before = [max(x.setpoint_seq for x in st.snapshot()) for st in rig.states]  # type: ignore[attr-defined]
             n_status = len(rig.status.snapshot())
             wait_wall(lambda: len(master_log_events(rig.log("master"), " is up")) >= up_before + len(cfg.wheels), 30,
                       "the new master to see every wheel")
@@ -57,31 +59,35 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
         for j, w in enumerate(cfg.wheels):
             after = rig.states[j].snapshot()[n_states[j]:]
             assert after, f"wheel {w.number}: no state after the restart"
-            # The new master counts its setpoints from 1 again, one per control period, so its
-            # own seq reaches the old one after (seq_before - 1) periods: only a state from before
-            # then can show the old master's setpoint.
-            # The new master's setpoints: where the stream stops being one master's (each next
-            # setpoint of one master has the next seq and is one period later; late ones of the
-            # old master may come after the snapshot). A new master that began later cannot
-            # continue the old one's (seq, stamp) line: that would put its start at the old one's.
+            # Judged on the wheel's own report, not on what this recorder heard of the new master
+            # (its session reconnects after the slaves', so it misses the new master's first
+            # setpoints). The seq ranges of the two masters overlap; their lines do not: the new
+            # master began later, so stamp - seq * period is larger for each of its setpoints
+            # (more so if it missed periods before joining the barrier). Every setpoint of the old
+            # master is stamped at or before old_last; each of the new master's a period or more
+            # after it (it starts on the next period boundary). A state stamped t with
+            # setpoint_age_ms a counts its setpoint's age from (t - (a+1) ms, t - a ms]: from the
+            # setpoint's stamp, or from the wheel's own clock when the stamp is ahead of it.
             sps = rig.setpoints[j].snapshot()
-            period = 1_000_000_000 // cfg.rates.control_hz
-            reset = next((i for i in range(max(1, n_sps[j]), len(sps))
-                          if not (sps[i].seq == sps[i - 1].seq + 1 and sps[i].stamp_ns == sps[i - 1].stamp_ns + period)),  # type: ignore[attr-defined]
-                         len(sps))
-            new_sps = sps[reset:]
-            assert new_sps, f"wheel {w.number}: no setpoint from the new master"
-            first = min(new_sps, key=lambda x: x.seq)  # type: ignore[attr-defined]
-            horizon = first.stamp_ns + (seq_before[j] - first.seq) * (1_000_000_000 // cfg.rates.control_hz)  # type: ignore[attr-defined]
-            bad = [x for x in after if x.mode == M.MODE_RUNNING and x.setpoint_seq == seq_before[j]  # type: ignore[attr-defined]
-                   and x.stamp_ns < horizon]  # type: ignore[attr-defined]
-            assert not bad, f"wheel {w.number} drove from the old master's setpoint {seq_before[j]}: {bad[0]}"
+            old_last = max(x.stamp_ns for x in sps if x.stamp_ns - x.seq * period <= old_line[j])  # type: ignore[attr-defined]
+            bad = [x for x in after if x.mode == M.MODE_RUNNING  # type: ignore[attr-defined]
+                   and x.stamp_ns - x.setpoint_age_ms * 1_000_000 <= old_last + period // 2]  # type: ignore[attr-defined]
+            assert not bad, f"wheel {w.number} drove from a setpoint of the old master (last stamped {old_last}): {bad[0]}"
             running = [x for x in after if x.mode == M.MODE_RUNNING]  # type: ignore[attr-defined]
-            # It runs again on a setpoint the new master sent (seq ranges of the two masters
-            # overlap, so the stamp tells: not before the new master's first setpoint).
-            top = max(x.seq for x in new_sps)  # type: ignore[attr-defined]
-            assert running and running[0].stamp_ns >= first.stamp_ns and first.seq <= running[0].setpoint_seq <= top, (  # type: ignore[attr-defined]
-                running[:1], first)
+            assert running, f"wheel {w.number} did not run again"
+            # Where this recorder did hear the new master's setpoint a running state names, the
+            # state's age agrees with that setpoint's stamp.
+            new_sps = {x.seq: x for x in sps if x.stamp_ns - x.seq * period > old_line[j]}  # type: ignore[attr-defined]
+            checked = 0
+            for x in running:
+                sp = new_sps.get(x.setpoint_seq)  # type: ignore[attr-defined]
+                if sp is not None:
+                    fresh_hi = x.stamp_ns - x.setpoint_age_ms * 1_000_000  # type: ignore[attr-defined]
+                    # (A setpoint stamped ahead of the wheel's clock counts from the wheel's now:
+                    # the wheel may lag the simulator by a tick.)
+                    assert fresh_hi - 1_000_000 < sp.stamp_ns <= fresh_hi + period // 2, (x, sp)  # type: ignore[attr-defined]
+                    checked += 1
+            assert checked, f"wheel {w.number}: no running state on a setpoint this recorder heard"
         Report([]).add(f"master (embedded router) SIGKILL + restart: slaves reconnected "
                        f"{min(reconnect):.2f}-{max(reconnect):.2f} s (wall, from the port listening again); "
                        f"the new master saw every wheel after {min(seen):.2f}-{max(seen):.2f} s; "

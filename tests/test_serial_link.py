@@ -115,13 +115,20 @@ def _wheel_states(series: dict[str, Series], rig: Rig) -> list[Series]:
     return [series[f"state{w.number}"] for w in rig.cfg.wheels]
 
 
-def _driving_again(rig: Rig, series: dict[str, Series], t_mono: float, timeout: float) -> list[M.WheelState]:
+def _driving_again(rig: Rig, series: dict[str, Series], t_mono: float, timeout: float, *,
+                   stop_seen: bool = True) -> list[M.WheelState]:
     """For every wheel, the first state stamped after ``t_mono`` that shows it stopped (not
-    running), then the first running one after that: returns the latter, per wheel."""
+    running), then the first running one after that: returns the latter, per wheel. With
+    ``stop_seen=False`` the stop is known otherwise (a killed board, whose wheels the master
+    marked lost: the new process may be running before its first report), and this is the first
+    running state stamped after ``t_mono``."""
     out = []
     t_ns = int(t_mono * 1e9)
     for st in _wheel_states(series, rig):
         def again(xs: list[M.WheelState]) -> M.WheelState | None:
+            if not stop_seen:
+                return next((x for x in xs if x.stamp_ns > t_ns and x.mode == M.MODE_RUNNING
+                             and abs(x.omega_target) > 1), None)
             stopped = next((x for x in xs if x.stamp_ns > t_ns and x.mode != M.MODE_RUNNING), None)
             if stopped is None:
                 return None
@@ -214,7 +221,8 @@ def test_serialBoard_killedAndRestarted_drivesAgainOnFreshCommand(rt: tuple[Rig,
                   "the master to mark the board's wheels lost")
         dep.restart("board-base", wait_healthy_s=0)  # type: ignore[attr-defined]
         t_up = time.monotonic()
-        again = _driving_again(rig, series, t_kill, 20)
+        # A killed process reports nothing: every state stamped after the kill is the new one's.
+        again = _driving_again(rig, series, t_kill, 20, stop_seen=False)
     took = [x.stamp_ns / 1e9 - t_up for x in again]
     print(f"\nboard restarted: driving again after {max(took):.2f} s (board's clock)")
     assert max(took) <= 2.0, took
