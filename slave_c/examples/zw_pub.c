@@ -4,16 +4,21 @@
  *   zw-pub -e tcp/127.0.0.1:7447 -k demo/key -v value [-n count] [-i interval_ms]
  *          [--encoding N] [--schema S] [--attachment S] [--size N] [--seq]
  *          [--use-id] [--token KEY] [--lease-ms MS] [--linger-ms MS] [--delete]
+ *          [--user NAME --password-file FILE] [--opens N]
  *
  * -n 0 publishes forever (until SIGINT/SIGTERM). --size N sends an N-byte
  * payload (byte i = i % 251) instead of -v. --token KEY also declares a
  * liveliness token. --linger-ms keeps the session open after the last put.
+ * --user/--password-file sign in (usrpwd; the file's first line is the password).
+ * --opens N only opens and closes N sessions, printing each open's time in
+ * microseconds on stdout (bench/run's session-open row).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "omni/zw.h"
 
@@ -29,7 +34,50 @@ static uint8_t g_big[1u << 20];
 static void usage(void) {
     fprintf(stderr, "usage: zw-pub -e tcp/HOST:PORT -k KEY [-v VALUE] [-n COUNT] [-i MS] "
                     "[--encoding N] [--schema S] [--attachment S] [--size N] [--seq] [--use-id] "
-                    "[--token KEY] [--lease-ms MS] [--linger-ms MS] [--delete]\n");
+                    "[--token KEY] [--lease-ms MS] [--linger-ms MS] [--delete] "
+                    "[--user NAME --password-file FILE] [--opens N]\n");
+}
+
+static char g_password[ZW_AUTH_MAX + 1];
+
+static int read_password(const char *path) {
+    FILE *f = fopen(path, "r");
+    if (f == NULL || fgets(g_password, (int)sizeof g_password, f) == NULL) {
+        fprintf(stderr, "zw-pub: cannot read a password from %s\n", path);
+        if (f != NULL) {
+            fclose(f);
+        }
+        return -1;
+    }
+    fclose(f);
+    g_password[strcspn(g_password, "\r\n")] = '\0';
+    return 0;
+}
+
+static uint64_t now_us(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
+}
+
+/* Open and close n sessions, one after another; each open's time (us) on stdout. */
+static int time_opens(const char *ep, const zw_options_t *opts, long n) {
+    for (long i = 0; i < n && !g_stop; i++) {
+        const uint64_t t0 = now_us();
+        zw_result_t rc = zw_open(&g_session, ep, opts, zw_plat_now_ms());
+        while (rc >= 0 && !zw_is_connected(&g_session) && !g_stop && now_us() - t0 < 10000000u) {
+            rc = zw_poll(&g_session, zw_plat_now_ms(), 5u);
+        }
+        const uint64_t t1 = now_us();
+        const bool ok = zw_is_connected(&g_session);
+        zw_close(&g_session);
+        if (!ok) {
+            fprintf(stderr, "zw-pub: open %ld to %s failed (%d: %s)\n", i, ep, rc, zw_strerror(rc));
+            return 1;
+        }
+        printf("%llu\n", (unsigned long long)(t1 - t0));
+    }
+    return 0;
 }
 
 /* Poll the session for ms milliseconds (or until stopped). */
@@ -62,6 +110,9 @@ int main(int argc, char **argv) {
     int seq = 0;
     int use_id = 0;
     int del = 0;
+    long opens = 0;
+    const char *user = NULL;
+    const char *password_file = NULL;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
@@ -98,6 +149,12 @@ int main(int argc, char **argv) {
             lease = strtol(v, NULL, 10), i++;
         } else if (!strcmp(a, "--linger-ms")) {
             linger = strtol(v, NULL, 10), i++;
+        } else if (!strcmp(a, "--opens")) {
+            opens = strtol(v, NULL, 10), i++;
+        } else if (!strcmp(a, "--user")) {
+            user = v, i++;
+        } else if (!strcmp(a, "--password-file")) {
+            password_file = v, i++;
         } else {
             usage();
             return 2;
@@ -114,6 +171,20 @@ int main(int argc, char **argv) {
     zw_options_t opts;
     zw_options_default(&opts);
     opts.lease_ms = (uint32_t)lease;
+    if ((user == NULL) != (password_file == NULL)) {
+        fprintf(stderr, "zw-pub: --user and --password-file go together\n");
+        return 2;
+    }
+    if (password_file != NULL) {
+        if (read_password(password_file) != 0) {
+            return 2;
+        }
+        opts.auth_user = user;
+        opts.auth_password = g_password;
+    }
+    if (opens > 0) {
+        return time_opens(ep, &opts, opens);
+    }
     zw_result_t rc = zw_open(s, ep, &opts, zw_plat_now_ms());
     if (rc == ZW_ERR_ARG) {
         fprintf(stderr, "zw-pub: bad endpoint %s\n", ep);

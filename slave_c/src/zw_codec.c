@@ -276,6 +276,11 @@ zw_result_t zw_enc_open_syn(zw_writer_t *w, uint32_t lease_ms, uint32_t initial_
     if (user == NULL) {
         return ZW_OK;
     }
+#if !ZW_WITH_AUTH
+    (void)password;
+    (void)nonce;
+    return ZW_ERR_UNSUPPORTED;
+#else
     const size_t ulen = strlen(user);
     const size_t plen = password != NULL ? strlen(password) : 0u;
     if (ulen == 0u || ulen > 128u || plen > 128u) {
@@ -298,6 +303,7 @@ zw_result_t zw_enc_open_syn(zw_writer_t *w, uint32_t lease_ms, uint32_t initial_
     const zw_result_t rc = zw_w_bytes(w, mac, sizeof mac);
     memset(mac, 0, sizeof mac);
     return rc;
+#endif
 }
 
 zw_result_t zw_dec_open_ack(zw_reader_t *r, uint32_t sn_mask, zw_open_ack_t *ack) {

@@ -539,6 +539,11 @@ zw_result_t zw_open(zw_session_t *s, const char *locator, const zw_options_t *op
     } else {
         zw_options_default(&s->opts);
     }
+#if !ZW_WITH_AUTH
+    if (s->opts.auth_user != NULL) {
+        return ZW_ERR_UNSUPPORTED; /* built without sign-in (ZW_WITH_AUTH 0) */
+    }
+#endif
     if (s->opts.lease_ms < 100u) {
         s->opts.lease_ms = 100u;
     }

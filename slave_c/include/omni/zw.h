@@ -40,6 +40,12 @@ extern "C" {
 #ifndef ZW_FRAG_BUF_SIZE
 #define ZW_FRAG_BUF_SIZE 1024
 #endif
+/** usrpwd sign-in (SHA3-256, HMAC, the Auth extension: about 1.9 KB of Cortex-M4 flash). 0 leaves
+ * it out: zw_open then refuses options with an auth_user (ZW_ERR_UNSUPPORTED). build-firmware
+ * builds images without credentials so. */
+#ifndef ZW_WITH_AUTH
+#define ZW_WITH_AUTH 1
+#endif
 /** Local subscribers. */
 #ifndef ZW_MAX_SUBSCRIBERS
 #define ZW_MAX_SUBSCRIBERS 6
