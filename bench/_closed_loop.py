@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from omnirt.drive import follow  # noqa: E402
 from omnirt.timesource import SimTime  # noqa: E402
 from omnirt.trajectory import builtin_path  # noqa: E402
-from rig import Rig, measure_motion, measure_wheel_step, robot_copy  # noqa: E402
+from rig import Rig, measure_motion, measure_wheel_step, robot_copy, throwaway_keys  # noqa: E402
 
 
 def row(what: str, value: str, target: str) -> None:
@@ -22,6 +22,7 @@ def row(what: str, value: str, target: str) -> None:
 
 
 def main() -> None:
+    throwaway_keys()
     t_start = time.monotonic()
     print(f"{'measure':44} {'value':>22}   target")
     with tempfile.TemporaryDirectory() as d:

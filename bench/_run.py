@@ -44,7 +44,9 @@ import _zenoh_rtt as rtt  # noqa: E402
 from _cpus import set_affinity  # noqa: E402
 from omnirt import deploy  # noqa: E402
 from omnirt import messages as M  # noqa: E402
-from omnirt.zconf import client_config, router_config  # noqa: E402
+from omnirt.config import load_robot  # noqa: E402
+from omnirt.zconf import client_config, part_config, router_config  # noqa: E402
+from rig import throwaway_keys  # noqa: E402
 
 BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
 SEED = ROOT / "deploy" / "robots" / "seed-sim.toml"
@@ -94,6 +96,41 @@ def echo_latency(n: int) -> None:
     row("echo RTT, Python router session ↔ C zw-echo (p50 / p99 / p99.9)", fmt3(pc),
         f"× {pc[0] / pp[0]:.2f} / {pc[1] / pp[1]:.2f} / {pc[2] / pp[2]:.2f} of zenoh-python")
     row("echo RTT, Python router session ↔ zenoh-python client echo (baseline)", fmt3(pp), "1")
+
+
+def session_open(tmp: Path, n: int) -> None:
+    """Session open time (connect → session up) against a Python router without and with usrpwd
+    sign-in, for the C client (zw-pub --opens) and zenoh-python; interleaved, so both see the
+    same machine. The signed-in router also runs default-deny access control (the robot's)."""
+    from omnirt.security import Credentials
+    pw = "b" * 32
+    users = tmp / "bench-users.txt"
+    users.write_text(f"bench:{pw}\n")
+    users.chmod(0o600)
+    (tmp / "bench.pw").write_text(pw + "\n")
+    (tmp / "bench.pw").chmod(0o600)
+    acl = {"enabled": True, "default_permission": "deny", "rules": [], "subjects": [], "policies": []}
+    plain_ep, auth_ep = f"tcp/127.0.0.1:{rtt.free_port()}", f"tcp/127.0.0.1:{rtt.free_port()}"
+    times: dict[tuple[str, bool], list[float]] = {(c, a): [] for c in ("zw", "py") for a in (False, True)}
+    with zenoh.open(router_config([plain_ep])), \
+            zenoh.open(router_config([auth_ep], users_file=str(users), acl=acl)):
+        for _ in range(5):
+            for auth in (False, True):
+                ep = auth_ep if auth else plain_ep
+                argv = [str(BUILD / "zw-pub"), "-e", ep, "--opens", str(max(1, n // 5))]
+                if auth:
+                    argv += ["--user", "bench", "--password-file", str(tmp / "bench.pw")]
+                out = subprocess.run(argv, capture_output=True, text=True, check=True).stdout
+                times[("zw", auth)] += [int(x) / 1000 for x in out.split()]
+                creds = Credentials("bench", pw) if auth else None
+                for _ in range(max(1, n // 25)):
+                    t0 = time.perf_counter()
+                    zenoh.open(client_config(ep, 5.0, creds)).close()  # type: ignore[no-untyped-call]
+                    times[("py", auth)].append((time.perf_counter() - t0) * 1e3)
+    for client, label in (("zw", "C zw"), ("py", "zenoh-python")):
+        plain, auth = statistics.median(times[(client, False)]), statistics.median(times[(client, True)])
+        row(f"session open, {label}: without / with usrpwd sign-in (median ms)",
+            f"{plain:.2f} / {auth:.2f}", f"{auth / plain:.2f}")
 
 
 def slave_setpoint_to_state(seconds: float) -> None:
@@ -168,7 +205,7 @@ def realtime_run(tmp: Path, control_hz: int, seconds: float, cpu: bool) -> None:
         st = dep.state
         pids = {p.name: p.pid for p in st.processes}
         statuses: list[M.Status] = []
-        with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
+        with zenoh.open(part_config(load_robot(cfg), "drive", f"tcp/127.0.0.1:{port}")) as s:
             s.declare_subscriber("omni/seed/status", lambda smp: statuses.append(M.Status.decode(smp.payload.to_bytes())))
             pub = s.declare_publisher("omni/seed/cmd/twist")
             c0 = {n: _tree_cpu(p) for n, p in pids.items()}
@@ -244,6 +281,25 @@ def firmware() -> None:
             text, data, bss = (int(x) for x in sz.splitlines()[1].split()[:3])
             row(f"firmware {board}, four wheels on a UART (-Os, newlib-nano): flash (text+data) / RAM (data+bss, 4 KiB stack incl.)",
                 f"{(text + data) / 1000:.1f} KB / {(data + bss) / 1000:.1f} KB", "(goals ≤ 48 KB / ≤ 24 KB)")
+        # What signing in costs an image: the same board with usrpwd credentials baked in.
+        board = boards[0]
+        pw = Path(out) / "bench.pw"
+        pw.write_text("b" * 32 + "\n")
+        pw.chmod(0o600)
+        flash = []
+        for auth in ([], ["--user", "seed.board-bench", "--password-file", str(pw)]):
+            sub = Path(out) / ("auth" if auth else "plain")
+            r = subprocess.run([str(bf), "--board", board, "--robot", "seed", "--wheels", "1,2,3,4", *auth,
+                                "--out", str(sub)], capture_output=True, text=True, cwd=ROOT, check=False)
+            elf = sub / f"omnirt-fw-seed-{board}.elf"
+            if r.returncode != 0 or not elf.is_file():
+                row(f"firmware {board}: usrpwd sign-in", f"build failed: {r.stderr.strip()[-200:]}", "")
+                return
+            sz = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True).stdout
+            text, data, _ = (int(x) for x in sz.splitlines()[1].split()[:3])
+            flash.append(text + data)
+        row(f"firmware {board}: flash growth with usrpwd sign-in (SHA3-256 + HMAC + the Auth extension)",
+            f"+{(flash[1] - flash[0]) / 1000:.1f} KB", f"(goal ≤ 3 KB; {flash[1] / flash[0]:.3f}× the image)")
 
 
 def qemu_session_open(tmp: Path, n: int) -> None:
@@ -372,6 +428,7 @@ def machine() -> str:
 
 
 def main() -> int:
+    throwaway_keys()
     ap = argparse.ArgumentParser(prog="bench/run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test of the suite)")
     ap.add_argument("--skip-firmware", action="store_true")
@@ -385,6 +442,7 @@ def main() -> int:
         steps = [
             ("echo latency", lambda: echo_latency(500 if q else 5000)),
             ("slave setpoint->state", lambda: slave_setpoint_to_state(2 if q else 10)),
+            ("session open", lambda: session_open(tmp, 50 if q else 250)),
             ("master 100 Hz + CPU", lambda: realtime_run(tmp, 100, 3 if q else 15, cpu=True)),
             ("master 1 kHz", lambda: realtime_run(tmp, 1000, 3 if q else 10, cpu=False)),
             ("lockstep RTF", lambda: lockstep_rtf(tmp, 2 if q else 8)),

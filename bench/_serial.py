@@ -107,6 +107,8 @@ def line_load(row: Row, tmp: Path, seconds: float) -> None:
 
 
 def main() -> int:
+    from rig import throwaway_keys
+    throwaway_keys()
     import tempfile
 
     def row(what: str, fig: str, ratio: str = "") -> None:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
@@ -13,10 +15,22 @@ from typing import Callable, Iterator, Sequence
 import pytest
 import zenoh
 
-from omnirt.zconf import client_config, router_config
+from omnirt.config import load_robot
+from omnirt.deploy._keys import make_keys
+from omnirt.security import Credentials
+from omnirt.zconf import client_config, robot_router_config, router_config
 from rig import Series, free_port
 
 ROOT = Path(__file__).resolve().parent.parent
+
+# Every robot's credentials (omnirt-deploy keys) for this run: a private folder outside the
+# repository, which every process the tests start inherits, removed at the end.
+_KEYS = tempfile.mkdtemp(prefix="omnirt-test-keys-")
+os.environ["OMNIRT_KEYS"] = _KEYS
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    shutil.rmtree(_KEYS, ignore_errors=True)
 BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
 PYTHON = sys.executable
 OMNIRT = [PYTHON, "-m", "omnirt.cli"]
@@ -124,12 +138,24 @@ def router(endpoint: str) -> Iterator[zenoh.Session]:
 
 
 @pytest.fixture
+def robot_router(endpoint: str) -> Iterator[zenoh.Session]:
+    """The seed robot's router on ``endpoint``, with the robot's security (deploy/robots/seed-sim.toml
+    has it on): the seed robot's tools sign in to it; this session (the router's own) is not
+    filtered, so it may play any part."""
+    cfg = load_robot(ROOT / "deploy" / "robots" / "seed-sim.toml")
+    make_keys(cfg)
+    with zenoh.open(robot_router_config(cfg, [endpoint])) as s:
+        yield s
+
+
+@pytest.fixture
 def client_session() -> Callable[[str], zenoh.Session]:
-    """Open client sessions to an endpoint; all closed at teardown."""
+    """Open client sessions to an endpoint (signed in with the credentials given, if any); all
+    closed at teardown."""
     opened: list[zenoh.Session] = []
 
-    def open_(ep: str) -> zenoh.Session:
-        s = zenoh.open(client_config(ep))
+    def open_(ep: str, creds: Credentials | None = None) -> zenoh.Session:
+        s = zenoh.open(client_config(ep, creds=creds))
         opened.append(s)
         return s
 

@@ -25,7 +25,9 @@ from omnirt.boards import subscribe_wheel_states
 from omnirt.config import RobotConfig, load_robot
 from omnirt.master import wheel_config_message
 from omnirt.timesource import SimTime
-from omnirt.zconf import client_config, router_config
+from omnirt.deploy._keys import keys_dir, make_keys
+from omnirt.security import user_of
+from omnirt.zconf import part_config, robot_router_config
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
@@ -48,7 +50,29 @@ def robot_copy(dst_dir: Path, src: Path = SEED_SIM, port: int | None = None,
         text = edit(text)
     dst = dst_dir / src.name
     dst.write_text(text)
+    cfg = load_robot(dst)
+    if cfg.security.enabled:  # every part's credentials, as omnirt-deploy keys makes them
+        make_keys(cfg)
     return dst
+
+
+def throwaway_keys() -> None:
+    """Unless $OMNIRT_KEYS is set: the robots' credentials in a private temporary folder, removed
+    at exit (benchmarks: their robots are throwaway copies)."""
+    if os.environ.get("OMNIRT_KEYS"):
+        return
+    import atexit
+    import tempfile
+    d = tempfile.mkdtemp(prefix="omnirt-keys-")
+    os.environ["OMNIRT_KEYS"] = d
+    atexit.register(shutil.rmtree, d, True)
+
+
+def board_login(cfg: RobotConfig, board: str) -> list[str]:
+    """omnirt-slave's sign-in arguments for ``board`` (none when the robot runs without security)."""
+    if not cfg.security.enabled:
+        return []
+    return ["--user", user_of(cfg, f"board-{board}"), "--password-file", str(keys_dir(cfg) / f"board-{board}.pw")]
 
 
 class Series:
@@ -185,6 +209,8 @@ class Rig:
         self.router: zenoh.Session | None = None
         self.session: zenoh.Session | None = None
         self._deployment: object | None = None
+        # The part this test's session plays: the master when the test plays it, else a driver.
+        self.role = "drive" if with_master else "master"
 
     # -- processes ------------------------------------------------------------------------------
 
@@ -199,7 +225,8 @@ class Rig:
 
     def slave_argv(self, n: int) -> list[str]:
         return [str(BUILD / "omnirt-slave"), "--robot", self.cfg.name, "--prefix", self.cfg.prefix,
-                "--wheel", str(n), "--connect", self.endpoint, "--hal", "sim", *self.slave_args]
+                "--wheel", str(n), "--connect", self.endpoint, "--hal", "sim",
+                *board_login(self.cfg, self.cfg.board_of(n).name), *self.slave_args]
 
     def sim_argv(self) -> list[str]:
         argv = [sys.executable, "-m", "omnisim", "--robot", str(self.cfg_path), "--endpoint", self.endpoint]
@@ -216,7 +243,7 @@ class Rig:
                 if self.faults:
                     raise ValueError("faults need with_master=False (deploy starts the sim without them)")
             else:
-                self.router = zenoh.open(router_config([self.endpoint]))
+                self.router = zenoh.open(robot_router_config(self.cfg, [self.endpoint]))
                 for b in self.cfg.boards:
                     if b.implied:
                         self.start(f"slave-{b.wheels[0]}", self.slave_argv(b.wheels[0]))
@@ -229,7 +256,7 @@ class Rig:
                         argv += ["--board", b.name]
                     self.start(f"board-{b.name}", argv)
                 self.start("sim", self.sim_argv())
-            self.session = zenoh.open(client_config(self.endpoint))
+            self.session = zenoh.open(part_config(self.cfg, self.role, self.endpoint))
             self.clock = SimClock(self.session, self.cfg.key("clock"))
             self.truth = Series(self.session, self.cfg.key("sim", "truth"), M.Odometry.decode)
         except BaseException:
@@ -335,7 +362,7 @@ def hold(rig: Rig, clock: SimClock, duration_s: float, vx: float = 0.0, vy: floa
     """Publish a body-frame twist every 50 ms of sim time for ``duration_s``, in step with the
     simulator (``Pacer``); returns the end time."""
     assert rig.session is not None
-    pacer = Pacer(rig.session, rig.cfg, "test-hold")
+    pacer = Pacer(rig.session, rig.cfg, rig.role)
     try:
         t = pacer.start(clock)
         end = t + int(duration_s * 1e9)
@@ -395,7 +422,7 @@ def measure_wheel_step(rig: Rig, target: float = 10.0, pattern: Sequence[int] = 
     rig.push_configs()
     clock = rig.clock
     states = [Series(s, cfg.key("wheel", w.number, "state"), M.WheelState.decode) for w in cfg.wheels]
-    pacer = Pacer(s, cfg, "test-step")  # the setpoints keep pace with sim time: no watchdog trips
+    pacer = Pacer(s, cfg, "master")  # the setpoints keep pace with sim time: no watchdog trips
     try:
         t = t0 = pacer.start(clock)
         t_step = t0 + 100 * MS

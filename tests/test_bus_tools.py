@@ -9,10 +9,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from conftest import OMNIRT, ROOT
 from omnirt import messages as M
 from omnirt.bus import describe, message_type
+from omnirt.zconf import part_config
 from rig import Rig, robot_copy
 
 
@@ -49,8 +51,7 @@ def test_echo_wildcard_everyWheelsEncoder(robot: Rig) -> None:
 
 def test_echo_badPayload_shownAndCounted_notFatal(robot: Rig) -> None:
     """A payload that does not decode is a line of its own, never a crash."""
-    s = robot.session
-    assert s is not None
+    s = zenoh.open(part_config(robot.cfg, "teleop", robot.endpoint))  # cmd/ is teleop's to put
     pub = s.declare_publisher(robot.cfg.key("cmd", "twist"))
     stop = threading.Event()
 
@@ -68,6 +69,7 @@ def test_echo_badPayload_shownAndCounted_notFatal(robot: Rig) -> None:
         stop.set()
         t.join(5)
     pub.undeclare()  # type: ignore[no-untyped-call]
+    s.close()  # type: ignore[no-untyped-call]
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert any("! undecodable Twist (3 bytes)" in x and "length 3, expected" in x for x in lines), r.stdout

@@ -19,7 +19,9 @@ from omnirt import messages as M
 from omnirt.config import load_robot
 from omnirt.control import geometry_from_config
 from omnirt.kinematics import ChassisSpeeds
-from omnirt.zconf import client_config
+from omnirt.deploy._keys import make_keys
+from omnirt.zconf import part_config
+from rig import board_login
 
 SEED = ROOT / "deploy" / "robots" / "seed-sim.toml"
 SEED_TEXT = SEED.read_text()
@@ -32,6 +34,9 @@ SLAVE = BUILD / "omnirt-slave"
 def write(tmp_path: Path, text: str, name: str = "robot.toml") -> Path:
     p = tmp_path / name
     p.write_text(text)
+    cfg = load_robot(p)
+    if cfg.security.enabled:  # the parts' credentials, as omnirt-deploy up makes them
+        make_keys(cfg)
     return p
 
 
@@ -321,7 +326,7 @@ def start_robot(procs: Procs, hardware: Path, port: int, faults: list[str], tag:
     procs.start(f"sim{tag}", args)
     for n in (1, 2, 3, 4):
         procs.start(f"slave{n}{tag}", [str(SLAVE), "--robot", CFG.name, "--wheel", str(n), "--connect", ep,
-                                       "--hal", "sim"])
+                                       "--hal", "sim", *board_login(CFG, f"wheel{n}")])
 
 
 def drive_forward(procs: Procs, robot: Path, port: int) -> tuple[float, float]:
@@ -329,7 +334,7 @@ def drive_forward(procs: Procs, robot: Path, port: int) -> tuple[float, float]:
     relative to the start heading, deg; distance, m)."""
     procs.start("master", [*OMNIRT, "master", "--robot", str(robot)])
     ep = f"tcp/127.0.0.1:{port}"
-    with zenoh.open(client_config(ep)) as s:
+    with zenoh.open(part_config(CFG, "drive", ep)) as s:
         truth = Collector(s, CFG.key("sim", "truth"), M.Odometry.decode)
         status = Collector(s, CFG.key("status"), M.Status.decode)
         status.wait(lambda xs: any(isinstance(x, M.Status) and x.state in (M.STATUS_STOPPED, M.STATUS_RUNNING)

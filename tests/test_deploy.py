@@ -9,6 +9,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -20,7 +21,9 @@ import zenoh
 from omnirt import deploy
 from omnirt.deploy import _proc
 from omnirt.messages import Odometry, Twist
-from omnirt.zconf import client_config
+from omnirt.config import load_robot
+from omnirt.deploy._keys import make_keys
+from omnirt.zconf import part_config
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy" / "omnirt-deploy"
@@ -233,35 +236,47 @@ class _Truth:
 
 def test_fleet_twoRobotsOneRouter_eachFollowsOnlyItsOwnCommand(run_dirs: Callable[[str], Path],
                                                               tmp_path: Path) -> None:
+    """A fleet's router (``omnirt router --robot A --robot B``) holds both robots' users and
+    access control; each robot's master is its client, each robot driven by its own drive."""
     port = _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    # Robot A (mecanum, client mode): `up` starts an `omnirt router` on the endpoint.
-    a_dir = run_dirs("mecanum")
-    a = deploy.up(ROBOTS / "mecanum-sim.toml", sim=True, run_dir=a_dir, endpoint=endpoint,
-                  wait_healthy_s=UP_TIMEOUT_S)
-    assert [p.name for p in a.state.processes][0] == "router"
-    # Robot B (3-wheel omni, its master switched to client mode) joins the same router.
+    # Robot A (mecanum, client mode) and robot B (3-wheel omni, its master switched to client mode).
+    a_cfg = ROBOTS / "mecanum-sim.toml"
     text = (ROBOTS / "omni3-sim.toml").read_text()
     b_cfg = tmp_path / "omni3-client.toml"
     b_cfg.write_text(text.replace('mode = "router"', 'mode = "client"', 1)
                      .replace('listen = ["tcp/127.0.0.1:7448"]', "listen = []", 1)
                      .replace("connect = []", f'connect = ["{endpoint}"]', 1))
-    b_dir = run_dirs("omni3")
-    b = deploy.up(b_cfg, sim=True, run_dir=b_dir, router="external", wait_healthy_s=UP_TIMEOUT_S)
-    assert "router" not in [p.kind for p in b.state.processes]
+    for c in (a_cfg, b_cfg):
+        make_keys(load_robot(c))
+    router = subprocess.Popen([sys.executable, "-m", "omnirt.router", "--listen", endpoint,
+                               "--robot", str(a_cfg), "--robot", str(b_cfg)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + UP_TIMEOUT_S
+        while not _proc.port_accepts("127.0.0.1", port):  # the fleet router listening
+            assert router.poll() is None and time.monotonic() < deadline, router.stderr
+            time.sleep(0.05)
+        a = deploy.up(a_cfg, sim=True, run_dir=run_dirs("mecanum"), endpoint=endpoint, router="external",
+                      wait_healthy_s=UP_TIMEOUT_S)
+        b = deploy.up(b_cfg, sim=True, run_dir=run_dirs("omni3"), router="external", wait_healthy_s=UP_TIMEOUT_S)
+        assert "router" not in [p.kind for p in a.state.processes + b.state.processes]
 
-    with zenoh.open(client_config(endpoint)) as session:
-        ta = _Truth(session, "omni", "mecanum", Twist(vy=0.3))  # A strafes left
-        tb = _Truth(session, "omni", "omni3", Twist(omega=1.5))  # B turns on the spot
-        end_a = ta.wait(lambda t: t.y > 0.15, UP_TIMEOUT_S)
-        end_b = tb.wait(lambda t: t.theta > 1.0, UP_TIMEOUT_S)
-    # Each moved only as its own command says (crosstalk would turn A or move B).
-    assert abs(end_a.x) < 0.05 and abs(end_a.theta) < 0.1, end_a
-    assert abs(end_b.x) < 0.05 and abs(end_b.y) < 0.05, end_b
+        with zenoh.open(part_config(load_robot(a_cfg), "drive", endpoint)) as sa, \
+                zenoh.open(part_config(load_robot(b_cfg), "drive", endpoint)) as sb:
+            ta = _Truth(sa, "omni", "mecanum", Twist(vy=0.3))  # A strafes left
+            tb = _Truth(sb, "omni", "omni3", Twist(omega=1.5))  # B turns on the spot
+            end_a = ta.wait(lambda t: t.y > 0.15, UP_TIMEOUT_S)
+            end_b = tb.wait(lambda t: t.theta > 1.0, UP_TIMEOUT_S)
+        # Each moved only as its own command says (crosstalk would turn A or move B).
+        assert abs(end_a.x) < 0.05 and abs(end_a.theta) < 0.1, end_a
+        assert abs(end_b.x) < 0.05 and abs(end_b.y) < 0.05, end_b
 
-    assert b.status().ok and a.status().ok
-    b.down()
-    assert _port_free(port) is False  # the router (A's) still serves robot A
-    assert a.status().ok
-    a.down()
+        assert b.status().ok and a.status().ok
+        b.down()
+        assert a.status().ok  # the fleet router still serves robot A
+        a.down()
+    finally:
+        router.terminate()
+        router.wait(10)
     assert _port_free(port)

@@ -164,7 +164,8 @@ def test_plan_clientMode_startsRouterUnlessOneListens() -> None:
     path = ROBOTS / "mecanum-sim.toml"
     cfg = load_robot(path)
     own = make_plan(cfg, path, _tools(), sim=True, endpoint="tcp/127.0.0.1:9000")
-    assert own.processes[0].argv[-3:] == ("omnirt.router", "--listen", "tcp/127.0.0.1:9000")
+    assert own.processes[0].argv[-5:] == ("omnirt.router", "--listen", "tcp/127.0.0.1:9000",
+                                          "--robot", str(path.resolve()))
     assert own.owns_port
     shared = make_plan(cfg, path, _tools(), sim=True, endpoint="tcp/127.0.0.1:9000", external_router_up=True)
     assert "router" not in [p.kind for p in shared.processes] and not shared.owns_port

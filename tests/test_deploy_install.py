@@ -69,7 +69,9 @@ def test_install_clientModeRobot_hasRouterUnit(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     unit_dir = tmp_path / "etc" / "systemd" / "system"
     router = _unit(unit_dir / "omnirt-router-mecanum.service")
-    assert router["Service"]["ExecStart"].endswith("-m omnirt.router --listen tcp/127.0.0.1:7449")
+    assert router["Service"]["ExecStart"].endswith("-m omnirt.router --listen tcp/127.0.0.1:7449 "
+                                                   "--robot /etc/omnirt/mecanum.toml")
+    assert "OMNIRT_KEYS=" in router["Service"]["Environment"]  # where the credentials are (security on)
     master = _unit(unit_dir / "omnirt-master-mecanum.service")
     assert "omnirt-router-mecanum.service" in master["Unit"]["After"].split()
     _verify(sorted(unit_dir.iterdir()))

@@ -65,7 +65,7 @@ def test_keys_exportOnePart_forALaptop(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert mode(out) == 0o600
     pw = (tmp_path / "seed" / "teleop.pw").read_text().strip()
-    assert f'password = "{pw}"' in out.read_text() and 'user = "teleop"' in out.read_text()
+    assert f'password = "{pw}"' in out.read_text() and 'user = "seed.teleop"' in out.read_text()
     r = keys(tmp_path, str(SEED), "--for", "nobody", "--export", str(out))
     assert r.returncode == 2 and "not a part of seed" in r.stderr
 
@@ -85,7 +85,7 @@ def test_keys_usedByUpAndFirmware(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     from omnirt.deploy._plan import make_plan
     plan = make_plan(load_robot(path), path, Tools.default(), sim=True)
     slave = next(p for p in plan.processes if p.name == "board-base").argv
-    assert slave[slave.index("--user") + 1] == "board-base"
+    assert slave[slave.index("--user") + 1] == "seed.board-base"  # robot-qualified: unique in a fleet
     assert slave[slave.index("--password-file") + 1] == str(tmp_path / "k" / "seed" / "board-base.pw")
     # firmware: the board's credentials baked into a private header under the build folder
     assert keys(tmp_path / "k", str(SEED)).returncode == 0
@@ -93,7 +93,7 @@ def test_keys_usedByUpAndFirmware(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     fw = build_firmware(SEED, board="base", out_dir=tmp_path / "fw")
     header = next((tmp_path / "fw").glob("*.include/om_fw_settings.h"))
     assert mode(header) == 0o600
-    assert '#define OM_FW_AUTH_USER "board-base"' in header.read_text()
+    assert '#define OM_FW_AUTH_USER "seed.board-base"' in header.read_text()
     assert fw.bin.is_file()
 
 
@@ -111,7 +111,7 @@ def test_keys_generatedDictionaryAndBoardCredentials_openASession(tmp_path: Path
         tok = r.liveliness().declare_subscriber("omni/seed/wheel/*/alive",
                                                 lambda s: alive.set() if s.kind == zenoh.SampleKind.PUT else None)
         procs.start("slave", [str(BUILD / "omnirt-slave"), "--robot", "seed", "--wheel", "1", "--connect", ep,
-                              "--hal", "sim", "--clock", "realtime", "--user", "board-wheel1",
+                              "--hal", "sim", "--clock", "realtime", "--user", "seed.board-wheel1",
                               "--password-file", str(d / "board-wheel1.pw")])
         assert alive.wait(15), (tmp_path / "slave.log").read_text()
         tok.undeclare()  # type: ignore[no-untyped-call]

@@ -23,8 +23,8 @@ import zenoh
 from conftest import Procs
 from delayproxy import DelayProxy
 from omnirt import messages as M
-from omnirt.zconf import client_config
-from rig import BUILD, free_port
+from omnirt.zconf import part_config
+from rig import BUILD, board_login, free_port
 from test_faults_kit import (Report, TeleopStream, assert_all_alive, driving, realtime_robot, slave_log_events,
                              wait_wall, watch_wheel)
 
@@ -50,10 +50,11 @@ def test_slaveBehindDelayedLink_shortDelayNoWatchdog_longDelayStaleSetpointsStop
         for w in cfg.wheels:
             via = proxy.endpoint if w.number == VICTIM else ep
             procs.start(f"slave-{w.number}", [slave, "--robot", cfg.name, "--wheel", str(w.number), "--connect", via,
-                                              "--hal", "sim", "--config", str(cfg_path), "--stamp-check", "on"])
+                                              "--hal", "sim", "--config", str(cfg_path), "--stamp-check", "on",
+                                              *board_login(cfg, f"wheel{w.number}")])
         procs.start("sim", [sys.executable, "-m", "omnisim", "--robot", str(cfg_path), "--endpoint", ep])
         log_name = f"slave-{VICTIM}"
-        with zenoh.open(client_config(ep, 30.0)) as s:
+        with zenoh.open(part_config(cfg, "drive", ep, 30.0)) as s:
             status, state = watch_wheel(s, cfg, VICTIM)
             with TeleopStream(s, cfg, vx=0.3):
                 state.wait(driving, 30, "wheel 2 running")

@@ -1,12 +1,13 @@
 """Fault campaign (issue 10): garbage on every key the system subscribes to, while the robot drives.
 
 For each key (cmd/twist, cmd/polar, wheel/<n>/setpoint, wheel/<n>/config, wheel/<n>/state,
-sim/wheel/<n>/encoder, sim/wheel/<n>/drive, clock, clock/sync/x) this test publishes, in bursts
-at 10x the key's normal rate: random lengths, the right length with a wrong version, NaN/±inf in
+sim/wheel/<n>/encoder, sim/wheel/<n>/drive, clock, clock/sync/master) this test publishes, signed in
+as the key's owner (the robot's access control admits no one else; tests/test_security.py shows a
+stranger's garbage reaching no receiver), in bursts at 10x the key's normal rate: random lengths, the right length with a wrong version, NaN/±inf in
 every float field, and out-of-range values (|omega| 1e30 and 40 rad/s > max_speed, duty 5,
 enabled 2, a wheel field that is not the key's, v_d beyond full_scale, kp 1e30 in a config).
-Payloads are never well-formed messages with plausible values: a well-formed message on an
-unauthenticated key is a command, not garbage (Zenoh access control is the tool against that).
+Payloads are never well-formed messages with plausible values: a well-formed message on a
+key is a command, not garbage (the access control is what keeps strangers from sending those).
 
 Checked: no process crashes; every message is counted exactly where it lands (Status.rx_rejected,
 WheelState.rx_bad_length/version/value and config_refused_id, the slave's and the sim's exit
@@ -28,6 +29,7 @@ from typing import Callable
 import zenoh
 
 from omnirt import messages as M
+from omnirt.zconf import part_config
 from rig import MS, Pacer, nearest
 from test_faults_kit import FaultRig, Report
 
@@ -110,13 +112,16 @@ def test_garbageOnEveryKey_countedNothingCrashesRobotStillDrives(tmp_path: Path)
         assert s is not None
         k = cfg.key
         n = len(cfg.wheels)
-        # (key, generator, normal rate Hz, who counts it)
+        # (key, generator, normal rate Hz, who counts it); each key is published by its owner
+        # (omnirt.security.ROLE_KEYS): the robot's router lets no one else put there.
         plan: list[tuple[str, Garbage, float, str]] = [
             (k("cmd", "twist"), Garbage(M.Twist), 20, "master"),
             (k("cmd", "polar"), Garbage(M.Polar, [("value", _polar_beyond)]), 20, "master"),
             (k("clock"), Garbage(M.Clock), 1000, "master"),
-            (k("clock", "sync", "x"), Garbage(M.Clock), 100, "sim"),
+            (k("clock", "sync", "master"), Garbage(M.Clock), 100, "sim"),
         ]
+        owner = {k("cmd", "twist"): "teleop", k("cmd", "polar"): "teleop", k("clock"): "sim",
+                 k("clock", "sync", "master"): "master"}
         for w in range(1, n + 1):
             plan += [
                 (k("wheel", w, "setpoint"), Garbage(M.WheelSetpoint, [("value", _set(3, 1e30)), ("value", _set(3, -40.0))]),
@@ -130,8 +135,12 @@ def test_garbageOnEveryKey_countedNothingCrashesRobotStillDrives(tmp_path: Path)
                     ("value", _set(3, 5.0)), ("value", _set(4, 2)), ("value", _wheel_field(M.SimDrive, w))]),
                  1000, "sim"),
             ]
+            owner.update({k("wheel", w, "setpoint"): "master", k("wheel", w, "config"): "master",
+                          k("wheel", w, "state"): f"board-wheel{w}", k("sim", "wheel", w, "encoder"): "sim",
+                          k("sim", "wheel", w, "drive"): f"board-wheel{w}"})
         sent: Counter[tuple[str, str]] = Counter()
-        pubs = {key: s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        sessions = {part: zenoh.open(part_config(cfg, part, rig.endpoint)) for part in set(owner.values())}
+        pubs = {key: sessions[owner[key]].declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                 for key, *_ in plan}
         done = threading.Event()
 
@@ -153,10 +162,11 @@ def test_garbageOnEveryKey_countedNothingCrashesRobotStillDrives(tmp_path: Path)
         t0 = rig.clock.wait_until(0)
         th = threading.Thread(target=flood, daemon=True)
         th.start()
-        # A stray but well-formed ack from no live participant: it must not stall the sim.
-        s.put(k("clock", "sync", "stray"), M.Clock(tick=0, stamp_ns=0, dt_ns=1_000_000).encode())
+        # A stray but well-formed ack from no live participant (this drive has not joined yet):
+        # it must not stall the sim.
+        s.put(k("clock", "sync", "drive"), M.Clock(tick=0, stamp_ns=0, dt_ns=1_000_000).encode())
         t = t0
-        pacer = Pacer(s, rig.cfg, "test-garbage")  # the good commands keep pace with sim time
+        pacer = Pacer(s, rig.cfg, "drive")  # the good commands keep pace with sim time
         try:
             pacer.start(rig.clock)
             while not done.is_set() or t < t0 + 2000 * MS:
@@ -165,6 +175,8 @@ def test_garbageOnEveryKey_countedNothingCrashesRobotStillDrives(tmp_path: Path)
         finally:
             pacer.close()
         th.join(10)
+        for sess in sessions.values():
+            sess.close()  # type: ignore[no-untyped-call]
         end = t
         rig.clock.wait_until(end + 300 * MS)
         xs = rig.truth.snapshot()

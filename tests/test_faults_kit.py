@@ -23,7 +23,8 @@ import zenoh
 from omnirt import deploy
 from omnirt import messages as M
 from omnirt.config import RobotConfig, load_robot
-from omnirt.zconf import client_config
+from omnirt.deploy._keys import make_keys
+from omnirt.zconf import part_config
 from conftest import Procs
 from rig import MS, SEED_SIM, Pacer, Series, SimClock, free_port, robot_copy
 
@@ -66,7 +67,7 @@ class FaultRig:
         return self
 
     def open_session(self) -> None:
-        s = self.session = zenoh.open(client_config(self.endpoint))
+        s = self.session = zenoh.open(part_config(self.cfg, "drive", self.endpoint))
         k = self.cfg.key
         n = len(self.cfg.wheels)
         self.clock = SimClock(s, k("clock"))
@@ -115,7 +116,7 @@ class FaultRig:
     def hold(self, duration_s: float, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> int:
         """A body twist every 50 ms of sim time for ``duration_s``; returns the end time."""
         assert self.session is not None
-        pacer = Pacer(self.session, self.cfg, "test-hold")  # commands keep pace with sim time
+        pacer = Pacer(self.session, self.cfg, "drive")  # commands keep pace with sim time
         try:
             t = pacer.start(self.clock)
             end = t + int(duration_s * 1e9)
@@ -133,7 +134,10 @@ def realtime_robot(tmp: Path, endpoint: str) -> tuple[Path, RobotConfig]:
     text = SEED_SIM.read_text().replace("tcp/127.0.0.1:7447", endpoint).replace('clock = "lockstep"', 'clock = "realtime"', 1)
     path = tmp / "seed-rt.toml"
     path.write_text(text)
-    return path, load_robot(path)
+    cfg = load_robot(path)
+    if cfg.security.enabled:
+        make_keys(cfg)
+    return path, cfg
 
 
 def watch_wheel(s: zenoh.Session, cfg: RobotConfig, wheel: int) -> tuple[Series, Series]:

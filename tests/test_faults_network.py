@@ -32,8 +32,8 @@ from lossylink import LossyLink
 from omnirt import messages as M
 from omnirt.config import RobotConfig
 from omnirt.master import wheel_config_message
-from omnirt.zconf import client_config
-from rig import BUILD, Series, free_port
+from omnirt.zconf import part_config
+from rig import BUILD, Series, board_login, free_port
 from test_faults_kit import (Report, TeleopStream, assert_all_alive, driving, driving_since, realtime_robot,
                              slave_log_events, wait_wall, watch_wheel)
 
@@ -106,7 +106,7 @@ def _start_set(netns: Netns | LossyLink, procs: Procs, tmp_path: Path,
                            "-m", "omnirt.cli", "master", "--robot", str(cfg_path)])
     for w in cfg.wheels:
         argv = [slave, "--robot", cfg.name, "--wheel", str(w.number), "--connect", ep, "--hal", "sim",
-                "--config", str(cfg_path)]
+                "--config", str(cfg_path), *board_login(cfg, f"wheel{w.number}")]
         if w.number == VICTIM:
             argv = ["ip", "netns", "exec", netns.ns, *argv, *victim_args]
         procs.start(f"slave-{w.number}", argv)
@@ -120,7 +120,7 @@ def test_slaveCutOffByTotalLoss_watchdogActsMasterMarksLost_recoversOnFreshComma
     k = cfg.key
     bit = 1 << (VICTIM - 1)
     rep = Report([])
-    with zenoh.open(client_config(ep, 30.0)) as s:
+    with zenoh.open(part_config(cfg, "drive", ep, 30.0)) as s:
         sp1 = Series(s, k("wheel", 1, "setpoint"), M.WheelSetpoint.decode)
         status, state = watch_wheel(s, cfg, VICTIM)
         with TeleopStream(s, cfg, vx=0.3):
@@ -192,7 +192,7 @@ def test_slaveCutOffBriefly_sessionKept_routerResumesForwarding_drivesAgain(
     the kept session can bring it back."""
     ep, cfg = _start_set(netns, procs, tmp_path, ("--silence-ms", "0"))
     log_name = f"slave-{VICTIM}"
-    with zenoh.open(client_config(ep, 30.0)) as s:
+    with zenoh.open(part_config(cfg, "drive", ep, 30.0)) as s:
         status, state = watch_wheel(s, cfg, VICTIM)
         with TeleopStream(s, cfg, vx=0.3):
             state.wait(driving, 30, "wheel 2 running")
@@ -240,7 +240,7 @@ def test_slaveLinkLossy_watchdogActsOnHeavyLoss_recoversWhenTheLossGoes(lossy: L
     ep, cfg = _start_set(lossy, procs, tmp_path, ("--stamp-check", "on"))
     log_name = f"slave-{VICTIM}"
     rep = Report([])
-    with zenoh.open(client_config(ep, 30.0)) as s:
+    with zenoh.open(part_config(cfg, "drive", ep, 30.0)) as s:
         status, state = watch_wheel(s, cfg, VICTIM)
         with TeleopStream(s, cfg, vx=0.3):
             state.wait(driving, 30, "wheel 2 running")

@@ -41,7 +41,8 @@ from omnirt.drive import follow
 from omnirt.router import serial_router_binary
 from omnirt.timesource import MonotonicTime
 from omnirt.trajectory import builtin_path
-from omnirt.zconf import client_config
+from omnirt.deploy._keys import make_keys
+from omnirt.zconf import part_config
 from rig import Series, wheel_state_series
 from serial_relay import SocketRelay
 from test_faults_kit import TeleopStream, driving, wait_wall
@@ -76,6 +77,7 @@ def qemu_robot(work: Path, hub: str, link_path: str) -> Path:
             )
     p = work / "seed-qemu.toml"
     p.write_text(text)
+    make_keys(load_robot(p))  # security on: every part signs in, the image with its board's keys
     return p
 
 
@@ -120,15 +122,15 @@ def open_qemu_set(work: Path, master: bool = True) -> Iterator[QemuSet]:
         path = qemu_robot(work, hub, relay.path)
         cfg = load_robot(path)
         fw = build_firmware(path, board="base", out_dir=work / "fw")
-        procs.start("hub", [*OMNIRT, "router", "--listen", hub])
-        session = zenoh.open(client_config(hub, 30.0))
+        procs.start("hub", [*OMNIRT, "router", "--listen", hub, "--robot", str(path)])
+        session = zenoh.open(part_config(cfg, "drive", hub, 30.0))
         status = Series(session, cfg.key("status"), M.Status.decode)
         states = wheel_state_series(session, cfg)  # board messages (the default on serial) or not
         if master:
             procs.start("master", [*OMNIRT, "master", "--robot", str(path)])
         procs.start("sim", [sys.executable, "-m", "omnisim", "--robot", str(path), "--endpoint", hub])
         procs.start("serial-router", [*OMNIRT, "router", "--listen", f"serial/{relay.path}#baudrate=921600",
-                                      "--connect", hub])
+                                      "--connect", hub, "--robot", str(path), "--as", "serial-router"])
         procs.start("bridge", [*OMNIRT, "qemu-bridge", "--robot", str(path), "--board", "base",
                                "--socket", str(work / "sim.sock"), "--connect", hub])
         q = QemuSet(procs, work, cfg, path, hub, fw.elf, relay, session, status, states)

@@ -12,12 +12,15 @@ import pytest
 import zenoh
 
 from conftest import OMNIRT, ROOT, Collector, Procs, wait_for
+from omnirt.deploy._keys import make_keys
+from omnirt.security import credentials
 from omnirt import messages as M
 from omnirt.config import load_robot
 from omnirt.master import wheel_config_message
 
 ROBOT = ROOT / "deploy" / "robots" / "seed-sim.toml"
 CFG = load_robot(ROBOT)
+make_keys(CFG)  # the master's router admits only the robot's parts (security on in the file)
 
 
 class FakeWheel:
@@ -94,10 +97,13 @@ def twist(session: zenoh.Session, vx: float = 0.0, vy: float = 0.0, omega: float
 
 def test_master_drivesFakeWheels_endToEnd(procs: Procs, endpoint: str, client_session) -> None:  # type: ignore[no-untyped-def]
     master = start_master(procs, endpoint)
-    s = client_session(endpoint)
+    s = client_session(endpoint, credentials(CFG, "teleop"))  # commands; teleop may read the bus
     status = Collector(s, CFG.key("status"), M.Status.decode)
     odom = Collector(s, CFG.key("odom"), M.Odometry.decode)
-    wheels = [FakeWheel(s, n) for n in range(1, 5)]
+
+    def wheel(n: int) -> FakeWheel:  # each fake wheel signed in as its board, as a slave is
+        return FakeWheel(client_session(endpoint, credentials(CFG, f"board-wheel{n}")), n)
+    wheels = [wheel(n) for n in range(1, 5)]
 
     # Every wheel gets its config; then the status says all healthy and stopped (no command).
     wait_for(lambda: all(w.config_id == wheel_config_message(CFG, w.n).config_id for w in wheels), 20, "configs")
@@ -152,7 +158,7 @@ def test_master_drivesFakeWheels_endToEnd(procs: Procs, endpoint: str, client_se
 
     # Wheel 3 returns: it gets its config again; the robot stays still until a fresh command.
     n_cfg = len(wheels[2].configs)
-    wheels[2] = FakeWheel(s, 3)
+    wheels[2] = wheel(3)
     wait_for(lambda: wheels[2].config_id != 0, 10, "config pushed again to the returning wheel")
     assert len(wheels[2].configs) >= 1 and n_cfg >= 1
     status.wait(lambda xs: xs[-1].wheels_healthy == 0b1111, 10, "all healthy again")  # type: ignore[attr-defined]

@@ -3,7 +3,6 @@ recording is read back with rerun's own reader and checked for entities, sample 
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import signal
@@ -24,7 +23,9 @@ from rerun.chunk import RrdReader
 from omnirt import messages as m
 from omnirt.config import load_robot
 from omnirt.monitor import shape_from_config
+from omnirt.deploy._keys import make_keys
 from omnirt.monitor._synthetic import FakeRobot
+from omnirt.zconf import robot_router_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = ROOT / "deploy" / "robots" / "seed-sim.toml"
@@ -49,8 +50,11 @@ def wait_for(pred: Callable[[], bool], timeout: float, what: str) -> None:
 @pytest.fixture
 def router() -> Iterator[tuple[zenoh.Session, str]]:
     ep = f"tcp/127.0.0.1:{free_port()}"
-    conf = {"mode": "router", "listen": {"endpoints": [ep]}, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
-    s = zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    # The robot's router, with its security (the shipped file has it on): the monitor signs in as
+    # the monitor; the fake robot publishes from the router's own session.
+    cfg = load_robot(CFG)
+    make_keys(cfg)
+    s = zenoh.open(robot_router_config(cfg, [ep]))
     try:
         yield s, ep
     finally:

@@ -10,12 +10,14 @@ from __future__ import annotations
 import base64
 import json
 import os
+import queue
 import shutil
 import socket
 import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.request
 import zlib
@@ -204,8 +206,14 @@ def test_monitor_serve_renders_in_headless_chromium(router: tuple[zenoh.Session,
         assert mon.stdout is not None
         url = ""
         deadline = time.monotonic() + 60
+        lines: queue.Queue[str] = queue.Queue()  # read by a thread: never block past the deadline
+        threading.Thread(target=lambda: [lines.put(x) for x in iter(mon.stdout.readline, "")] + [lines.put("")],
+                         daemon=True).start()
         while not url and time.monotonic() < deadline:
-            line = mon.stdout.readline()
+            try:
+                line = lines.get(timeout=max(0.01, deadline - time.monotonic()))
+            except queue.Empty:
+                break
             assert line, f"monitor exited: {mon.communicate()[1]}"
             if "web viewer at " in line:
                 url = line.split("web viewer at ", 1)[1].strip()

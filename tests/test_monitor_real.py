@@ -29,7 +29,7 @@ def test_monitor_records_the_real_system(tmp_path: Path) -> None:
         try:
             wait_for(lambda: bool(getattr(path_pub.matching_status, "matching", False)), 60.0, "the monitor to subscribe")
             path_pub.put(json.dumps({"name": "line", "points": [[0, 0], [1, 0]]}).encode())
-            pacer = Pacer(rig.session, cfg, "test-monitor")  # commands keep pace with sim time
+            pacer = Pacer(rig.session, cfg, rig.role)  # commands keep pace with sim time
             try:
                 t0 = pacer.start(clock)
                 t, seq = t0, 0

@@ -27,6 +27,7 @@ from omnirt.drive import follow
 from omnirt.router import serial_router_binary
 from omnirt.timesource import MonotonicTime
 from omnirt.trajectory import builtin_path
+from omnirt.zconf import part_config
 from rig import Rig, Series, robot_copy, wheel_state_series
 from serial_relay import Relay
 from test_faults_kit import TeleopStream, driving, wait_wall
@@ -149,9 +150,21 @@ def test_boardMessages_115200_figureEight_withinTheLineBudget(rt: tuple[Rig, Rel
     assert summary.rms_error_truth_m <= PATH_RMS_M, summary.table()
 
 
+@pytest.fixture
+def as_master(rt: tuple[Rig, Relay, list[Series]]) -> Iterator[zenoh.Session]:
+    """A session signed in as the master, the one part that may put the board's setpoints and
+    configs (the garbage below is the master's own, as far as the access control can tell)."""
+    rig = rt[0]
+    s = zenoh.open(part_config(rig.cfg, "master", rig.endpoint))
+    try:
+        yield s
+    finally:
+        s.close()  # type: ignore[no-untyped-call]
+
+
 @pytest.mark.realtime
 def test_boardMessages_badBoardSetpoint_droppedAndCounted_wheelsKeepDriving(
-        rt: tuple[Rig, Relay, list[Series]]) -> None:
+        rt: tuple[Rig, Relay, list[Series]], as_master: zenoh.Session) -> None:
     """A BoardSetpoint of the wrong length, and one whose slots name other wheels, are dropped;
     every wheel of the board counts each (rx_bad_length, rx_bad_value) and keeps running on the
     master's setpoints."""
@@ -159,7 +172,7 @@ def test_boardMessages_badBoardSetpoint_droppedAndCounted_wheelsKeepDriving(
     s = rig.session
     assert s is not None
     board = rig.cfg.boards[0]
-    pub = s.declare_publisher(rig.cfg.key("board", board.name, "setpoint"))
+    pub = as_master.declare_publisher(rig.cfg.key("board", board.name, "setpoint"))
     with TeleopStream(s, rig.cfg, vx=0.3):
         for st in states:
             st.wait(driving, 30, "every wheel running")
@@ -226,7 +239,7 @@ def test_boardMessages_boardKilledAndRestarted_drivesAgainOnFreshCommand(
 
 @pytest.mark.realtime
 def test_boardMessages_garbageFloodOnTheBoardsKeys_droppedCounted_wheelsKeepRunning(
-        rt: tuple[Rig, Relay, list[Series]]) -> None:
+        rt: tuple[Rig, Relay, list[Series]], as_master: zenoh.Session) -> None:
     """The fault campaign's garbage, over the slow line: random payloads (random lengths, and
     exactly a BoardSetpoint's size) on the board's setpoint key and every wheel's config key at
     10x the control rate for 2 s while the master drives. That is several times what 115200 baud
@@ -241,8 +254,8 @@ def test_boardMessages_garbageFloodOnTheBoardsKeys_droppedCounted_wheelsKeepRunn
     board = rig.cfg.boards[0]
     rng = random.Random(7)
     sent = SentSetpoints(s, rig)
-    pubs = [s.declare_publisher(rig.cfg.key("board", board.name, "setpoint"))]
-    pubs += [s.declare_publisher(rig.cfg.key("wheel", n, "config")) for n in board.wheels]
+    pubs = [as_master.declare_publisher(rig.cfg.key("board", board.name, "setpoint"))]
+    pubs += [as_master.declare_publisher(rig.cfg.key("wheel", n, "config")) for n in board.wheels]
     with TeleopStream(s, rig.cfg, vx=0.3):
         for st in states:
             st.wait(driving, 30, "every wheel running")

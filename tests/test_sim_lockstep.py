@@ -20,8 +20,9 @@ import zenoh
 
 from omnirt.config import load_robot
 from omnirt.messages import Clock, Odometry
+from omnirt.deploy._keys import make_keys
+from omnirt.zconf import robot_router_config
 from omnisim._lane import find_library
-from omnisim._zenoh import router_config
 from omnisim.standin import StandInSlave
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,7 +46,8 @@ def lane(request: pytest.FixtureRequest) -> str:
 @pytest.fixture
 def router() -> Iterator[tuple[zenoh.Session, str]]:
     ep = f"tcp/127.0.0.1:{free_port()}"
-    with zenoh.open(router_config(ep)) as session:
+    make_keys(CFG)  # the robot's router, with the robot's security (the shipped file has it on)
+    with zenoh.open(robot_router_config(CFG, [ep])) as session:
         yield session, ep
 
 

@@ -206,9 +206,9 @@ def near(t: object, vx: float, vy: float, w: float, tol: float = 1e-3) -> bool:
             and abs(t.omega - w) < tol)
 
 
-def test_process_gamepadFifo_twistsFollowEvents(procs: Procs, tmp_path: Path, router: zenoh.Session,
+def test_process_gamepadFifo_twistsFollowEvents(procs: Procs, tmp_path: Path, robot_router: zenoh.Session,
                                                 endpoint: str) -> None:
-    tw = twist_collector(router)
+    tw = twist_collector(robot_router)
     fifo = tmp_path / "event7"
     os.mkfifo(fifo)
     p = procs.start("teleop", [*OMNIRT, "teleop", "--robot", str(ROBOT), "--endpoint", endpoint,
@@ -247,9 +247,9 @@ def test_process_gamepadFifo_twistsFollowEvents(procs: Procs, tmp_path: Path, ro
     assert near(last_twist(tw), 0.0, 0.0, 0.0)
 
 
-def test_process_gamepad_sigtermWhileDriving_sendsZero(procs: Procs, tmp_path: Path, router: zenoh.Session,
+def test_process_gamepad_sigtermWhileDriving_sendsZero(procs: Procs, tmp_path: Path, robot_router: zenoh.Session,
                                                       endpoint: str) -> None:
-    tw = twist_collector(router)
+    tw = twist_collector(robot_router)
     fifo = tmp_path / "event8"
     os.mkfifo(fifo)
     p = procs.start("teleop", [*OMNIRT, "teleop", "--robot", str(ROBOT), "--endpoint", endpoint,
@@ -266,9 +266,9 @@ def test_process_gamepad_sigtermWhileDriving_sendsZero(procs: Procs, tmp_path: P
 
 
 @pytest.mark.parametrize("how", ["x", "ctrl-c", "sigterm"])
-def test_process_keyboardPty_twistsAndTerminalRestored(procs: Procs, router: zenoh.Session, endpoint: str,
+def test_process_keyboardPty_twistsAndTerminalRestored(procs: Procs, robot_router: zenoh.Session, endpoint: str,
                                                        how: str) -> None:
-    tw = twist_collector(router)
+    tw = twist_collector(robot_router)
     master_fd, slave_fd = pty.openpty()
     before = termios.tcgetattr(slave_fd)
     try:

@@ -27,7 +27,8 @@ import zenoh
 
 from . import messages as M
 from .config import ConfigError, RobotConfig, load_robot
-from .zconf import client_config
+from .security import CredentialsError
+from .zconf import part_config
 
 __all__ = ["message_type", "describe", "main_echo", "main_topics"]
 
@@ -130,7 +131,10 @@ def _robot_session(args: argparse.Namespace, prog: str) -> tuple[RobotConfig, ze
         return None
     endpoint = args.connect or cfg.zenoh.slave_endpoint()
     try:
-        return cfg, zenoh.open(client_config(endpoint, 3.0))
+        return cfg, zenoh.open(part_config(cfg, "monitor", endpoint, 3.0))
+    except CredentialsError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return None
     except zenoh.ZError:
         print(f"{prog}: no router at {endpoint}: is the robot up (omnirt-deploy up {cfg.path})? "
               "Or give --connect LOCATOR", file=sys.stderr)

@@ -38,7 +38,8 @@ from .control import geometry_from_config
 from .kinematics import ChassisSpeeds, Geometry
 from .master import wheel_config_message
 from .timesource import MonotonicTime, SimTime, TimeSource
-from .zconf import master_config
+from .security import CredentialsError
+from .zconf import tool_router_config
 
 __all__ = [
     "Measurement", "Verdict", "Diagnosis", "Edit",
@@ -605,7 +606,10 @@ def main(argv: list[str] | None = None) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         try:
-            session = zenoh.open(master_config(cfg))
+            session = zenoh.open(tool_router_config(cfg, "calibrate"))
+        except CredentialsError as e:
+            print(f"omnirt calibrate: {e}", file=sys.stderr)
+            return EXIT_USAGE
         except zenoh.ZError as e:
             print(f"omnirt calibrate: cannot open the Zenoh session ({cfg.zenoh.mode} "
                   f"{list(cfg.zenoh.listen or cfg.zenoh.connect)}): {e} (is the master still running?)",

@@ -189,6 +189,13 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class SecurityConfig:
+    """``[security]``: usrpwd sign-in and default-deny access control on the robot's routers
+    (omnirt.security). On unless the file says ``enabled = false``."""
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
 class ZenohConfig:
     mode: str  # "router" (embedded, listening) | "client" (connect to routers)
     listen: tuple[str, ...]
@@ -215,6 +222,7 @@ class RobotConfig:
     chassis: ChassisConfig
     motor: MotorConfig
     sim: SimConfig
+    security: SecurityConfig = field(default_factory=SecurityConfig)
     raw: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
 
     def key(self, *parts: str | int) -> str:
@@ -380,7 +388,7 @@ def _pair(r: _Reader, key: str, default: list[float], *, positive: bool = False)
 
 
 _TOP = {"name", "prefix", "zenoh", "geometry", "wheels", "wheel_defaults", "boards", "pid", "limits",
-        "rates", "timeouts", "chassis", "motor", "sim"}
+        "rates", "timeouts", "chassis", "motor", "sim", "security"}
 _WHEEL_KEYS = {"name", "x", "y", "drive_deg", "radius", "roller_deg", "host", "max_speed",
                "counts_per_rev", "encoder_bits", "invert_motor", "invert_encoder", "board"}
 
@@ -601,11 +609,15 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
 
     boards = _boards(file, top, wheels, rates.report_hz)
 
+    sec = top.sub("security")
+    sec.unknown({"enabled"})
+    security = SecurityConfig(enabled=sec.bool_("enabled", True))
+
     return RobotConfig(
         path=file, name=name, prefix=prefix, zenoh=zen, wheels=wheels, boards=boards,
         center_of_rotation=_pair(g, "center_of_rotation", [0.0, 0.0]),
         pid=pid, limits=limits, rates=rates, timeouts=timeouts, chassis=chassis, motor=motor,
-        sim=sim, raw=dict(data),
+        sim=sim, security=security, raw=dict(data),
     )
 
 

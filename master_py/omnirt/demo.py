@@ -30,7 +30,7 @@ from .drive import Summary, load_path, run_path
 from ._signals import stop_on_signals
 from .trajectory import BUILTIN_PATHS, PathError
 from .trajectory import Path as Path_
-from .zconf import client_config
+from .zconf import part_config
 
 __all__ = ["main", "choose_cpus"]
 
@@ -133,7 +133,7 @@ def _run(args: argparse.Namespace, cfg: "RobotConfig", path: "Path_", endpoint: 
         return 1
     with dep:
         ep = dep.endpoint
-        with zenoh.open(client_config(ep)) as session:
+        with zenoh.open(part_config(cfg, "drive", ep)) as session:
             print(f"omnirt demo: driving a {path.name} ({path.duration:.1f} s of robot time)", flush=True)
             try:
                 summary = run_path(session, cfg, ep, path, cfg.sim.clock == "lockstep", stop, args.save)

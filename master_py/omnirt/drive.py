@@ -25,7 +25,8 @@ from .config import ConfigError, RobotConfig, check_endpoint, load_robot
 from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
 from .trajectory import BUILTIN_PATHS, Path, PathError, Reference, Tracker, builtin_path, csv_path
-from .zconf import client_config
+from .security import CredentialsError
+from .zconf import part_config
 
 __all__ = ["Summary", "follow", "run_path", "main"]
 
@@ -243,7 +244,10 @@ def main(argv: list[str] | None = None) -> int:
     with stop_on_signals() as stop:
         use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
         try:
-            session = zenoh.open(client_config(endpoint, 3.0))
+            session = zenoh.open(part_config(cfg, "drive", endpoint, 3.0))
+        except CredentialsError as e:
+            print(f"omnirt drive: {e}", file=sys.stderr)
+            return 2
         except zenoh.ZError:
             print(no_router_message("omnirt drive", endpoint, cfg), file=sys.stderr)
             return 1

@@ -32,6 +32,7 @@ from .odometry import Odometry, WheelRates
 from .supervisor import Supervisor
 from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
+from .security import CredentialsError, is_loopback
 from .zconf import master_config
 
 __all__ = ["wheel_config_message", "Master", "main"]
@@ -461,7 +462,16 @@ def main(argv: list[str] | None = None) -> int:
     with stop_on_signals() as stop:
         use_sim = args.clock == "sim" or (args.clock == "auto" and cfg.sim.clock == "lockstep")
         try:
-            session = zenoh.open(master_config(cfg))
+            zconf = master_config(cfg)
+        except CredentialsError as e:
+            print(f"omnirt master: {e}", file=sys.stderr)
+            return 2
+        if not cfg.security.enabled and cfg.zenoh.mode == "router" and not all(
+                is_loopback(ep) for ep in cfg.zenoh.listen):
+            log.warning("security is off ([security] enabled = false in %s) and the router listens on %s: "
+                        "anyone who can reach that port can drive the robot", cfg.path, ",".join(cfg.zenoh.listen))
+        try:
+            session = zenoh.open(zconf)
         except zenoh.ZError as e:
             print(f"omnirt master: cannot open the Zenoh session ({cfg.zenoh.mode} "
                   f"{list(cfg.zenoh.listen if cfg.zenoh.mode == 'router' else cfg.zenoh.connect)}): {e}",
@@ -470,9 +480,10 @@ def main(argv: list[str] | None = None) -> int:
         with session:
             clock: Any = SimTime(session, cfg.key("clock")) if use_sim else MonotonicTime()
             master = Master(cfg, session, clock)
-            log.info("robot %s: %d wheels, %s %s, %s time, control %d Hz", cfg.name, len(cfg.wheels),
+            log.info("robot %s: %d wheels, %s %s, %s time, control %d Hz, security %s", cfg.name, len(cfg.wheels),
                      cfg.zenoh.mode, ",".join(cfg.zenoh.listen if cfg.zenoh.mode == "router" else cfg.zenoh.connect),
-                     "sim" if use_sim else "monotonic", cfg.rates.control_hz)
+                     "sim" if use_sim else "monotonic", cfg.rates.control_hz,
+                     "on (sign-in, default-deny access control)" if cfg.security.enabled else "OFF")
             try:
                 master.run(stop)
             finally:

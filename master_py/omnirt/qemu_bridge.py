@@ -30,7 +30,7 @@ import zenoh
 from . import messages as M
 from ._signals import stop_on_signals
 from .config import ConfigError, load_robot
-from .zconf import client_config
+from .zconf import part_config
 
 __all__ = ["main", "encode_counts", "decode_drives", "drive_frame_size", "crc8", "FrameReader"]
 
@@ -134,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     have = [False] * len(wheels)
     connect = args.connect or cfg.zenoh.slave_endpoint()
     with stop_on_signals() as stop:
-        session = zenoh.open(client_config(connect, 30.0))
+        # The bridge is the board's sim HAL: it signs in as the board.
+        session = zenoh.open(part_config(cfg, f"board-{board.name}", connect, 30.0))
         subs: list[zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]] = []
         pubs = [session.declare_publisher(cfg.key("sim", "wheel", n, "drive")) for n in wheels]
 

@@ -10,15 +10,20 @@ arguments. It routes only; it holds no robot state. Exits cleanly on SIGINT/SIGT
 from __future__ import annotations
 
 import argparse
+import json
+import tempfile
 import os
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
 from ._signals import stop_on_signals
-from .zconf import router_config
+from .config import ConfigError, load_robot
+from .security import CredentialsError, acl_config, credentials, serial_router_acl
+from .zconf import router_dict
 
 __all__ = ["main", "serial_router_binary", "check_locator", "SERIAL_LOCATOR_RE"]
 
@@ -50,6 +55,73 @@ def serial_router_binary() -> Path:
     return Path(__file__).resolve().parents[2] / "build" / "router" / "release" / "omnirt-router"
 
 
+def _security(args: argparse.Namespace) -> dict[str, Any] | None:
+    """What --robot [--as PART] asks of this router: {"_kw": router_dict's security arguments,
+    "folder": where its private files go, "name": its file name stem}, or None without --robot
+    or with every robot's security off. Several --robot (a fleet's router): the robots' users
+    and access control together."""
+    if not args.robot:
+        if args.part is not None:
+            raise ValueError("--as goes with --robot")
+        return None
+    cfgs = [c for c in (load_robot(r) for r in args.robot) if c.security.enabled]
+    if not cfgs:
+        return None
+    from .deploy._keys import keys_dir
+
+    users_files = []
+    for cfg in cfgs:
+        users = keys_dir(cfg) / "users.txt"
+        if not users.exists():
+            raise CredentialsError(f"no credentials for robot {cfg.name} ({users} missing): run "
+                                   f"omnirt-deploy keys {cfg.path}")
+        users_files.append(users)
+    if args.part is None:
+        acls = [acl_config(cfg) for cfg in cfgs]
+        acl = dict(acls[0])
+        for k in ("rules", "subjects", "policies"):
+            acl[k] = [x for a in acls for x in a[k]]
+        kw: dict[str, Any] = {"acl": acl}
+    elif args.part == "serial-router":
+        if len(args.robot) != 1:
+            raise ValueError("--as serial-router: the serial router serves one robot (one --robot)")
+        cfg = cfgs[0]
+        kw = {"acl": serial_router_acl(cfg), "creds": credentials(cfg, "serial-router")}
+    else:
+        raise ValueError(f"--as {args.part}: only serial-router is a router part")
+    return {"_kw": kw, "users": users_files, "folder": keys_dir(cfgs[0]), "name": args.part or "router"}
+
+
+def _write_private(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.fchmod(fd, 0o600)
+        os.write(fd, text.encode())
+    finally:
+        os.close(fd)
+
+
+def _users_file(security: dict[str, Any], folder: Path) -> Path:
+    """The usrpwd dictionary: the robot's users.txt, or the fleet's robots' in one private file."""
+    files: list[Path] = security["users"]
+    if len(files) == 1:
+        return files[0]
+    merged = folder / "users.txt"
+    _write_private(merged, "".join(f.read_text(encoding="utf-8") for f in files))
+    return merged
+
+
+def _write_private_config(security: dict[str, Any]) -> Path:
+    """The serial router's JSON5 config (it holds the router's own password): in the robot's
+    keys folder, mode 0600, rewritten at every start."""
+    path = Path(security["folder"]) / f"{security['name']}.json5"
+    body = router_dict([], users_file=str(_users_file(security, Path(security["folder"]))), **security["_kw"])
+    for k in ("mode", "listen", "scouting"):  # the serial router sets these from its arguments
+        body.pop(k, None)
+    _write_private(path, json.dumps(body, indent=1))
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run until SIGINT/SIGTERM. 0 on a clean stop, 2 for bad arguments, 1 when Zenoh fails
     (e.g. the port is taken)."""
@@ -59,6 +131,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="tcp/HOST:PORT or serial/DEVICE#baudrate=N to listen on (repeatable)")
     p.add_argument("--connect", action="append", default=[], metavar="tcp/HOST:PORT",
                    help="another router to link with (repeatable)")
+    p.add_argument("--robot", metavar="FILE.toml", action="append", default=[],
+                   help="enforce this robot's security (its [security]): every session signs in with "
+                        "the credentials of omnirt-deploy keys, and each part may use only its keys "
+                        "(repeatable: a fleet's router, every robot's parts)")
+    p.add_argument("--as", dest="part", default=None, metavar="PART",
+                   help="with --robot: the part this router is (serial-router: it admits only the "
+                        "boards on its serial lines, with their rights, and signs in to the --connect "
+                        "routers as serial-router)")
     p.add_argument("--lease-ms", type=int, default=None,
                    help="link lease (ms) of the serial router (default 1000: a dead board or "
                         "line is noticed within a second)")
@@ -68,6 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         if why:
             print(f"omnirt router: {ep!r}: {why}", file=sys.stderr)
             return 2
+    try:
+        security = _security(args)
+    except (ConfigError, CredentialsError, ValueError) as e:
+        print(f"omnirt router: {e}", file=sys.stderr)
+        return 2
     if any(ep.startswith("serial/") for ep in args.listen + args.connect):
         exe = serial_router_binary()
         if not os.access(exe, os.X_OK):
@@ -81,11 +166,20 @@ def main(argv: list[str] | None = None) -> int:
             cmd += ["--connect", ep]
         if args.lease_ms is not None:
             cmd += ["--lease-ms", str(args.lease_ms)]
+        if security is not None:
+            cmd += ["--config", str(_write_private_config(security))]
         sys.stderr.flush()
         os.execv(exe, cmd)  # same pid: signals and the exit status are the serial router's
     with stop_on_signals() as stop:
         try:
-            session = zenoh.open(router_config(args.listen, args.connect))
+            if security is None:
+                session = zenoh.open(zenoh.Config.from_json5(json.dumps(router_dict(args.listen, args.connect))))
+            else:
+                # A fleet's merged dictionary lives only until the router has read it.
+                with tempfile.TemporaryDirectory(prefix="omnirt-router-") as tmp:
+                    users = _users_file(security, Path(tmp))
+                    session = zenoh.open(zenoh.Config.from_json5(json.dumps(
+                        router_dict(args.listen, args.connect, users_file=str(users), **security["_kw"]))))
         except zenoh.ZError as e:
             print(f"omnirt router: cannot listen on {', '.join(args.listen)}: {e}", file=sys.stderr)
             return 1

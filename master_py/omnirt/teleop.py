@@ -41,7 +41,8 @@ import zenoh
 from . import messages as M
 from .config import ConfigError, RobotConfig, check_endpoint, load_robot
 from .timesource import SimTime
-from .zconf import client_config
+from .security import CredentialsError
+from .zconf import part_config
 
 __all__ = [
     "KeyState", "apply_key", "decode_keys", "key_twist", "run_keyboard", "run_gamepad", "iter_device",
@@ -486,7 +487,10 @@ def main(argv: list[str] | None = None) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         try:
-            session = zenoh.open(client_config(endpoint, 3.0))
+            session = zenoh.open(part_config(cfg, "teleop", endpoint, 3.0))
+        except CredentialsError as e:
+            print(f"omnirt teleop: {e}", file=sys.stderr)
+            return 2
         except zenoh.ZError:
             from .drive import no_router_message
             print(no_router_message("omnirt teleop", endpoint, cfg), file=sys.stderr)

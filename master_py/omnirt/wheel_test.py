@@ -28,7 +28,8 @@ import zenoh
 from . import messages as M
 from .boards import subscribe_wheel_states
 from .config import ConfigError, RobotConfig, load_robot
-from .zconf import client_config, master_config
+from .security import CredentialsError
+from .zconf import part_config, tool_router_config
 
 __all__ = ["main", "verdict"]
 
@@ -85,12 +86,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     endpoint = args.connect or cfg.zenoh.slave_endpoint()
     try:
-        session = zenoh.open(client_config(endpoint, 3.0))
+        session = zenoh.open(part_config(cfg, "wheel-test", endpoint, 3.0))
+    except CredentialsError as e:
+        print(f"omnirt wheel-test: {e}", file=sys.stderr)
+        return 2
     except zenoh.ZError:
         if args.connect is None and cfg.zenoh.mode == "router":
             try:
-                session = zenoh.open(master_config(cfg))  # no master: be the robot's router
-            except zenoh.ZError as e:
+                session = zenoh.open(tool_router_config(cfg, "wheel-test"))  # no master: be the robot's router
+            except (zenoh.ZError, CredentialsError) as e:
                 print(f"omnirt wheel-test: cannot open the robot's router on {endpoint}: {e}", file=sys.stderr)
                 return 2
         else:

@@ -13,9 +13,10 @@ from typing import Any, Sequence
 import zenoh
 
 from .config import RobotConfig
+from .security import Credentials, CredentialsError, acl_config, credentials
 
-__all__ = ["router_config", "client_config", "master_config", "peer_config", "use_lean_runtime",
-           "LEAN_RUNTIME"]
+__all__ = ["router_config", "client_config", "master_config", "peer_config", "part_config",
+           "robot_router_config", "tool_router_config", "use_lean_runtime", "LEAN_RUNTIME"]
 
 # Zenoh's runtime (its tokio thread pools) as one worker thread that every pool hands over to.
 # Zenoh reads ZENOH_RUNTIME once, when the first session of the process opens. On a 2-core board
@@ -36,26 +37,85 @@ def use_lean_runtime() -> None:
 _NO_SCOUTING: dict[str, Any] = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
 
 
-def router_config(listen: Sequence[str], connect: Sequence[str] = ()) -> zenoh.Config:
-    """Router mode listening on ``listen`` (``tcp/HOST:PORT``), optionally linked to other routers.
-    No timestamps: a router would add one (26 bytes) to every sample it routes, and no omnirt
-    process reads them; on a 115200-baud board line they were a third of each setpoint."""
+def _usrpwd(creds: Credentials | None) -> dict[str, Any]:
+    return {"user": creds.user, "password": creds.password} if creds is not None else {}
+
+
+def router_dict(listen: Sequence[str], connect: Sequence[str] = (), *, users_file: str | None = None,
+                acl: dict[str, Any] | None = None, creds: Credentials | None = None) -> dict[str, Any]:
+    """``router_config`` as a plain dict (what the serial router reads from a JSON5 file)."""
     conf: dict[str, Any] = {"mode": "router", "listen": {"endpoints": list(listen)}, "scouting": _NO_SCOUTING,
                             "timestamping": {"enabled": False}}
     if connect:
         conf["connect"] = {"endpoints": list(connect)}
-    return zenoh.Config.from_json5(json.dumps(conf))
+    usrpwd = _usrpwd(creds)
+    if users_file is not None:
+        usrpwd["dictionary_file"] = users_file
+    if usrpwd:
+        conf["transport"] = {"auth": {"usrpwd": usrpwd}}
+    if acl is not None:
+        conf["access_control"] = acl
+    return conf
 
 
-def client_config(connect: Sequence[str] | str, connect_timeout_s: float = 10.0) -> zenoh.Config:
+def router_config(listen: Sequence[str], connect: Sequence[str] = (), *, users_file: str | None = None,
+                  acl: dict[str, Any] | None = None, creds: Credentials | None = None) -> zenoh.Config:
+    """Router mode listening on ``listen`` (``tcp/HOST:PORT``), optionally linked to other routers.
+    No timestamps: a router would add one (26 bytes) to every sample it routes, and no omnirt
+    process reads them; on a 115200-baud board line they were a third of each setpoint.
+    ``users_file`` (a usrpwd dictionary) makes every session sign in; ``acl`` is an
+    ``access_control`` block (omnirt.security.acl_config); ``creds`` sign this router in to the
+    routers it connects to."""
+    return zenoh.Config.from_json5(json.dumps(router_dict(listen, connect, users_file=users_file,
+                                                          acl=acl, creds=creds)))
+
+
+def client_config(connect: Sequence[str] | str, connect_timeout_s: float = 10.0,
+                  creds: Credentials | None = None) -> zenoh.Config:
     """Client mode connecting to the router(s) at ``connect``; retries for ``connect_timeout_s``
-    (the router may start after us) and then fails instead of waiting forever."""
+    (the router may start after us) and then fails instead of waiting forever. ``creds`` sign in
+    (usrpwd)."""
     eps = [connect] if isinstance(connect, str) else list(connect)
-    return zenoh.Config.from_json5(json.dumps({
+    conf: dict[str, Any] = {
         "mode": "client",
         "connect": {"endpoints": eps, "timeout_ms": int(connect_timeout_s * 1000), "exit_on_failure": True},
         "scouting": _NO_SCOUTING,
-    }))
+    }
+    if creds is not None:
+        conf["transport"] = {"auth": {"usrpwd": _usrpwd(creds)}}
+    return zenoh.Config.from_json5(json.dumps(conf))
+
+
+def part_config(cfg: RobotConfig, part: str, connect: Sequence[str] | str,
+                connect_timeout_s: float = 10.0) -> zenoh.Config:
+    """A client session of ``cfg``'s robot signed in as ``part`` (its credentials found as
+    omnirt.security.credentials says; none when the robot runs without security). Raises
+    CredentialsError when security is on and the part has none."""
+    return client_config(connect, connect_timeout_s, credentials(cfg, part))
+
+
+def tool_router_config(cfg: RobotConfig, part: str) -> zenoh.Config:
+    """A tool that works while the master is not running (calibrate, wheel-test): in router
+    mode it is the robot's router itself (holding the robot's security), else a client of the
+    robot's routers signed in as ``part``."""
+    if cfg.zenoh.mode == "router":
+        return robot_router_config(cfg, cfg.zenoh.listen, cfg.zenoh.connect)
+    return part_config(cfg, part, cfg.zenoh.connect)
+
+
+def robot_router_config(cfg: RobotConfig, listen: Sequence[str], connect: Sequence[str] = ()) -> zenoh.Config:
+    """The robot's own router: with security on it holds the robot's usrpwd dictionary and
+    enforces the access control generated from the key table per role."""
+    if not cfg.security.enabled:
+        return router_config(listen, connect)
+    from .deploy._keys import keys_dir
+
+    users = keys_dir(cfg) / "users.txt"
+    if not users.exists():
+        raise CredentialsError(f"no credentials for robot {cfg.name} ({users} missing): run "
+                               f"omnirt-deploy keys {cfg.path}, or set [security] enabled = false in "
+                               f"{cfg.path} to run without")
+    return router_config(listen, connect, users_file=str(users), acl=acl_config(cfg))
 
 
 def peer_config(listen: Sequence[str]) -> zenoh.Config:
@@ -68,5 +128,5 @@ def peer_config(listen: Sequence[str]) -> zenoh.Config:
 def master_config(cfg: RobotConfig) -> zenoh.Config:
     """The master's session: the embedded router (mode router) or a client of external routers."""
     if cfg.zenoh.mode == "router":
-        return router_config(cfg.zenoh.listen, cfg.zenoh.connect)
-    return client_config(cfg.zenoh.connect)
+        return robot_router_config(cfg, cfg.zenoh.listen, cfg.zenoh.connect)
+    return part_config(cfg, "master", cfg.zenoh.connect)

@@ -114,10 +114,11 @@ static void on_drive(const zw_sample_t *smp, void *ctx) {
  * Open a client session to the router at locator ("tcp/HOST:PORT") and subscribe to every
  * wheel's drive. base: "<prefix>/<robot>/sim/wheel"; n: wheels (1..OMSL_MAX_WHEELS).
  * Returns 0, OMSL_ERR_ARG for bad arguments, or zw's error when the router cannot be reached
- * within connect_timeout_ms (the lane is then closed).
+ * within connect_timeout_ms (the lane is then closed). user/password: usrpwd sign-in (the
+ * sim's credentials), or NULL for a router without it; the strings must outlive the lane.
  */
 int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsigned n,
-                    uint32_t connect_timeout_ms) {
+                    uint32_t connect_timeout_ms, const char *user, const char *password) {
     if (l == NULL || locator == NULL || base == NULL || n < 1u || n > OMSL_MAX_WHEELS) {
         return OMSL_ERR_ARG;
     }
@@ -138,6 +139,8 @@ int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsi
     zw_options_default(&opts);
     opts.connect_timeout_ms = connect_timeout_ms;
     opts.reconnect = true;
+    opts.auth_user = user;
+    opts.auth_password = user != NULL ? password : NULL;
     int rc = zw_open(&l->zs, locator, &opts, zw_plat_now_ms());
     if (rc < 0) {
         zw_close(&l->zs);

@@ -39,7 +39,8 @@ def _load(path: Path) -> ctypes.CDLL:
     sig: dict[str, tuple[object, list[object]]] = {
         "om_simlane_size": (ctypes.c_size_t, []),
         "om_simlane_max_wheels": (ctypes.c_uint, []),
-        "om_simlane_open": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint, u32]),
+        "om_simlane_open": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint, u32,
+                                           ctypes.c_char_p, ctypes.c_char_p]),
         "om_simlane_begin": (None, [vp, u32, u32]),
         "om_simlane_end": (None, [vp]),
         "om_simlane_publish": (ctypes.c_int, [vp, u32, ctypes.c_int64, ctypes.c_char_p, ctypes.c_uint8, u32]),
@@ -59,6 +60,9 @@ def _load(path: Path) -> ctypes.CDLL:
     return lib
 
 
+_ZW_ERR_REFUSED = -121  # zw_platform.h: the router answered the handshake with CLOSE
+
+
 class Lane:
     """One zw session carrying a robot's SimEncoder puts and SimDrive samples.
 
@@ -68,7 +72,8 @@ class Lane:
 
     COUNTERS = ("drives", "stale", "bad_length", "bad_version", "bad_value", "link")
 
-    def __init__(self, path: Path, endpoint: str, base: str, n: int, connect_timeout_s: float) -> None:
+    def __init__(self, path: Path, endpoint: str, base: str, n: int, connect_timeout_s: float,
+                 user: str | None = None, password: str | None = None) -> None:
         lib = _load(path)
         if not 1 <= n <= lib.om_simlane_max_wheels():
             raise LaneError(f"{n} wheels: the lane serves 1..{lib.om_simlane_max_wheels()}")
@@ -81,9 +86,14 @@ class Lane:
         self._drv = struct.Struct(f"={n}f{n}B")
         self._drv_buf = ctypes.create_string_buffer(self._drv.size)
         self._ctr = (ctypes.c_uint32 * len(self.COUNTERS))()
-        rc = lib.om_simlane_open(self._l, endpoint.encode(), base.encode(), n, int(connect_timeout_s * 1000))
+        # zw keeps pointers to the sign-in strings: they live as long as the lane.
+        self._user = ctypes.create_string_buffer(user.encode()) if user is not None else None
+        self._password = ctypes.create_string_buffer((password or "").encode()) if user is not None else None
+        rc = lib.om_simlane_open(self._l, endpoint.encode(), base.encode(), n, int(connect_timeout_s * 1000),
+                                 self._user, self._password)
         if rc != 0:
-            raise LaneError(f"cannot open the lane to {endpoint} (zw error {rc})")
+            why = " (refused: are the sim's credentials right?)" if rc == _ZW_ERR_REFUSED else ""
+            raise LaneError(f"cannot open the lane to {endpoint} (zw error {rc}){why}")
         self._open = True
         # Bound methods and C functions looked up once: the loop calls these every tick.
         self._begin = lib.om_simlane_begin

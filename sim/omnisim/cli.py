@@ -11,6 +11,7 @@ import zenoh
 
 from omnirt import zconf
 from omnirt.config import ConfigError, load_robot
+from omnirt.security import CredentialsError, credentials
 
 from ._faults import FAULT_KINDS, FaultError, parse_faults
 from ._lane import Lane, LaneError, find_library
@@ -65,7 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     endpoint = args.endpoint or cfg.zenoh.slave_endpoint()
     world = World.from_config(cfg, faults=faults, seed=args.seed)
     try:
-        conf = client_config(endpoint, args.connect_timeout)
+        creds = credentials(cfg, "sim")
+    except CredentialsError as e:
+        print(f"omnisim: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        conf = client_config(endpoint, args.connect_timeout, creds)
     except zenoh.ZError as e:
         print(f"omnisim: bad endpoint {endpoint!r}: {e}", file=sys.stderr)
         return EXIT_USAGE
@@ -81,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
         lib = find_library() if clock == "lockstep" else None
         if lib is not None:
             try:
-                lane = Lane(lib, endpoint, cfg.key("sim", "wheel"), len(cfg.wheels), args.connect_timeout)
+                lane = Lane(lib, endpoint, cfg.key("sim", "wheel"), len(cfg.wheels), args.connect_timeout,
+                            *((creds.user, creds.password) if creds is not None else ()))
             except OSError as e:  # there but not loadable (another build's leftover): go without
                 print(f"omnisim: cannot load {lib} ({e}); encoders and drives go through zenoh-python",
                       file=sys.stderr)

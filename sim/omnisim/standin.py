@@ -14,6 +14,7 @@ import zenoh
 
 from omnirt.config import RobotConfig
 from omnirt.messages import DecodeError, SimDrive, SimEncoder
+from omnirt.security import credentials
 
 from ._zenoh import client_config
 
@@ -39,7 +40,8 @@ class StandInSlave:
         self.last_tick = -1
         self.bad = 0
         self.ticks_seen = threading.Event()  # set on the first encoder
-        self.session = zenoh.open(client_config(endpoint))
+        # Signed in as the board carrying the wheel, as the real slave is.
+        self.session = zenoh.open(client_config(endpoint, creds=credentials(cfg, f"board-{cfg.board_of(wheel).name}")))
         self._pub = self.session.declare_publisher(cfg.key("sim", "wheel", wheel, "drive"), express=False,
                                                    congestion_control=zenoh.CongestionControl.BLOCK)
         self._sub = self.session.declare_subscriber(cfg.key("sim", "wheel", wheel, "encoder"), self._on_encoder)

@@ -475,6 +475,8 @@ int main(int argc, char **argv) {
         zw_options_t opts;
         zw_options_default(&opts);
         opts.reconnect = true;
+        opts.auth_user = app->args.user; /* the sim HAL's keys are the board's too */
+        opts.auth_password = app->args.user != NULL ? g_password : NULL;
         const int rc = zw_open(&g_sim_zs, app->args.sim_connect, &opts, zw_plat_now_ms());
         if (rc == ZW_ERR_ARG) {
             om_hal_log(OM_LOG_ERROR, "--sim-connect %s is not a locator", app->args.sim_connect);

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..config import BoardConfig, RobotConfig, load_robot
 from ..master import wheel_config_message
+from ..security import user_of
 from ._paths import Tools, repo_root
 
 __all__ = ["FirmwareError", "FirmwareResult", "FLASHING", "build_firmware", "flash_commands", "configs_header",
@@ -124,12 +125,17 @@ def build_firmware(cfg_path: Path | str, board: str | None = None, wheel: int | 
     out.mkdir(parents=True, exist_ok=True)
     header = out / "om_fw_configs.h"
     header.write_text(configs_header(cfg, b))
-    from ._keys import keys_dir, read_password
+    from ._keys import KeyError_, keys_dir, make_keys, read_password
     creds = keys_dir(cfg) / f"board-{b.name}.pw"
     auth: list[str] = []
-    if creds.exists():
+    if cfg.security.enabled:  # the board signs in: its credentials (made now if still missing)
+        try:
+            make_keys(cfg)
+        except KeyError_ as e:
+            raise FirmwareError(str(e)) from None
+    if cfg.security.enabled and creds.exists():
         read_password(creds)  # refuses a file others may read
-        auth = ["--user", f"board-{b.name}", "--password-file", str(creds)]
+        auth = ["--user", user_of(cfg, f"board-{b.name}"), "--password-file", str(creds)]
     argv = [str(script), "--board", b.kind, "--name", b.name, "--robot", cfg.name, "--prefix", cfg.prefix,
             "--wheels", ",".join(map(str, b.wheels)), "--link", f"serial/link#baudrate={b.baudrate}",
             "--pid-hz", str(cfg.rates.pid_hz), "--configs", str(header), "--messages", b.messages,

@@ -14,6 +14,7 @@ from typing import Callable
 import zenoh
 
 from ..messages import DecodeError, Status
+from ..security import Credentials
 from ..zconf import client_config
 
 __all__ = ["StatusWatch", "HealthSnapshot"]
@@ -45,8 +46,9 @@ class StatusWatch:
     """
 
     def __init__(self, endpoint: str, key: str, connect_timeout_s: float = 5.0,
-                 extra_key: str | None = None) -> None:
+                 extra_key: str | None = None, creds: Credentials | None = None) -> None:
         self._endpoint = endpoint
+        self._creds = creds
         self._key = key
         self._extra_key = extra_key
         self._extra = 0
@@ -58,7 +60,7 @@ class StatusWatch:
         self._stack = contextlib.ExitStack()
 
     def __enter__(self) -> "StatusWatch":
-        session = self._stack.enter_context(zenoh.open(client_config(self._endpoint, self._timeout)))
+        session = self._stack.enter_context(zenoh.open(client_config(self._endpoint, self._timeout, self._creds)))
         session.declare_subscriber(self._key, self._on_sample)
         if self._extra_key is not None:
             session.declare_subscriber(self._extra_key, self._on_extra)

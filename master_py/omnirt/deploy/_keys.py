@@ -20,10 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..config import RobotConfig
+from ..security import parts_of, user_of
 
 __all__ = ["KeyError_", "keys_dir", "parts_of", "make_keys", "read_password", "export_part"]
 
-TOOL_PARTS = ("master", "sim", "drive", "teleop", "monitor", "calibrate", "wheel-test")
 PASSWORD_BYTES = 24  # 32 URL-safe characters: no offline guessing from a sniffed nonce and HMAC
 
 
@@ -40,15 +40,6 @@ def keys_dir(cfg: RobotConfig, override: Path | str | None = None) -> Path:
         return Path(env) / cfg.name
     base = Path(os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config")
     return base / "omnirt" / "keys" / cfg.name
-
-
-def parts_of(cfg: RobotConfig) -> list[str]:
-    """Every part that opens a session: the tools, each board, and the serial router if any."""
-    parts = list(TOOL_PARTS)
-    parts += [f"board-{b.name}" for b in cfg.boards]
-    if any(b.serial for b in cfg.boards):
-        parts.append("serial-router")
-    return parts
 
 
 def _check_private(path: Path, mode: int) -> None:
@@ -91,18 +82,23 @@ def make_keys(cfg: RobotConfig, folder: Path | str | None = None, rotate: bool =
     d.mkdir(parents=True, exist_ok=True, mode=0o700)
     os.chmod(d, 0o700)
     created, kept = [], []
-    users = []
     for part in parts_of(cfg):
         f = d / f"{part}.pw"
         if f.exists() and not rotate:
-            pw = read_password(f)
+            read_password(f)
             kept.append(part)
         else:
-            pw = secrets.token_urlsafe(PASSWORD_BYTES)
-            _write_private(f, pw + "\n")
+            _write_private(f, secrets.token_urlsafe(PASSWORD_BYTES) + "\n")
             created.append(part)
-        users.append(f"{part}:{pw}")
-    _write_private(d / "users.txt", "\n".join(users) + "\n")
+    # The dictionary holds every part in the folder, not only this file's: two files of one
+    # robot (the same name, other boards) share the folder, and the router of either must not
+    # lock the other's boards out. (The access control gives a part no rights unless the robot
+    # file it runs from has it.) Written whole and then renamed: a router starting meanwhile
+    # never reads half a file.
+    users = [f"{user_of(cfg, f.stem)}:{read_password(f)}" for f in sorted(d.glob("*.pw"))]
+    tmp = d / "users.txt.new"
+    _write_private(tmp, "\n".join(users) + "\n")
+    os.replace(tmp, d / "users.txt")
     return KeysReport(d, created, kept)
 
 
@@ -116,7 +112,7 @@ def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str
         raise KeyError_(f"{f}: no credentials yet: run omnirt-deploy keys {cfg.path} first")
     pw = read_password(f)
     path = Path(out)
-    _write_private(path, f'user = "{part}"\npassword = "{pw}"\nrobot = "{cfg.name}"\n')
+    _write_private(path, f'user = "{user_of(cfg, part)}"\npassword = "{pw}"\nrobot = "{cfg.name}"\n')
     return path
 
 

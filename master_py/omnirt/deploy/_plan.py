@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ._keys import keys_dir
+from ..security import user_of
 from ..config import ConfigError, RobotConfig
 from ._paths import Tools
 
@@ -105,7 +106,7 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     start_router = z.mode == "client" and (router == "start" or (router == "auto" and not external_router_up))
     if start_router:
         procs.append(ProcessSpec("router", "router",
-                                 (str(tools.python), "-m", "omnirt.router", "--listen", ep)))
+                                 (str(tools.python), "-m", "omnirt.router", "--listen", ep, "--robot", cfg_arg)))
     procs.append(ProcessSpec("master", "master",
                              (str(tools.omnirt), "master", "--robot", cfg_arg,
                               *(("--listen", ep) if z.mode == "router" else ("--connect", connect)))))
@@ -129,8 +130,8 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
         if b.messages == "board":
             argv += ["--board", b.name]
         creds = keys_dir(cfg) / f"board-{b.name}.pw"
-        if creds.exists():  # omnirt-deploy keys made this board's credentials
-            argv += ["--user", f"board-{b.name}", "--password-file", str(creds)]
+        if cfg.security.enabled and creds.exists():  # omnirt-deploy keys made this board's credentials
+            argv += ["--user", user_of(cfg, f"board-{b.name}"), "--password-file", str(creds)]
         if sim:
             argv += ["--hal", "sim"]
             if board_connect != connect:
@@ -141,7 +142,7 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
         router_argv = [str(tools.python), "-m", "omnirt.router"]
         for link in serial_links:
             router_argv += ["--listen", link]
-        router_argv += ["--connect", connect]
+        router_argv += ["--connect", connect, "--robot", cfg_arg, "--as", "serial-router"]
         procs.append(ProcessSpec("serial-router", "router", tuple(router_argv)))
     procs.extend(slaves)
     if sim:

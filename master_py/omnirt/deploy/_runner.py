@@ -12,9 +12,11 @@ from typing import Callable, Iterable
 
 import zenoh
 
-from ..config import RobotConfig, load_robot
+from ..config import ConfigError, RobotConfig, load_robot
+from ..security import Credentials, CredentialsError, credentials
 from . import _proc
 from ._health import HealthSnapshot, StatusWatch
+from ._keys import KeyError_, make_keys
 from ._paths import Tools, default_run_base, default_run_dir
 from ._plan import STOP_ORDER, Plan, ProcessSpec, make_plan, parse_endpoint
 from ._state import (DeployState, ProcRecord, StateError, WheelRecord, load_state, remove_state,
@@ -174,7 +176,7 @@ def _wait_healthy(st: DeployState, timeout_s: float, log: Log, fresh_wheel: int 
     extra = f"{st.prefix}/{st.robot}/wheel/{fresh_wheel}/state" if fresh_wheel else None
     try:
         with StatusWatch(st.connect, st.status_key, connect_timeout_s=min(timeout_s, 10.0),
-                         extra_key=extra) as watch:
+                         extra_key=extra, creds=_monitor_creds(st)) as watch:
             snap = watch.wait(lambda s: healthy(s) and (extra is None or s.extra > 0), timeout_s,
                               abort=died)
     except zenoh.ZError as e:
@@ -251,6 +253,14 @@ def _refuse_duplicate(run_dir: Path) -> None:
                           f"run `omnirt-deploy down --run-dir {run_dir}` first")
 
 
+def _monitor_creds(st: DeployState) -> Credentials | None:
+    """The monitor's credentials for the deployed robot (deploy watches its Status as the monitor)."""
+    try:
+        return credentials(load_robot(st.config), "monitor")
+    except (ConfigError, CredentialsError) as e:
+        raise DeployError(f"cannot watch {st.robot}'s status: {e}") from None
+
+
 def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None,
        endpoint: str | None = None, wait_healthy_s: float = DEFAULT_WAIT_S, *, router: str = "auto",
        tools: Tools | None = None, grace_s: float = DEFAULT_GRACE_S, log: Log = _quiet) -> Deployment:
@@ -265,6 +275,14 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
     tools = tools or Tools.default()
     rdir = Path(run_dir) if run_dir is not None else default_run_dir(cfg.name)
     _refuse_duplicate(rdir)
+    if cfg.security.enabled:  # the parts' credentials: made on the first up, kept after
+        try:
+            keys = make_keys(cfg)
+        except KeyError_ as e:
+            raise DeployError(str(e)) from None
+        if keys.created:
+            log(f"security: made credentials for {', '.join(keys.created)} in {keys.folder} "
+                "(omnirt-deploy keys ROBOT.toml --rotate replaces them)")
     try:
         pre = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router)
     except ValueError as e:
@@ -334,7 +352,8 @@ def status(run_dir: Path | str, look_s: float = 2.0) -> StatusReport:
     elif look_s > 0:
         n = len(st.wheels)
         try:
-            with StatusWatch(st.connect, st.status_key, connect_timeout_s=min(look_s, 2.0)) as watch:
+            with StatusWatch(st.connect, st.status_key, connect_timeout_s=min(look_s, 2.0),
+                             creds=_monitor_creds(st)) as watch:
                 # Return on the first all-healthy Status; otherwise look for the whole look_s.
                 snap = watch.wait(_all_healthy(n), look_s)
         except zenoh.ZError as e:

@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from ._keys import keys_dir
+from ._keys import keys_dir, make_keys
+from ..security import user_of
 from ..config import RobotConfig, load_robot
 from ._paths import Tools
 from ._plan import local_endpoint, parse_endpoint
@@ -60,7 +61,7 @@ def _quote(args: Sequence[str]) -> str:
 
 
 def _service(description: str, target: str, after: list[str], wants: list[str], argv: Sequence[str],
-             user: str | None) -> str:
+             user: str | None, keys: Path | None = None) -> str:
     lines = ["[Unit]", f"Description={description}", f"PartOf={target}",
              f"After={' '.join(after)}", f"Wants={' '.join(wants)}", "",
              "[Service]", "Type=simple"]
@@ -68,6 +69,7 @@ def _service(description: str, target: str, after: list[str], wants: list[str], 
         lines.append(f"User={user}")
     lines += [f"ExecStart={_quote(argv)}",
               "Environment=PYTHONUNBUFFERED=1",
+              *([f"Environment={_quote([f'OMNIRT_KEYS={keys}'])}"] if keys is not None else []),
               "Restart=on-failure", f"RestartSec={_RESTART_SEC}",
               # SIGTERM: the master sends zero setpoints, a slave drives its motor to 0, then exit.
               "KillSignal=SIGTERM", "KillMode=control-group", f"TimeoutStopSec={_STOP_TIMEOUT_S}",
@@ -87,14 +89,21 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
     net = ["network-online.target"]
     units: dict[str, str] = {}
     upstream: list[str] = []
+    # Security on: every process finds the robot's credentials in the same folder, whatever the
+    # service user's home.
+    keys = keys_dir(cfg).parent if cfg.security.enabled else None
+
+    def service(description: str, after: list[str], argv: Sequence[str]) -> str:
+        return _service(description, target, after, after, argv, user, keys)
+
     if router:
-        units[names["router"]] = _service(
-            f"omnirt Zenoh router for robot {cfg.name} ({ep})", target, net, net,
-            [str(tools.python), "-m", "omnirt.router", "--listen", ep], user)
+        units[names["router"]] = service(
+            f"omnirt Zenoh router for robot {cfg.name} ({ep})", net,
+            [str(tools.python), "-m", "omnirt.router", "--listen", ep, "--robot", str(config_path)])
         upstream = [names["router"]]
-    units[names["master"]] = _service(
-        f"omnirt master of robot {cfg.name}", target, net + upstream, net + upstream,
-        [str(tools.omnirt), "master", "--robot", str(config_path)], user)
+    units[names["master"]] = service(
+        f"omnirt master of robot {cfg.name}", net + upstream,
+        [str(tools.omnirt), "master", "--robot", str(config_path)])
     if "serial-router" in names:
         # The boards' serial lines, joined to the master's router (omnirt router runs the serial
         # router binary for serial locators).
@@ -102,20 +111,21 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
         for b in cfg.boards:
             if b.serial and b.kind != "linux":
                 argv += ["--listen", b.link]
-        argv += ["--connect", connect]
+        argv += ["--connect", connect, "--robot", str(config_path), "--as", "serial-router"]
         dep = [names["master"]] + upstream
-        units[names["serial-router"]] = _service(
-            f"omnirt serial router of robot {cfg.name} (its boards' serial lines)", target, dep, dep, argv, user)
+        units[names["serial-router"]] = service(
+            f"omnirt serial router of robot {cfg.name} (its boards' serial lines)", dep, argv)
     for w in cfg.wheels:
         if w.host != "linux":
             continue
         dep = [names["master"]] + upstream
         creds = keys_dir(cfg) / f"board-{cfg.board_of(w.number).name}.pw"
-        auth = ["--user", f"board-{cfg.board_of(w.number).name}", "--password-file", str(creds)] if creds.exists() else []
-        units[names[f"slave-{w.number}"]] = _service(
-            f"omnirt slave of robot {cfg.name}, wheel {w.number} ({w.name})", target, dep, dep,
+        auth = (["--user", user_of(cfg, f"board-{cfg.board_of(w.number).name}"), "--password-file", str(creds)]
+                if cfg.security.enabled and creds.exists() else [])
+        units[names[f"slave-{w.number}"]] = service(
+            f"omnirt slave of robot {cfg.name}, wheel {w.number} ({w.name})", dep,
             [str(tools.slave), "--robot", cfg.name, "--wheel", str(w.number), "--connect", connect,
-             "--prefix", cfg.prefix, "--config", str(config_path), *auth], user)
+             "--prefix", cfg.prefix, "--config", str(config_path), *auth])
     members = [n for role, n in names.items() if role != "target"]
     units[target] = "\n".join([
         "[Unit]", f"Description=omnirt robot {cfg.name} (all its processes)",
@@ -142,6 +152,8 @@ def install(cfg_path: Path | str, root: Path | str | None = None, user: str | No
     src = Path(cfg_path)
     cfg = load_robot(src)
     tools = tools or Tools.default()
+    if cfg.security.enabled:  # the parts' credentials, made now if still missing
+        make_keys(cfg)
     with_router = cfg.zenoh.mode == "client" if router is None else router
     if cfg.zenoh.mode == "client":
         parse_endpoint(cfg.zenoh.connect[0], "zenoh.connect[0]")

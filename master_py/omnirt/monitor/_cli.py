@@ -13,6 +13,7 @@ from types import FrameType
 import rerun as rr
 
 from ..config import ConfigError, load_robot
+from ..security import CredentialsError
 from ._monitor import Monitor, Sink
 
 __all__ = ["main", "parser"]
@@ -51,10 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.config:
         try:
             cfg = load_robot(args.config)
-        except (ConfigError, OSError) as e:
+            mon = Monitor(cfg, args.prefix, args.connect, flush_s=args.flush_ms / 1e3)
+        except (ConfigError, OSError, CredentialsError) as e:
             print(f"omnirt monitor: {e}", file=sys.stderr)
             return 2
-        mon = Monitor(cfg, args.prefix, args.connect, flush_s=args.flush_ms / 1e3)
     elif args.robot and args.connect:
         mon = Monitor(args.robot, args.prefix, args.connect, wheels=args.wheels, flush_s=args.flush_ms / 1e3)
     else:

@@ -17,6 +17,7 @@ import rerun as rr
 import zenoh
 
 from ..config import RobotConfig
+from ..security import credentials
 from ._blueprint import blueprint
 from ._geometry import RobotShape, default_shape, shape_from_config
 from ._logger import RerunLogger
@@ -74,7 +75,9 @@ class Monitor:
             self.prefix = prefix or robot.prefix
             self.endpoint = endpoint or robot.zenoh.slave_endpoint()
             self.shape: RobotShape = shape_from_config(robot)
+            self._creds = credentials(robot, "monitor") if session is None else None
         else:
+            self._creds = None
             if endpoint is None and session is None:
                 raise ValueError("Monitor: an endpoint (or a session) is needed when the robot is given by name")
             self.robot, self.prefix, self.endpoint = robot, prefix or "omni", endpoint or "(caller's session)"
@@ -113,7 +116,8 @@ class Monitor:
         self._logger = RerunLogger(rec, self.shape, draw_hz=self._draw_hz)
         session = self._session
         if session is None:
-            session = open_session(self.endpoint, self._stop, lambda s: print(f"omnirt monitor: {s}", file=sys.stderr))
+            session = open_session(self.endpoint, self._stop, lambda s: print(f"omnirt monitor: {s}", file=sys.stderr),
+                                   self._creds)
             if session is None:
                 return False
             self._session = session

@@ -20,6 +20,7 @@ import zenoh
 
 from .. import messages as m
 from ..boards import slot_state, unwrap32
+from ..security import Credentials
 from ..zconf import client_config
 
 __all__ = ["Path", "Item", "KINDS", "open_session", "Source"]
@@ -40,12 +41,14 @@ Item = tuple[str, int, Payload, int]
 KINDS = ("odom", "truth", "state", "setpoint", "status", "twist", "path")
 
 
-def open_session(endpoint: str, stop: threading.Event, on_wait: Callable[[str], None] | None = None) -> zenoh.Session | None:
-    """Open a client session, retrying (0.5 s per attempt) until it connects or ``stop`` is set (-> None)."""
+def open_session(endpoint: str, stop: threading.Event, on_wait: Callable[[str], None] | None = None,
+                 creds: Credentials | None = None) -> zenoh.Session | None:
+    """Open a client session (signed in with ``creds``), retrying (0.5 s per attempt) until it
+    connects or ``stop`` is set (-> None)."""
     warned = False
     while not stop.is_set():
         try:
-            return zenoh.open(client_config(endpoint, connect_timeout_s=0.5))
+            return zenoh.open(client_config(endpoint, connect_timeout_s=0.5, creds=creds))
         except zenoh.ZError as e:
             if on_wait is not None and not warned:
                 on_wait(f"waiting for a Zenoh router at {endpoint} ({e})")

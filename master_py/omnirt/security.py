@@ -1,0 +1,251 @@
+"""Who may do what on a robot's keys (issue: only the robot's own parts may drive it).
+
+The single definition: ``ROLE_KEYS`` below is the key table per role. From it come the
+access-control block of the robot's router (``access_control``: default deny, subjects by usrpwd
+user name, ingress and egress rules) and the table in docs/security.md (``key_table_markdown``;
+a test keeps the two equal).
+
+Every part of a robot signs in as its own user (``omnirt-deploy keys`` makes them): ``master``,
+``sim``, ``drive``, ``teleop``, ``monitor``, ``calibrate``, ``wheel-test``, ``board-<name>`` for
+each board, and ``serial-router`` when boards are on serial lines (it carries its boards'
+traffic, so it holds the union of their rights). The master's embedded router does not filter
+its own session (eclipse-zenoh does not), so the master's rights matter only when it is a client
+of an external router.
+
+Verbs, each a pair of ACL flows (default deny needs both; ../shared/zenoh-security.md):
+  pub    put/delete in; subscriber declarations out, on the whole robot (so the part learns
+         who listens, wildcard subscriptions too)
+  sub    declare_subscriber in; put/delete out
+  token  liveliness_token in
+  watch  liveliness subscriber and query in; tokens and replies out
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .config import RobotConfig
+
+__all__ = ["ROLE_KEYS", "Credentials", "CredentialsError", "acl_config", "role_keys", "user_of",
+           "credentials", "key_table_markdown", "TOOL_ROLES", "parts_of", "is_loopback"]
+
+TOOL_ROLES = ("master", "sim", "drive", "teleop", "monitor", "calibrate", "wheel-test")
+
+# Keys relative to <prefix>/<robot>/. In a board's rows {n} stands for each of its wheels and
+# {board} for its name. "**" is the robot's whole key space.
+ROLE_KEYS: dict[str, dict[str, tuple[str, ...]]] = {
+    "master": {
+        "pub": ("wheel/*/setpoint", "wheel/*/config", "board/*/setpoint", "odom", "status",
+                "clock/sync/master"),
+        "sub": ("**",),
+        "token": ("clock/sync/master",),
+        "watch": ("**",),
+    },
+    "board": {
+        "pub": ("wheel/{n}/state", "board/{board}/state", "sim/wheel/{n}/drive"),
+        "sub": ("wheel/{n}/setpoint", "wheel/{n}/config", "wheel/{n}/test", "board/{board}/setpoint",
+                "sim/wheel/{n}/encoder", "clock"),
+        "token": ("wheel/{n}/alive",),
+        "watch": (),
+    },
+    "sim": {
+        "pub": ("clock", "sim/truth", "sim/wheel/*/encoder"),
+        "sub": ("**",),
+        "token": (),
+        "watch": ("wheel/*/alive", "clock/sync/*"),
+    },
+    "drive": {
+        "pub": ("cmd/twist", "cmd/polar", "path", "clock/sync/drive"),
+        "sub": ("**",),
+        "token": ("drive/active", "clock/sync/drive"),
+        "watch": ("drive/active",),
+    },
+    "teleop": {
+        "pub": ("cmd/twist", "cmd/polar"),
+        "sub": ("**",),
+        "token": (),
+        "watch": (),
+    },
+    "monitor": {
+        "pub": (),
+        "sub": ("**",),
+        "token": (),
+        "watch": ("**",),
+    },
+    "calibrate": {
+        "pub": ("wheel/*/setpoint", "wheel/*/config", "wheel/*/test", "board/*/setpoint"),
+        "sub": ("**",),
+        "token": (),
+        "watch": ("**",),
+    },
+    "wheel-test": {
+        "pub": ("wheel/*/setpoint", "wheel/*/test", "board/*/setpoint"),
+        "sub": ("**",),
+        "token": (),
+        "watch": ("**",),
+    },
+}
+
+_FLOWS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    # verb: (ingress messages, egress messages)
+    "pub": (("put", "delete"), ("declare_subscriber",)),
+    "sub": (("declare_subscriber",), ("put", "delete")),
+    "token": (("liveliness_token",), ()),
+    "watch": (("declare_liveliness_subscriber", "liveliness_query"), ("liveliness_token", "reply")),
+}
+
+
+class CredentialsError(RuntimeError):
+    """A part's credentials are missing or unusable (the message says what to run)."""
+
+
+@dataclass(frozen=True)
+class Credentials:
+    user: str
+    password: str
+
+
+def user_of(cfg: RobotConfig, part: str) -> str:
+    """The usrpwd user name of a part: ``<robot>.<part>`` (``seed.master``, ``seed.board-base``),
+    unique across the robots of a fleet sharing one router."""
+    return f"{cfg.name}.{part}"
+
+
+def role_keys(cfg: RobotConfig, part: str) -> dict[str, list[str]]:
+    """The full keys (with prefix and robot) ``part`` may use, per verb. A board's rows are
+    filled in with its wheels and name; ``serial-router`` gets the union of its boards'."""
+    if part == "serial-router":
+        out: dict[str, list[str]] = {v: [] for v in _FLOWS}
+        for b in cfg.boards:
+            if b.serial:
+                for verb, board_keys in role_keys(cfg, f"board-{b.name}").items():
+                    out[verb] += [k for k in board_keys if k not in out[verb]]
+        return out
+    if part.startswith("board-"):
+        name = part[len("board-"):]
+        board = next((b for b in cfg.boards if b.name == name), None)
+        if board is None:
+            raise KeyError(f"{cfg.name} has no board {name!r}")
+        rows = ROLE_KEYS["board"]
+        out = {}
+        for verb, templates in rows.items():
+            keys: list[str] = []
+            for t in templates:
+                for n in (board.wheels if "{n}" in t else (0,)):
+                    k = cfg.key(t.format(n=n, board=board.name))
+                    if k not in keys:
+                        keys.append(k)
+            out[verb] = keys
+        return out
+    if part not in ROLE_KEYS:
+        raise KeyError(f"no role {part!r}")
+    return {verb: [cfg.key(t) for t in templates] for verb, templates in ROLE_KEYS[part].items()}
+
+
+def parts_of(cfg: RobotConfig) -> list[str]:
+    """Every part that opens a session: the tools, each board, and the serial router if any."""
+    parts = list(TOOL_ROLES)
+    parts += [f"board-{b.name}" for b in cfg.boards]
+    if any(b.serial for b in cfg.boards):
+        parts.append("serial-router")
+    return parts
+
+
+def acl_config(cfg: RobotConfig, parts: list[str] | None = None) -> dict[str, Any]:
+    """The ``access_control`` block for a router of this robot: default deny, one subject per
+    part (its usrpwd user), the part's rules from ``ROLE_KEYS``."""
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for part in parts if parts is not None else parts_of(cfg):
+        ids = []
+        for verb, keys in role_keys(cfg, part).items():
+            if not keys:
+                continue
+            ingress, egress = _FLOWS[verb]
+            for flow, messages in (("ingress", ingress), ("egress", egress)):
+                if messages:
+                    rid = f"{cfg.name}.{part}-{verb}-{flow}"
+                    # A publisher learns of subscribers by their declarations, whose keys may be
+                    # wildcards (the sim's clock/sync/*) that no single key of the part includes:
+                    # it hears every declaration on the robot (key names only; no data).
+                    scope = [cfg.key("**")] if (verb, flow) == ("pub", "egress") else list(keys)
+                    rules.append({"id": rid, "messages": list(messages), "flows": [flow],
+                                  "permission": "allow", "key_exprs": scope})
+                    ids.append(rid)
+        subjects.append({"id": f"{cfg.name}.{part}", "usernames": [user_of(cfg, part)]})
+        policies.append({"rules": ids, "subjects": [f"{cfg.name}.{part}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+_ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
+                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+
+
+def serial_router_acl(cfg: RobotConfig) -> dict[str, Any]:
+    """The serial router's access control: each board on its lines only its own rights; its
+    link up to the robot's router (TCP, the one link it does not listen for: it listens on serial
+    lines only) carries the robot's keys both ways, since that router signs nobody in to this one.
+    The robot's router in turn holds the serial router to the union of its boards' rights."""
+    acl = acl_config(cfg, [f"board-{b.name}" for b in cfg.boards if b.serial])
+    rid = f"{cfg.name}.upstream"
+    acl["rules"].append({"id": rid, "messages": list(_ALL_MESSAGES), "flows": ["ingress", "egress"],
+                         "permission": "allow", "key_exprs": [cfg.key("**")]})
+    acl["subjects"].append({"id": rid, "link_protocols": ["tcp"]})
+    acl["policies"].append({"rules": [rid], "subjects": [rid]})
+    return acl
+
+
+def credentials(cfg: RobotConfig, part: str) -> Credentials | None:
+    """``part``'s credentials for ``cfg``'s robot, or None when the robot runs without security.
+
+    Where they come from, first found: ``$OMNIRT_CREDENTIALS`` (a file written by
+    ``omnirt-deploy keys --for PART --export FILE``, for a laptop), else the robot's keys
+    folder (``omnirt-deploy keys``: $OMNIRT_KEYS/<robot> or ~/.config/omnirt/keys/<robot>).
+    Raises CredentialsError naming what to run when security is on and there are none."""
+    if not cfg.security.enabled:
+        return None
+    export = os.environ.get("OMNIRT_CREDENTIALS")
+    if export:
+        path = Path(export)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            user, pw, robot = str(data["user"]), str(data["password"]), str(data.get("robot", cfg.name))
+        except (OSError, tomllib.TOMLDecodeError, KeyError) as e:
+            raise CredentialsError(f"$OMNIRT_CREDENTIALS={path}: not a credentials file ({e})") from None
+        if robot != cfg.name:
+            raise CredentialsError(f"$OMNIRT_CREDENTIALS={path}: credentials for robot {robot!r}, not {cfg.name!r}")
+        return Credentials(user, pw)
+    from .deploy._keys import KeyError_, keys_dir, read_password
+
+    f = keys_dir(cfg) / f"{part}.pw"
+    if not f.exists():
+        raise CredentialsError(f"no credentials for {part} of robot {cfg.name} ({f} missing): run "
+                               f"omnirt-deploy keys {cfg.path}, or set [security] enabled = false in "
+                               f"{cfg.path} to run without")
+    try:
+        return Credentials(user_of(cfg, part), read_password(f))
+    except KeyError_ as e:
+        raise CredentialsError(str(e)) from None
+
+
+def is_loopback(endpoint: str) -> bool:
+    """Whether a ``tcp/HOST:PORT`` endpoint listens on this machine only."""
+    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
+def key_table_markdown() -> str:
+    """The key table per role, as docs/security.md shows it."""
+    lines = ["| role | publishes | subscribes | liveliness tokens | watches tokens |",
+             "|---|---|---|---|---|"]
+    for role, rows in ROLE_KEYS.items():
+        def cell(verb: str) -> str:
+            return ", ".join(f"`{k}`" for k in rows[verb]) or "—"
+        lines.append(f"| {role} | {cell('pub')} | {cell('sub')} | {cell('token')} | {cell('watch')} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,207 @@
+"""Only the robot's own parts may drive it (issue 17): the robot's router signs every session in
+(usrpwd, the credentials of omnirt-deploy keys) and enforces the access control generated from
+the key table per role (omnirt.security), default deny.
+
+Real processes: the simulated robot through omnirt.deploy (master with its embedded router, four
+C slaves signed in as their boards, the simulator as sim), then sessions as a stranger and as the
+robot's own parts doing what their role does not allow. What the wheels did is read from their
+own WheelStates; what reached a receiver from a monitor session subscribed to the robot's keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from omnirt import messages as M
+from omnirt.config import load_robot
+from omnirt.deploy._keys import keys_dir, read_password
+from omnirt.master import wheel_config_message
+from omnirt.security import (ROLE_KEYS, Credentials, CredentialsError, acl_config, credentials,
+                             key_table_markdown, role_keys, user_of)
+from omnirt.zconf import client_config, part_config
+from conftest import OMNIRT, Procs, wait_for
+from rig import MS, ROOT, SEED_SIM, free_port, robot_copy
+from test_faults_kit import FaultRig, wait_wall
+
+
+class Heard:
+    """Every sample on a key expression, raw (key, payload), as a receiver gets them."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self._lock = threading.Lock()
+        self.got: list[tuple[str, bytes]] = []
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, s: zenoh.Sample) -> None:
+        with self._lock:
+            self.got.append((str(s.key_expr), s.payload.to_bytes()))
+
+    def payloads(self) -> list[bytes]:
+        with self._lock:
+            return [p for _, p in self.got]
+
+
+def _creds(cfg_path: Path, part: str) -> Credentials:
+    c = credentials(load_robot(cfg_path), part)
+    assert c is not None
+    return c
+
+
+# -- the table and what is generated from it -----------------------------------------------------
+
+
+def test_keyTable_isTheOneInTheDocs() -> None:
+    doc = (ROOT / "docs" / "security.md").read_text()
+    assert key_table_markdown() in doc, "docs/security.md: paste omnirt.security.key_table_markdown()"
+
+
+def test_acl_defaultDeny_eachBoardOnlyItsOwnWheels(tmp_path: Path) -> None:
+    cfg = load_robot(robot_copy(tmp_path))
+    acl = acl_config(cfg)
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    users = {u for s in acl["subjects"] for u in s["usernames"]}
+    assert users == {user_of(cfg, p) for p in set(ROLE_KEYS) - {"board"} | {f"board-{b.name}" for b in cfg.boards}}
+    assert "seed.board-wheel1" in users  # robot-qualified: unique on a fleet's router
+    w1 = role_keys(cfg, "board-wheel1")
+    assert w1["pub"] == [cfg.key("wheel", 1, "state"), cfg.key("board", "wheel1", "state"),
+                         cfg.key("sim", "wheel", 1, "drive")]
+    assert cfg.key("wheel", 1, "setpoint") in w1["sub"] and cfg.key("wheel", 2, "setpoint") not in w1["sub"]
+    everything = [k for keys in w1.values() for k in keys]
+    assert not any("/2/" in k or k.endswith("**") for k in everything), everything
+    # Only the master, calibrate and wheel-test publish setpoints; only the master and calibrate configs.
+    for role, rows in ROLE_KEYS.items():
+        sets = any(k.endswith("/setpoint") for k in rows["pub"])
+        assert sets == (role in ("master", "calibrate", "wheel-test")), role
+        assert any(k.endswith("/config") for k in rows["pub"]) == (role in ("master", "calibrate")), role
+
+
+def test_credentials_missing_sayWhatToRun(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OMNIRT_KEYS", str(tmp_path / "nokeys"))
+    path = tmp_path / "r.toml"
+    path.write_text(SEED_SIM.read_text())
+    cfg = load_robot(path)
+    with pytest.raises(CredentialsError, match=r"run omnirt-deploy keys .*r\.toml"):
+        credentials(cfg, "drive")
+    off = dataclasses.replace(cfg, security=dataclasses.replace(cfg.security, enabled=False))
+    assert credentials(off, "drive") is None
+
+
+def test_credentials_fromAnExportedFile(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A laptop's teleop: omnirt-deploy keys --for teleop --export FILE, then OMNIRT_CREDENTIALS=FILE."""
+    from omnirt.deploy._keys import export_part
+    cfg = load_robot(robot_copy(tmp_path))
+    want = read_password(keys_dir(cfg) / "teleop.pw")
+    out = export_part(cfg, "teleop", tmp_path / "teleop.toml")
+    monkeypatch.setenv("OMNIRT_CREDENTIALS", str(out))
+    monkeypatch.setenv("OMNIRT_KEYS", str(tmp_path / "elsewhere"))  # the laptop has no keys folder
+    assert credentials(cfg, "teleop") == Credentials("seed.teleop", want)
+    other = dataclasses.replace(cfg, name="other")
+    with pytest.raises(CredentialsError, match="not 'other'"):
+        credentials(other, "teleop")
+
+
+# -- the robot's router enforcing them -----------------------------------------------------------
+
+
+@pytest.fixture
+def secured(tmp_path: Path) -> FaultRig:  # type: ignore[misc]
+    with FaultRig(tmp_path, client=False) as rig:
+        assert rig.cfg.security.enabled  # the shipped file's default
+        yield rig
+
+
+def test_strangers_refusedAtOpen(secured: FaultRig) -> None:
+    rig = secured
+    ep = rig.endpoint
+    good = _creds(rig.cfg_path, "teleop")
+    for label, creds in [("no credentials", None), ("a wrong password", Credentials(good.user, "wrong")),
+                         ("an unknown user", Credentials("seed.mallory", good.password)),
+                         ("another part's password", Credentials("seed.master", good.password))]:
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(client_config(ep, 1.0, creds)).close()  # type: ignore[no-untyped-call]
+        print(f"{label}: refused")
+    zenoh.open(client_config(ep, 3.0, good)).close()  # type: ignore[no-untyped-call]
+
+
+def test_teleopCannotPutSetpointsOrConfigs_theWheelDoesNotMove(secured: FaultRig) -> None:
+    rig = secured
+    cfg = rig.cfg
+    st = rig.states[0]
+    tele = zenoh.open(part_config(cfg, "teleop", rig.endpoint))
+    try:
+        mine_seq, mine_omega = 0x7A000000, 5.25
+        cfg_msg = dataclasses.replace(wheel_config_message(cfg, 1), config_id=0x5EC0_0001)
+        n0 = len(st.snapshot())
+        t_end = rig.clock.now + 300 * MS
+        while rig.clock.now < t_end:
+            tele.put(cfg.key("wheel", 1, "setpoint"),
+                     M.WheelSetpoint(seq=mine_seq, stamp_ns=rig.clock.now, omega=mine_omega,
+                                     flags=M.SETPOINT_ENABLE).encode())
+            tele.put(cfg.key("wheel", 1, "config"), cfg_msg.encode())
+            rig.clock.wait_until(rig.clock.now + 10 * MS)
+        # The wheel reports on: 20 more states, none running our setpoint or config.
+        xs = st.wait(lambda xs: len(xs) >= n0 + 20, 30, "wheel 1 reporting")[n0:]
+        assert not [x for x in xs if x.setpoint_seq == mine_seq or x.omega_setpoint == mine_omega]  # type: ignore[attr-defined]
+        assert not [x for x in xs if mine_seq in (x.config_id, x.config_refused_id)]  # type: ignore[attr-defined]
+        assert all(abs(x.omega_target) < 1e-6 for x in xs), "the idle robot's wheel moved"  # type: ignore[attr-defined]
+        assert all(x.rx_bad_value == 0 and x.rx_stale == 0 for x in xs)  # type: ignore[attr-defined]
+    finally:
+        tele.close()  # type: ignore[no-untyped-call]
+
+
+def test_boardCannotSpoofAnotherWheel_strangersGarbageReachesNoReceiver(secured: FaultRig) -> None:
+    rig = secured
+    cfg = rig.cfg
+    mon = zenoh.open(part_config(cfg, "monitor", rig.endpoint))
+    w1 = zenoh.open(part_config(cfg, "board-wheel1", rig.endpoint))
+    tele = zenoh.open(part_config(cfg, "teleop", rig.endpoint))
+    try:
+        heard = Heard(mon, cfg.key("**"))
+        w1.put(cfg.key("wheel", 2, "state"), b"spoof: wheel 1 as wheel 2")
+        w1.put(cfg.key("wheel", 1, "setpoint"), b"spoof: wheel 1 as the master")
+        w1.put(cfg.key("cmd", "twist"), b"spoof: wheel 1 as teleop")
+        # teleop's garbage on every key it does not own (the receivers would count it as bad)
+        owned = {cfg.key("cmd", "twist"), cfg.key("cmd", "polar")}
+        others = [cfg.key("wheel", n, leaf) for n in (1, 2, 3, 4) for leaf in ("setpoint", "config", "state", "test")]
+        others += [cfg.key(*k.split("/")) for k in ("clock", "clock/sync/master", "sim/truth", "odom", "status", "path",
+                                                   "sim/wheel/1/encoder", "sim/wheel/1/drive")]
+        assert not owned & set(others)
+        for k in others:
+            tele.put(k, b"garbage from teleop")
+        # The controls, last from each session (one session's samples arrive in order): what
+        # each may put does pass, so everything before it has been routed, or dropped.
+        w1_own = b"own: wheel 1's state"
+        tele_own = M.Twist(seq=1, stamp_ns=rig.clock.now, vx=0.0, vy=0.0, omega=0.0).encode()
+        w1.put(cfg.key("wheel", 1, "state"), w1_own)
+        tele.put(cfg.key("cmd", "twist"), tele_own)
+        wait_wall(lambda: {w1_own, tele_own} <= set(heard.payloads()), 10, "both controls")
+        got = heard.payloads()
+        # The monitor may hear every key of the robot: nothing it did not hear reached anyone.
+        assert not [p for p in got if p.startswith((b"spoof", b"garbage"))], got
+    finally:
+        for s in (tele, w1, mon):
+            s.close()  # type: ignore[no-untyped-call]
+
+
+def test_securityOff_masterWarnsWhenListeningBeyondLoopback(tmp_path: Path, procs: Procs) -> None:
+    port = free_port()
+    path = robot_copy(tmp_path, port=port, edit=lambda t: t.replace(
+        "tcp/127.0.0.1:", "tcp/0.0.0.0:", 1) + "\n[security]\nenabled = false\n")
+    assert not load_robot(path).security.enabled
+    procs.start("master", [*OMNIRT, "master", "--robot", str(path), "--clock", "monotonic"])
+    wait_for(lambda: "security is off" in procs.log("master"), 30, "the master's warning")
+    assert "anyone who can reach that port can drive the robot" in procs.log("master")
+
+
+def test_securityValue_badType_namesFileAndField(tmp_path: Path) -> None:
+    from omnirt.config import ConfigError
+    path = tmp_path / "robot.toml"
+    path.write_text(SEED_SIM.read_text() + '\n[security]\nenabled = "yes"\n')
+    with pytest.raises(ConfigError, match=r"security\.enabled") as e:
+        load_robot(path)
+    assert str(path) in str(e.value)
