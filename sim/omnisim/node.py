@@ -40,6 +40,7 @@ __all__ = ["SimNode", "NodeStats", "EXIT_OK", "EXIT_MISSING_SLAVE"]
 EXIT_OK = 0
 EXIT_MISSING_SLAVE = 3
 _TICK_MASK = 0xFFFFFFFF
+CLOCK_PERIOD_MS = 10  # lockstep: the clock for observers (participants get their ticks besides)
 _REPUBLISH_S = 0.05  # how often a stalled tick's encoders are re-sent (slaves joining or restarting)
 _REALTIME_MAX_LAG_S = 0.1  # behind by more than this: skip ahead instead of racing to catch up
 _DRIVE_QUEUE = 4096  # lockstep drive ring: a flood of junk drops its oldest samples, never blocks Zenoh
@@ -96,6 +97,10 @@ class SimNode:
                           else lockstep_timeout_s)
         self.duration = duration
         self.truth_every = truth_every or max(1, round(1000 / (cfg.rates.report_hz * cfg.rates.sim_dt_ms)))
+        # In lockstep the clock goes out on the ticks a participant waits for (it acts there) and
+        # every 10 ms for everyone else: a Zenoh callback per 1 ms tick in every participant
+        # (the master's is in the process that routes the robot's traffic) is not needed.
+        self.clock_every = max(1, round(CLOCK_PERIOD_MS / cfg.rates.sim_dt_ms))
         self.log = log if log is not None else sys.stderr
         self.stats = NodeStats()
         n = world.wheel_count
@@ -342,9 +347,18 @@ class SimNode:
             return
         self._on_drive(i, payload)
 
-    def _wait_all(self, tick: int, clock: bytes) -> bool:
+    def _clock_due(self, tick: int) -> bool:
+        """Whether ``tick``'s clock goes out: a participant acts on it, or it is on the observers'
+        10 ms grid."""
+        if tick % self.clock_every == 0:
+            return True
+        with self._cond:
+            return bool(self._pending(tick))
+
+    def _wait_all(self, tick: int, clock: bytes, clock_sent: bool = True) -> bool:
         """Block until every slave answered ``tick`` and every participant is past it.
-        False when stopping or giving up."""
+        False when stopping or giving up. A participant that turns out to wait for this tick
+        gets its clock at once, if it was not sent."""
         cond = self._cond
         timeout = self.timeout_s
         now = time.monotonic()
@@ -353,8 +367,12 @@ class SimNode:
         drives = self._drives
         while True:
             with cond:
-                if (self._remaining == 0 and not self._pending(tick)) or self._stop.is_set():
+                pending = self._pending(tick)
+                if (self._remaining == 0 and not pending) or self._stop.is_set():
                     break
+            if pending and not clock_sent:
+                self._put_clock(clock)
+                clock_sent = True
             self._take(drives.recv())
             while (more := drives.try_recv()) is not None:
                 self._take(more)
@@ -425,9 +443,11 @@ class SimNode:
                 self._answered = [bool(gone >> i & 1) for i in range(n)]
                 self._remaining = n - bin(gone).count("1")
             clock = Clock(tick, w.time_ns, dt_ns).encode()
-            self._put_clock(clock)
+            sent = self._clock_due(tick)
+            if sent:
+                self._put_clock(clock)
             self._publish_encoders()
-            if not self._wait_all(tick, clock):
+            if not self._wait_all(tick, clock, sent):
                 return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
             self._apply_drives()
             w.step()
@@ -452,9 +472,11 @@ class SimNode:
                     self._wait_tick = tick
                 lane.begin(tick, gone)
                 clock = Clock(tick, w.time_ns, dt_ns).encode()
-                lane.put(self._clock_key, clock)
+                sent = self._clock_due(tick)
+                if sent:
+                    lane.put(self._clock_key, clock)
                 lane.publish(tick, w.time_ns, w.encoder_raws(), True, lane.full & ~gone)
-                if not self._wait_lane(tick, gone, clock):
+                if not self._wait_lane(tick, gone, clock, sent):
                     return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
                 gone = self._gone_bits
                 duty, enabled = lane.drives()
@@ -473,7 +495,7 @@ class SimNode:
                 self._wait_tick = -1
         return EXIT_OK
 
-    def _wait_lane(self, tick: int, gone: int, clock: bytes) -> bool:
+    def _wait_lane(self, tick: int, gone: int, clock: bytes, clock_sent: bool = True) -> bool:
         """``_wait_all`` on the lane: block until every live slave answered ``tick`` and every
         participant is past it, re-sending every 50 ms the encoders of the silent slaves and, to
         pending participants, the clock. False when stopping or giving up."""
@@ -501,6 +523,10 @@ class SimNode:
             drives_in = answered & need == need
             if drives_in and not pending:
                 return True
+            if pending and not clock_sent:  # it waits for this tick: its clock now
+                lane.put(self._clock_key, clock)
+                lane.flush()
+                clock_sent = True
             now = time.monotonic()
             if now >= republish:
                 republish = now + _REPUBLISH_S
