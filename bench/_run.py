@@ -133,6 +133,40 @@ def session_open(tmp: Path, n: int) -> None:
             f"{plain:.2f} / {auth:.2f}", f"{auth / plain:.2f}")
 
 
+def ros_face_cost(n: int) -> None:
+    """The master's ROS 2 face per control step (CPython): odom + tf + joint_states serialised
+    with rosbags and put with rmw_zenoh's attachment, every step (odom_hz = joint_states_hz =
+    control_hz, the most it does), against the step's own omnirt odom put (baseline)."""
+    import dataclasses
+    from omnirt.config import load_robot
+    from omnirt.ros2 import RosFace
+    cfg = load_robot(SEED)
+    cfg = dataclasses.replace(cfg, ros2=dataclasses.replace(cfg.ros2, enabled=True, odom_hz=100.0,
+                                                            joint_states_hz=100.0))
+    ep = f"tcp/127.0.0.1:{rtt.free_port()}"
+    with zenoh.open(router_config([ep])) as s:
+        face = RosFace(s, cfg, lambda *_: None, lambda *_: None)
+        pub = s.declare_publisher(cfg.key("odom"))
+        odom = M.Odometry(seq=1, stamp_ns=0, x=1.0, y=2.0, theta=0.5, vx=0.3, vy=0.0, omega=0.1)
+        joints = [(1.0, 2.0)] * len(cfg.wheels)
+        ros: list[float] = []
+        base: list[float] = []
+        for k in range(n):
+            now = (k + 1) * 10_000_000
+            t0 = time.perf_counter_ns()
+            pub.put(odom.encode())
+            t1 = time.perf_counter_ns()
+            face.publish(now, now, odom, joints)
+            t2 = time.perf_counter_ns()
+            base.append((t1 - t0) / 1e3)
+            ros.append((t2 - t1) / 1e3)
+        face.close()
+    p_ros, p_base = statistics.median(ros), statistics.median(base)
+    row("master's ROS 2 face per control step: odom + tf + joint_states (rosbags CDR, attachment), median",
+        f"{p_ros:.0f} µs; {p_ros * 100 / 1e4:.1f} % of a core at 100 Hz",
+        f"× {p_ros / p_base:.1f} of the step's omnirt odom put ({p_base:.0f} µs)")
+
+
 def slave_setpoint_to_state(seconds: float) -> None:
     """The real C slave (realtime): WheelSetpoint put -> WheelState echoing its seq."""
     port = rtt.free_port()
@@ -443,6 +477,7 @@ def main() -> int:
             ("echo latency", lambda: echo_latency(500 if q else 5000)),
             ("slave setpoint->state", lambda: slave_setpoint_to_state(2 if q else 10)),
             ("session open", lambda: session_open(tmp, 50 if q else 250)),
+            ("ROS 2 face", lambda: ros_face_cost(300 if q else 3000)),
             ("master 100 Hz + CPU", lambda: realtime_run(tmp, 100, 3 if q else 15, cpu=True)),
             ("master 1 kHz", lambda: realtime_run(tmp, 1000, 3 if q else 10, cpu=False)),
             ("lockstep RTF", lambda: lockstep_rtf(tmp, 2 if q else 8)),

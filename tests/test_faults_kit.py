@@ -47,11 +47,17 @@ def client_mode(port: int) -> Callable[[str], str]:
 class FaultRig:
     """Deployment + recording session; a context manager that always brings everything down."""
 
-    def __init__(self, work: Path, *, client: bool) -> None:
+    def __init__(self, work: Path, *, client: bool, edit: Callable[[str], str] | None = None) -> None:
         self.work = work
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.cfg_path = robot_copy(work, port=self.port, edit=client_mode(self.port) if client else None)
+        edits = [f for f in (client_mode(self.port) if client else None, edit) if f is not None]
+
+        def edit_all(text: str) -> str:
+            for f in edits:
+                text = f(text)
+            return text
+        self.cfg_path = robot_copy(work, port=self.port, edit=edit_all)
         self.cfg: RobotConfig = load_robot(self.cfg_path)
         self.dep: deploy.Deployment | None = None
         self.session: zenoh.Session | None = None

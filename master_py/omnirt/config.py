@@ -196,6 +196,24 @@ class SecurityConfig:
 
 
 @dataclass(frozen=True)
+class Ros2Config:
+    """``[ros2]``: the master's ROS 2 face on rmw_zenoh's keys (omnirt.ros2, docs/ros2.md)."""
+    enabled: bool = False
+    domain_id: int = 0
+    namespace: str = ""
+    node_name: str = "omnirt_base"
+    cmd_vel_topic: str = "cmd_vel"
+    odom_topic: str = "odom"
+    odom_frame: str = "odom"
+    base_frame: str = "base_link"
+    publish_tf: bool = True
+    odom_hz: float = 50.0
+    joint_states_hz: float = 50.0
+    pose_covariance_diagonal: tuple[float, ...] = (0.001, 0.001, 0.001, 0.001, 0.001, 0.01)
+    twist_covariance_diagonal: tuple[float, ...] = (0.001, 0.001, 0.001, 0.001, 0.001, 0.01)
+
+
+@dataclass(frozen=True)
 class ZenohConfig:
     mode: str  # "router" (embedded, listening) | "client" (connect to routers)
     listen: tuple[str, ...]
@@ -223,6 +241,7 @@ class RobotConfig:
     motor: MotorConfig
     sim: SimConfig
     security: SecurityConfig = field(default_factory=SecurityConfig)
+    ros2: Ros2Config = field(default_factory=Ros2Config)
     raw: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
 
     def key(self, *parts: str | int) -> str:
@@ -352,6 +371,17 @@ class _Reader:
             raise self.err(extra[0], f"unknown field (allowed: {', '.join(sorted(allowed))})")
 
 
+_ROS_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def _nonneg(file: str) -> Callable[[Any, str], float]:
+    def check(v: Any, where: str) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ConfigError(file, where, f"must be a number >= 0, got {v!r}")
+        return float(v)
+    return check
+
+
 def _endpoint(file: str) -> Callable[[Any, str], str]:
     def check(v: Any, where: str) -> str:
         if not isinstance(v, str) or not _ENDPOINT_RE.match(v):
@@ -388,7 +418,7 @@ def _pair(r: _Reader, key: str, default: list[float], *, positive: bool = False)
 
 
 _TOP = {"name", "prefix", "zenoh", "geometry", "wheels", "wheel_defaults", "boards", "pid", "limits",
-        "rates", "timeouts", "chassis", "motor", "sim", "security"}
+        "rates", "timeouts", "chassis", "motor", "sim", "security", "ros2"}
 _WHEEL_KEYS = {"name", "x", "y", "drive_deg", "radius", "roller_deg", "host", "max_speed",
                "counts_per_rev", "encoder_bits", "invert_motor", "invert_encoder", "board"}
 
@@ -613,11 +643,37 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     sec.unknown({"enabled"})
     security = SecurityConfig(enabled=sec.bool_("enabled", True))
 
+    ro = top.sub("ros2")
+    ro.unknown({"enabled", "domain_id", "namespace", "node_name", "cmd_vel_topic", "odom_topic", "odom_frame",
+                "base_frame", "publish_tf", "odom_hz", "joint_states_hz", "pose_covariance_diagonal",
+                "twist_covariance_diagonal"})
+
+    def ros_name(key: str, default: str, empty_ok: bool = False) -> str:
+        v = ro.str_(key, default)
+        if not (v == "" and empty_ok) and not _ROS_NAME_RE.match(v):
+            raise ro.err(key, f"must be a ROS name (letters, digits, _ and / between them), got {v!r}")
+        return v
+
+    def diag(key: str) -> tuple[float, ...]:
+        d = ro.list_(key, _nonneg(file), [0.001, 0.001, 0.001, 0.001, 0.001, 0.01])
+        if len(d) != 6:
+            raise ro.err(key, f"must have 6 entries (x, y, z, roll, pitch, yaw), got {len(d)}")
+        return d
+    ros2 = Ros2Config(
+        enabled=ro.bool_("enabled", False), domain_id=ro.int_("domain_id", 0, lo=0, hi=232),
+        namespace=ros_name("namespace", "", empty_ok=True), node_name=ros_name("node_name", "omnirt_base"),
+        cmd_vel_topic=ros_name("cmd_vel_topic", "cmd_vel"), odom_topic=ros_name("odom_topic", "odom"),
+        odom_frame=ros_name("odom_frame", "odom"), base_frame=ros_name("base_frame", "base_link"),
+        publish_tf=ro.bool_("publish_tf", True),
+        odom_hz=ro.num("odom_hz", 50.0, lo=1.0, hi=1000.0), joint_states_hz=ro.num("joint_states_hz", 50.0, lo=1.0, hi=1000.0),
+        pose_covariance_diagonal=diag("pose_covariance_diagonal"),
+        twist_covariance_diagonal=diag("twist_covariance_diagonal"))
+
     return RobotConfig(
         path=file, name=name, prefix=prefix, zenoh=zen, wheels=wheels, boards=boards,
         center_of_rotation=_pair(g, "center_of_rotation", [0.0, 0.0]),
         pid=pid, limits=limits, rates=rates, timeouts=timeouts, chassis=chassis, motor=motor,
-        sim=sim, security=security, raw=dict(data),
+        sim=sim, security=security, ros2=ros2, raw=dict(data),
     )
 
 

@@ -142,6 +142,12 @@ class Master:
             session.declare_subscriber(k("board", "*", "state"), self._on_board_state),
             session.liveliness().declare_subscriber(k("wheel", "*", "alive"), self._on_token, history=True),
         ]
+        self.ros: Any = None
+        self.ros_step_ns = 0  # time the ROS face took in the newest control step
+        if cfg.ros2.enabled:
+            from .ros2 import RosFace
+            self._ros_seq = 0
+            self.ros = RosFace(session, cfg, self._on_ros_twist, self._reject)
 
     # -- callbacks (Zenoh threads): decode, validate, store -----------------------------------
 
@@ -160,6 +166,13 @@ class Master:
             return
         with self._lock:
             self.core.command_twist(msg, self.clock.now_ns())
+
+    def _on_ros_twist(self, vx: float, vy: float, omega: float) -> None:
+        """A ROS 2 cmd_vel (body frame), into the same command path and watchdog as cmd/twist."""
+        with self._lock:
+            self._ros_seq = (self._ros_seq + 1) & 0xFFFFFFFF
+            now = self.clock.now_ns()
+            self.core.command_twist(M.Twist(seq=self._ros_seq, stamp_ns=now, frame=0, vx=vx, vy=vy, omega=omega), now)
 
     def _on_polar(self, sample: zenoh.Sample) -> None:
         try:
@@ -308,6 +321,15 @@ class Master:
         msg = M.Odometry(seq=self._odom_seq, stamp_ns=now_ns, x=pose.x, y=pose.y, theta=self._theta,
                          vx=tw.vx, vy=tw.vy, omega=tw.omega, distance=self.odom.distance)
         self._pub_odom.put(msg.encode())
+        if self.ros is not None:
+            t0 = time.perf_counter_ns()
+            joints = []
+            for i, w in enumerate(self.sup.wheels):
+                s = w.state
+                joints.append((0.0, 0.0) if s is None else (s.position * self._rad_per_count[i], s.omega_measured))
+            stamp = now_ns if isinstance(self.clock, SimTime) else time.time_ns()
+            self.ros.publish(now_ns, stamp, msg, joints)
+            self.ros_step_ns = time.perf_counter_ns() - t0
 
     def step(self, now_ns: int, dt_ns: int) -> None:
         """One control period (called by ``run`` on the master's clock)."""
@@ -430,6 +452,8 @@ class Master:
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()  # type: ignore[no-untyped-call]
+        if self.ros is not None:
+            self.ros.close()
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:

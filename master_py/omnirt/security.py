@@ -141,17 +141,35 @@ def role_keys(cfg: RobotConfig, part: str) -> dict[str, list[str]]:
                         keys.append(k)
             out[verb] = keys
         return out
+    if part == "ros2":
+        return ros2_keys(cfg)
     if part not in ROLE_KEYS:
         raise KeyError(f"no role {part!r}")
     return {verb: [cfg.key(t) for t in templates] for verb, templates in ROLE_KEYS[part].items()}
 
 
+def ros2_keys(cfg: RobotConfig) -> dict[str, list[str]]:
+    """The ``ros2`` role (a ROS 2 machine on the robot's router, ``[ros2] enabled``): rmw_zenoh's
+    keys of the robot's ROS domain, outside the robot's own space. It may command the base
+    (cmd_vel), read the domain's topics, and take part in the graph (its liveliness tokens); it
+    reaches none of the robot's omni/<robot>/ keys."""
+    r = cfg.ros2
+    d = r.domain_id
+    ns = r.namespace.strip("/")
+    cmd = "/".join(p for p in (str(d), ns, r.cmd_vel_topic.strip("/")) if p)
+    return {"pub": [f"{cmd}/**"], "sub": [f"{d}/**"], "token": [f"@ros2_lv/{d}/**"],
+            "watch": [f"@ros2_lv/{d}/**"]}
+
+
 def parts_of(cfg: RobotConfig) -> list[str]:
-    """Every part that opens a session: the tools, each board, and the serial router if any."""
+    """Every part that opens a session: the tools, each board, the serial router if any, and
+    a ROS 2 machine when the robot has its ROS face on."""
     parts = list(TOOL_ROLES)
     parts += [f"board-{b.name}" for b in cfg.boards]
     if any(b.serial for b in cfg.boards):
         parts.append("serial-router")
+    if cfg.ros2.enabled:
+        parts.append("ros2")
     return parts
 
 
@@ -173,7 +191,8 @@ def acl_config(cfg: RobotConfig, parts: list[str] | None = None) -> dict[str, An
                     # A publisher learns of subscribers by their declarations, whose keys may be
                     # wildcards (the sim's clock/sync/*) that no single key of the part includes:
                     # it hears every declaration on the robot (key names only; no data).
-                    scope = [cfg.key("**")] if (verb, flow) == ("pub", "egress") else list(keys)
+                    robot_space = f"{cfg.ros2.domain_id}/**" if part == "ros2" else cfg.key("**")
+                    scope = [robot_space] if (verb, flow) == ("pub", "egress") else list(keys)
                     rules.append({"id": rid, "messages": list(messages), "flows": [flow],
                                   "permission": "allow", "key_exprs": scope})
                     ids.append(rid)
