@@ -28,7 +28,12 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             rig.kill("master", signal.SIGKILL)
             wait_wall(lambda: all(slave_log_events(rig.log(f"slave-{w.number}"), "session lost")
                                   for w in cfg.wheels), 30, "every slave to see the link go")
-            status_seq_before = max(x.seq for x in rig.status.snapshot())  # type: ignore[attr-defined]
+            # The old master's lines: in lockstep it sends setpoint n at start + n periods and
+            # Status n at start + n status periods (a member of the barrier misses no period), so
+            # stamp - seq * period is a constant of each stream, and another master's differs.
+            status_period = (1_000_000_000 // cfg.rates.control_hz) * max(1, cfg.rates.control_hz // cfg.rates.status_hz)
+            last_status = rig.status.last
+            old_status_line = last_status.stamp_ns - last_status.seq * status_period  # type: ignore[union-attr]
             # The old master's line: in lockstep it sends seq n at start + n periods (a member of
             # the barrier misses no period), so stamp - seq * period is its constant.
             period = 1_000_000_000 // cfg.rates.control_hz
@@ -37,11 +42,12 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             t_back, t_back_unix = time.monotonic(), time.time()
             # Samples the old router sent may still be in our session's hands after the kill. Our
             # session hears the new master only on a new link, after the old link's samples are all
-            # delivered: so once the new master's first Status is here (its seq starts again),
-            # what the recorders hold is "before" (plus perhaps a little of "after", which only
-            # narrows what the checks below look at).
-            rig.status.wait(lambda xs: any(x.seq < status_seq_before for x in xs[-5:]), UP_TIMEOUT_S,  # type: ignore[attr-defined]
-                            "the new master's first Status")
+            # delivered: so once the new master's first Status is here (off the old master's
+            # line; its seq restarts, but this session may reconnect only after it has passed the
+            # old one's), what the recorders hold is "before" (plus perhaps a little of "after",
+            # which only narrows what the checks below look at).
+            rig.status.wait(lambda xs: any(x.stamp_ns - x.seq * status_period != old_status_line  # type: ignore[attr-defined]
+                                           for x in xs[-5:]), UP_TIMEOUT_S, "the new master's first Status")
             n_states = [len(st.snapshot()) for st in rig.states]
             n_status = len(rig.status.snapshot())
             wait_wall(lambda: len(master_log_events(rig.log("master"), " is up")) >= up_before + len(cfg.wheels), 30,

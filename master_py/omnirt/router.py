@@ -22,6 +22,7 @@ import zenoh
 
 from ._signals import stop_on_signals
 from .config import ConfigError, load_robot
+from .deploy._keys import write_private
 from .security import CredentialsError, acl_config, credentials, serial_router_acl
 from .zconf import router_dict
 
@@ -92,22 +93,13 @@ def _security(args: argparse.Namespace) -> dict[str, Any] | None:
     return {"_kw": kw, "users": users_files, "folder": keys_dir(cfgs[0]), "name": args.part or "router"}
 
 
-def _write_private(path: Path, text: str) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    try:
-        os.fchmod(fd, 0o600)
-        os.write(fd, text.encode())
-    finally:
-        os.close(fd)
-
-
 def _users_file(security: dict[str, Any], folder: Path) -> Path:
     """The usrpwd dictionary: the robot's users.txt, or the fleet's robots' in one private file."""
     files: list[Path] = security["users"]
     if len(files) == 1:
         return files[0]
     merged = folder / "users.txt"
-    _write_private(merged, "".join(f.read_text(encoding="utf-8") for f in files))
+    write_private(merged, "".join(f.read_text(encoding="utf-8") for f in files))
     return merged
 
 
@@ -118,7 +110,7 @@ def _write_private_config(security: dict[str, Any]) -> Path:
     body = router_dict([], users_file=str(_users_file(security, Path(security["folder"]))), **security["_kw"])
     for k in ("mode", "listen", "scouting"):  # the serial router sets these from its arguments
         body.pop(k, None)
-    _write_private(path, json.dumps(body, indent=1))
+    write_private(path, json.dumps(body, indent=1))
     return path
 
 

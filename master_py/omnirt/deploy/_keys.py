@@ -22,7 +22,7 @@ from pathlib import Path
 from ..config import RobotConfig
 from ..security import parts_of, user_of
 
-__all__ = ["KeyError_", "keys_dir", "parts_of", "make_keys", "read_password", "export_part"]
+__all__ = ["KeyError_", "keys_dir", "parts_of", "make_keys", "read_password", "export_part", "write_private"]
 
 PASSWORD_BYTES = 24  # 32 URL-safe characters: no offline guessing from a sniffed nonce and HMAC
 
@@ -48,7 +48,8 @@ def _check_private(path: Path, mode: int) -> None:
         raise KeyError_(f"{path}: readable by others (mode {stat.S_IMODE(st.st_mode):03o}); chmod {mode:o} it")
 
 
-def _write_private(path: Path, text: str) -> None:
+def write_private(path: Path, text: str) -> None:
+    """Write ``text`` to ``path``, readable by its owner only (0600, even if it existed)."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     try:
         os.fchmod(fd, 0o600)
@@ -88,7 +89,7 @@ def make_keys(cfg: RobotConfig, folder: Path | str | None = None, rotate: bool =
             read_password(f)
             kept.append(part)
         else:
-            _write_private(f, secrets.token_urlsafe(PASSWORD_BYTES) + "\n")
+            write_private(f, secrets.token_urlsafe(PASSWORD_BYTES) + "\n")
             created.append(part)
     # The dictionary holds every part in the folder, not only this file's: two files of one
     # robot (the same name, other boards) share the folder, and the router of either must not
@@ -97,7 +98,7 @@ def make_keys(cfg: RobotConfig, folder: Path | str | None = None, rotate: bool =
     # never reads half a file.
     users = [f"{user_of(cfg, f.stem)}:{read_password(f)}" for f in sorted(d.glob("*.pw"))]
     tmp = d / "users.txt.new"
-    _write_private(tmp, "\n".join(users) + "\n")
+    write_private(tmp, "\n".join(users) + "\n")
     os.replace(tmp, d / "users.txt")
     return KeysReport(d, created, kept)
 
@@ -112,7 +113,7 @@ def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str
         raise KeyError_(f"{f}: no credentials yet: run omnirt-deploy keys {cfg.path} first")
     pw = read_password(f)
     path = Path(out)
-    _write_private(path, f'user = "{user_of(cfg, part)}"\npassword = "{pw}"\nrobot = "{cfg.name}"\n')
+    write_private(path, f'user = "{user_of(cfg, part)}"\npassword = "{pw}"\nrobot = "{cfg.name}"\n')
     return path
 
 
