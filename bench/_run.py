@@ -386,21 +386,39 @@ def qemu_session_open(tmp: Path, n: int) -> None:
 
 
 def qemu_setpoint_latency(tmp: Path, n: int) -> None:
+    """``_qemu_setpoint_rtts`` with the robot's security on (the default), against the same with
+    it off (baseline: no sign-in, no access control, an image without the sign-in code)."""
+    from omnirt.router import serial_router_binary
+    if shutil.which("qemu-system-arm") is None or not shutil.which("arm-none-eabi-gcc") or not serial_router_binary().exists():
+        row("QEMU: setpoint → applied", "qemu-system-arm, arm-none-eabi-gcc or the serial router missing", "")
+        return
+    res = {sec: _qemu_setpoint_rtts(tmp / f"qemu-latency-{sec}", n, sec) for sec in (False, True)}
+    for sec in (True, False):
+        rtts = res[sec]
+        what = ("QEMU: BoardSetpoint → applied and running, reported back (round trip via the serial router; p50 / p99), "
+                + ("security on" if sec else "security off (baseline)"))
+        if len(rtts) < n // 2:
+            row(what, f"only {len(rtts)} of {n} setpoints came back applied", "")
+            continue
+        rtts = sorted(rtts)
+        p50, p99 = rtt.pct(rtts, 0.5), rtt.pct(rtts, 0.99)
+        base = res[False]
+        ratio = (f"× {p50 / statistics.median(base):.2f} p50 of security off" if sec and len(base) >= n // 2
+                 else "one way is less; the wheel loop adds ≤ 5 ms")
+        row(what, f"{p50:.1f} / {p99:.1f} ms over {len(rtts)}", ratio)
+
+
+def _qemu_setpoint_rtts(work: Path, n: int, security: bool) -> list[float]:
     """The firmware in QEMU (four wheels, board messages, the simulator on its wheel HAL, no
     master): a BoardSetpoint to an idle board, until the BoardState that shows it applied and
     running comes back (the board reports a mode change at once). One way is less than this
     round trip; the wheel loop (200 Hz) adds up to 5 ms before the mode changes."""
     import threading as th
     from omnirt.boards import board_setpoint
-    from omnirt.router import serial_router_binary
     from test_firmware_qemu import open_qemu_set
-    if shutil.which("qemu-system-arm") is None or not shutil.which("arm-none-eabi-gcc") or not serial_router_binary().exists():
-        row("QEMU: setpoint → applied", "qemu-system-arm, arm-none-eabi-gcc or the serial router missing", "")
-        return
-    work = tmp / "qemu-latency"
     work.mkdir()
     rtts: list[float] = []
-    with open_qemu_set(work, master=False) as q:
+    with open_qemu_set(work, master=False, security=security) as q:
         board = q.cfg.boards[0]
         cond = th.Condition()
         last: list[tuple[int, int]] = []  # (setpoint_seq, mode of slot 1)
@@ -414,7 +432,9 @@ def qemu_setpoint_latency(tmp: Path, n: int) -> None:
                 last.append((b.setpoint_seq, b.mode_1))
                 cond.notify_all()
         sub = q.session.declare_subscriber(q.cfg.key("board", board.name, "state"), on_state)
-        pub = q.session.declare_publisher(q.cfg.key("board", board.name, "setpoint"), express=True)
+        # The setpoints are the master's to put (the robot's access control): sign in as it.
+        ms = zenoh.open(part_config(q.cfg, "master", q.hub))
+        pub = ms.declare_publisher(q.cfg.key("board", board.name, "setpoint"), express=True)
         for i in range(1, n + 1):
             with cond:  # idle again: the watchdog (ramp_ms) stopped the last test
                 cond.wait_for(lambda: bool(last) and last[-1][1] != M.MODE_RUNNING, 5)
@@ -429,13 +449,8 @@ def qemu_setpoint_latency(tmp: Path, n: int) -> None:
                 rtts.append((time.perf_counter() - t0) * 1e3)
         sub.undeclare()
         pub.undeclare()
-    if len(rtts) >= n // 2:
-        rtts.sort()
-        row("QEMU: BoardSetpoint → applied and running, reported back (round trip via the serial router; p50 / p99)",
-            f"{rtt.pct(rtts, 0.5):.1f} / {rtt.pct(rtts, 0.99):.1f} ms over {len(rtts)}",
-            "one way is less; the wheel loop adds ≤ 5 ms")
-    else:
-        row("QEMU: setpoint → applied", f"only {len(rtts)} of {n} setpoints came back applied", "")
+        ms.close()  # type: ignore[no-untyped-call]
+    return rtts
 
 
 def slave_step() -> None:

@@ -59,7 +59,7 @@ QEMU_RATE_HZ = 50
 SEED_SIM = ROOT / "deploy" / "robots" / "seed-sim.toml"
 
 
-def qemu_robot(work: Path, hub: str, link_path: str) -> Path:
+def qemu_robot(work: Path, hub: str, link_path: str, security: bool = True) -> Path:
     board = (f'\n[[boards]]\nname = "base"\nkind = "qemu-netduinoplus2"\nwheels = [1, 2, 3, 4]\n'
              f'link = "serial/{link_path}#baudrate=921600"\n')
     text = (SEED_SIM.read_text()
@@ -75,9 +75,12 @@ def qemu_robot(work: Path, hub: str, link_path: str) -> Path:
             .replace("speed_filter_hz = 200.0", "speed_filter_hz = 100.0", 1)
             .replace("kp = 0.08", "kp = 0.03", 1).replace("ki = 1.0", "ki = 0.3", 1)
             )
+    if not security:  # bench/run's baseline for what signing in and access control cost
+        text += "\n[security]\nenabled = false\n"
     p = work / "seed-qemu.toml"
     p.write_text(text)
-    make_keys(load_robot(p))  # security on: every part signs in, the image with its board's keys
+    if security:  # every part signs in, the image with its board's keys
+        make_keys(load_robot(p))
     return p
 
 
@@ -111,7 +114,7 @@ class QemuSet:
 
 
 @contextmanager
-def open_qemu_set(work: Path, master: bool = True) -> Iterator[QemuSet]:
+def open_qemu_set(work: Path, master: bool = True, security: bool = True) -> Iterator[QemuSet]:
     """The whole set in ``work``: hub router, simulator, serial router, bridge, QEMU running the
     image built for the robot file, and (``master``) the master, until every wheel is healthy;
     without it, until every wheel reports. Everything is stopped on exit (bench/run uses it too)."""
@@ -119,7 +122,7 @@ def open_qemu_set(work: Path, master: bool = True) -> Iterator[QemuSet]:
     hub = f"tcp/127.0.0.1:{free_port()}"
     relay = SocketRelay(str(work / "link.sock"))
     try:
-        path = qemu_robot(work, hub, relay.path)
+        path = qemu_robot(work, hub, relay.path, security)
         cfg = load_robot(path)
         fw = build_firmware(path, board="base", out_dir=work / "fw")
         procs.start("hub", [*OMNIRT, "router", "--listen", hub, "--robot", str(path)])
