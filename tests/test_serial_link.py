@@ -219,6 +219,7 @@ def test_serialBoard_killedAndRestarted_drivesAgainOnFreshCommand(rt: tuple[Rig,
         status: Series = series["status"]
         wait_wall(lambda: any(x.stamp_ns > t_kill * 1e9 and x.wheels_lost == 0xF for x in status.snapshot()), 10,  # type: ignore[attr-defined]
                   "the master to mark the board's wheels lost")
+        t_start = time.monotonic()  # the new board process starts after this
         dep.restart("board-base", wait_healthy_s=0)  # type: ignore[attr-defined]
         t_up = time.monotonic()
         # A killed process reports nothing: every state stamped after the kill is the new one's.
@@ -227,4 +228,5 @@ def test_serialBoard_killedAndRestarted_drivesAgainOnFreshCommand(rt: tuple[Rig,
     print(f"\nboard restarted: driving again after {max(took):.2f} s (board's clock)")
     assert max(took) <= 2.0, took
     for w, x in zip(rig.cfg.wheels, again):
-        assert _fresh(series, w.number, x, int(t_up * 1e9)), "the new board ran on a setpoint from before"
+        # (It may connect and run before restart() returns: the bound is its start.)
+        assert _fresh(series, w.number, x, int(t_start * 1e9)), "the new board ran on a setpoint from before"
