@@ -23,7 +23,7 @@ import zenoh
 from ._signals import stop_on_signals
 from .config import ConfigError, load_robot
 from .deploy._keys import write_private
-from .security import CredentialsError, acl_config, credentials, serial_router_acl
+from .security import CredentialsError, acl_config, credentials, serial_router_acl, users_file
 from .zconf import router_dict
 
 __all__ = ["main", "serial_router_binary", "check_locator", "SERIAL_LOCATOR_RE"]
@@ -70,13 +70,7 @@ def _security(args: argparse.Namespace) -> dict[str, Any] | None:
         return None
     from .deploy._keys import keys_dir
 
-    users_files = []
-    for cfg in cfgs:
-        users = keys_dir(cfg) / "users.txt"
-        if not users.exists():
-            raise CredentialsError(f"no credentials for robot {cfg.name} ({users} missing): run "
-                                   f"omnirt-deploy keys {cfg.path}")
-        users_files.append(users)
+    users_files = [users_file(cfg) for cfg in cfgs]
     if args.part is None:
         acls = [acl_config(cfg) for cfg in cfgs]
         acl = dict(acls[0])

@@ -31,7 +31,8 @@ from typing import Any
 from .config import RobotConfig
 
 __all__ = ["ROLE_KEYS", "Credentials", "CredentialsError", "acl_config", "role_keys", "user_of",
-           "credentials", "key_table_markdown", "TOOL_ROLES", "parts_of", "is_loopback"]
+           "credentials", "key_table_markdown", "TOOL_ROLES", "parts_of", "is_loopback",
+           "users_file"]
 
 TOOL_ROLES = ("master", "sim", "drive", "teleop", "monitor", "calibrate", "wheel-test")
 
@@ -257,6 +258,19 @@ def is_loopback(endpoint: str) -> bool:
     """Whether a ``tcp/HOST:PORT`` endpoint listens on this machine only."""
     host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
     return host in ("localhost", "::1") or host.startswith("127.")
+
+
+def users_file(cfg: RobotConfig) -> Path:
+    """The robot's usrpwd dictionary (``users.txt`` in its keys folder), which its routers read.
+    Raises CredentialsError naming what to run when it does not exist yet."""
+    from .deploy._keys import keys_dir
+
+    users = keys_dir(cfg) / "users.txt"
+    if not users.exists():
+        raise CredentialsError(f"no credentials for robot {cfg.name} ({users} missing): run "
+                               f"omnirt-deploy keys {cfg.path}, or set [security] enabled = false in "
+                               f"{cfg.path} to run without")
+    return users
 
 
 def key_table_markdown() -> str:

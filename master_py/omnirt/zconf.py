@@ -13,7 +13,7 @@ from typing import Any, Sequence
 import zenoh
 
 from .config import RobotConfig
-from .security import Credentials, CredentialsError, acl_config, credentials
+from .security import Credentials, acl_config, credentials, users_file
 
 __all__ = ["router_config", "client_config", "master_config", "peer_config", "part_config",
            "robot_router_config", "tool_router_config", "use_lean_runtime", "LEAN_RUNTIME"]
@@ -108,14 +108,7 @@ def robot_router_config(cfg: RobotConfig, listen: Sequence[str], connect: Sequen
     enforces the access control generated from the key table per role."""
     if not cfg.security.enabled:
         return router_config(listen, connect)
-    from .deploy._keys import keys_dir
-
-    users = keys_dir(cfg) / "users.txt"
-    if not users.exists():
-        raise CredentialsError(f"no credentials for robot {cfg.name} ({users} missing): run "
-                               f"omnirt-deploy keys {cfg.path}, or set [security] enabled = false in "
-                               f"{cfg.path} to run without")
-    return router_config(listen, connect, users_file=str(users), acl=acl_config(cfg))
+    return router_config(listen, connect, users_file=str(users_file(cfg)), acl=acl_config(cfg))
 
 
 def peer_config(listen: Sequence[str]) -> zenoh.Config:
