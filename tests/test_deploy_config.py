@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from omnirt.config import load_robot
+from omnirt.config import ConfigError, interface_address, load_robot
 from omnirt.deploy._paths import Tools
 from omnirt.deploy._plan import local_endpoint, make_plan
 
@@ -120,14 +120,15 @@ def test_robotFiles_useDistinctPortsPerRobot() -> None:
     for p in ROBOTS.glob("*.toml"):
         cfg = load_robot(p)
         ep = (cfg.zenoh.listen or cfg.zenoh.connect)[0]
-        ports.setdefault(ep.rsplit(":", 1)[1], set()).add(cfg.name)
+        ports.setdefault(ep.split("#")[0].rsplit(":", 1)[1], set()).add(cfg.name)
     assert all(len(names) == 1 for names in ports.values()), ports
 
 
 def test_robotFiles_geometries() -> None:
     seed = load_robot(ROBOTS / "seed.toml")
     assert all(w.host == "mcu" and w.port == "stm32f4" for w in seed.wheels)
-    assert seed.zenoh.listen == ("tcp/0.0.0.0:7447",)
+    # on two named interfaces (loopback and the robot's Wi-Fi), not on every one
+    assert seed.zenoh.listen == ("tcp/0.0.0.0:7447#iface=lo", "tcp/0.0.0.0:7447#iface=wlan0")
     omni3 = load_robot(ROBOTS / "omni3-sim.toml")
     assert [round(w.drive_deg - 90.0) % 360 for w in omni3.wheels] == [0, 120, 240]
     mec = load_robot(ROBOTS / "mecanum-sim.toml")
@@ -144,7 +145,9 @@ def test_plan_routerMode_masterListensSlavesConnectToLoopback() -> None:
     plan = make_plan(cfg, ROBOTS / "seed.toml", _tools(), sim=True)
     # The Nucleo carrying all four wheels is stood in for by one Linux board process over TCP.
     assert [p.name for p in plan.processes] == ["master", "board-base", "sim"]
-    assert plan.endpoint == "tcp/0.0.0.0:7447" and plan.connect == "tcp/127.0.0.1:7447"
+    assert plan.endpoint == "tcp/0.0.0.0:7447#iface=lo" and plan.connect == "tcp/127.0.0.1:7447"
+    # the master listens where the file says (both interfaces): no --listen narrows it to one
+    assert "--listen" not in plan.processes[0].argv
     slave = plan.processes[1].argv
     assert slave[slave.index("--connect") + 1] == "tcp/127.0.0.1:7447"
     assert slave[slave.index("--wheels") + 1] == "1,2,3,4"
@@ -176,6 +179,35 @@ def test_plan_clientMode_startsRouterUnlessOneListens() -> None:
 def test_localEndpoint_wildcardBecomesLoopback() -> None:
     assert local_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
     assert local_endpoint("tcp/10.0.0.2:7447") == "tcp/10.0.0.2:7447"
+    assert local_endpoint("tcp/0.0.0.0:7447#iface=lo") == "tcp/127.0.0.1:7447"
+
+
+def test_localEndpoint_namedInterface_isThatInterfacesAddress() -> None:
+    import socket
+    names = [n for _, n in socket.if_nameindex() if n != "lo"]
+    for name in names:
+        try:
+            addr = interface_address(name)
+        except ValueError:
+            continue  # down or without IPv4
+        assert local_endpoint(f"tcp/0.0.0.0:7447#iface={name}") == f"tcp/{addr}:7447"
+    with pytest.raises(ValueError, match="no network interface 'nosuch0' on this machine"):
+        local_endpoint("tcp/0.0.0.0:7447#iface=nosuch0")
+
+
+def test_robotFile_everyInterface_refusedUnlessTheFileSaysSo(tmp_path: Path) -> None:
+    src = (ROBOTS / "seed-sim.toml").read_text()
+    p = tmp_path / "r.toml"
+    p.write_text(src.replace("tcp/127.0.0.1:7447", "tcp/0.0.0.0:7447"))
+    with pytest.raises(ConfigError) as e:
+        load_robot(p)
+    assert str(e.value).startswith(f"{p}: zenoh.listen[0]: tcp/0.0.0.0:7447 listens on every network interface")
+    assert "zenoh.all_interfaces = true" in str(e.value)
+    p.write_text(src.replace('listen = ["tcp/127.0.0.1:7447"]', 'listen = ["tcp/0.0.0.0:7447"]\nall_interfaces = true'))
+    assert load_robot(p).zenoh.listen == ("tcp/0.0.0.0:7447",)
+    p.write_text(src.replace("tcp/127.0.0.1:7447", "tcp/0.0.0.0:7447#iface=eth 0"))
+    with pytest.raises(ConfigError, match="zenoh.listen\\[0\\]: must be an endpoint like"):
+        load_robot(p)
 
 
 def _with_boards(tmp_path: Path, boards: str) -> Path:

@@ -140,3 +140,22 @@ def test_firmware_board_buildsImageWithItsSettings_reportsSizeAndFlashing(tmp_pa
     assert '#define OM_FW_LINK "serial/link#baudrate=921600"' in settings
     assert "#define OM_FW_WHEELS {1,2,3,4}" in settings and ".kp = 0.08f" in settings
     assert ".encoder_bits = 32u" in settings  # the HAL extends 16-bit timers
+
+
+def test_install_linuxBoardOfFourWheels_oneUnitForTheBoard(tmp_path: Path) -> None:
+    """A Linux board carrying four wheels is one omnirt-slave process under `up`, and so one
+    unit under `install`, with the same command line (not a unit per wheel fighting over them)."""
+    src = (ROBOTS / "seed-sim.toml").read_text()
+    robot = tmp_path / "r.toml"
+    robot.write_text(src.replace("[wheel_defaults]", '[[boards]]\nname = "base"\nkind = "linux"\n'
+                                                      'wheels = [1, 2, 3, 4]\n\n[wheel_defaults]', 1))
+    r = _cli("install", robot, "--root", tmp_path / "root", "--user", "root")
+    assert r.returncode == 0, r.stderr
+    unit_dir = tmp_path / "root" / "etc" / "systemd" / "system"
+    assert sorted(p.name for p in unit_dir.iterdir()) == [
+        "omnirt-board-seed-base.service", "omnirt-master-seed.service", "omnirt-seed.target"]
+    svc = _unit(unit_dir / "omnirt-board-seed-base.service")["Service"]
+    assert svc["ExecStart"].startswith(f"{SLAVE} --robot seed --wheels 1,2,3,4 --connect tcp/127.0.0.1:7447")
+    assert "--user seed.board-base --password-file " in svc["ExecStart"]
+    assert "--hal" not in svc["ExecStart"]  # the board's own motors, not the simulator
+    _verify(sorted(unit_dir.iterdir()))

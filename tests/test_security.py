@@ -13,17 +13,18 @@ from __future__ import annotations
 import dataclasses
 import threading
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
 
 from omnirt import messages as M
 from omnirt.config import load_robot
-from omnirt.deploy._keys import keys_dir, read_password
+from omnirt.deploy._keys import keys_dir, make_keys, read_password
 from omnirt.master import wheel_config_message
 from omnirt.security import (ROLE_KEYS, Credentials, CredentialsError, acl_config, credentials,
                              key_table_markdown, role_keys, user_of)
-from omnirt.zconf import client_config, part_config
+from omnirt.zconf import client_config, part_config, robot_router_config
 from conftest import OMNIRT, Procs, wait_for
 from rig import MS, ROOT, SEED_SIM, free_port, robot_copy
 from test_faults_kit import FaultRig, wait_wall
@@ -191,11 +192,38 @@ def test_boardCannotSpoofAnotherWheel_strangersGarbageReachesNoReceiver(secured:
 def test_securityOff_masterWarnsWhenListeningBeyondLoopback(tmp_path: Path, procs: Procs) -> None:
     port = free_port()
     path = robot_copy(tmp_path, port=port, edit=lambda t: t.replace(
-        "tcp/127.0.0.1:", "tcp/0.0.0.0:", 1) + "\n[security]\nenabled = false\n")
+        "tcp/127.0.0.1:", "tcp/0.0.0.0:", 1).replace("connect = []", "connect = []\nall_interfaces = true", 1)
+        + "\n[security]\nenabled = false\n")
     assert not load_robot(path).security.enabled
     procs.start("master", [*OMNIRT, "master", "--robot", str(path), "--clock", "monotonic"])
     wait_for(lambda: "security is off" in procs.log("master"), 30, "the master's warning")
     assert "anyone who can reach that port can drive the robot" in procs.log("master")
+
+
+def _other_address() -> str:
+    """This machine's IPv4 address on an interface other than loopback (the test machines have one)."""
+    import socket
+    from omnirt.config import interface_address
+    for _, name in socket.if_nameindex():
+        if name != "lo":
+            try:
+                return interface_address(name)
+            except ValueError:
+                continue
+    raise AssertionError("no network interface with an IPv4 address besides lo on this machine")
+
+
+def test_namedInterface_onlyThatInterfaceReachesTheRouter(client_session: Any) -> None:
+    """A robot that listens on ``#iface=lo`` (seed.toml's own-parts listener) is reached from this
+    machine's loopback and not from its other address: what the robot's Wi-Fi would be."""
+    port = free_port()
+    cfg = load_robot(SEED_SIM)
+    make_keys(cfg)
+    with zenoh.open(robot_router_config(cfg, [f"tcp/0.0.0.0:{port}#iface=lo"])):
+        teleop = credentials(cfg, "teleop")
+        client_session(f"tcp/127.0.0.1:{port}", teleop)  # opens
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(client_config(f"tcp/{_other_address()}:{port}", 1.0, teleop)).close()  # type: ignore[no-untyped-call]
 
 
 def test_securityValue_badType_namesFileAndField(tmp_path: Path) -> None:

@@ -34,10 +34,14 @@ __all__ = [
     "load_robot",
     "parse_robot",
     "check_endpoint",
+    "local_endpoint",
+    "interface_address",
 ]
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
-_ENDPOINT_RE = re.compile(r"^tcp/[^:/\s]+:\d{1,5}$")
+_ENDPOINT_RE = re.compile(r"^tcp/[^:/\s#]+:\d{1,5}(#iface=[A-Za-z0-9_.:-]{1,15})?$")
+_TLS_RE = re.compile(r"^tls/[^:/\s#]+:\d{1,5}(#iface=[A-Za-z0-9_.:-]{1,15})?$")
+_WILDCARD_HOSTS = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
 _SERIAL_RE = re.compile(r"^serial/(?P<dev>[^#\s]+)(#(?P<params>[^\s]*))?$")
 
 # What a board can be: a Linux process (omnirt-slave), or firmware for one of these boards
@@ -218,10 +222,65 @@ class ZenohConfig:
     mode: str  # "router" (embedded, listening) | "client" (connect to routers)
     listen: tuple[str, ...]
     connect: tuple[str, ...]
+    all_interfaces: bool = False  # the file means a wildcard listen address (every interface)
 
     def slave_endpoint(self) -> str:
-        """Endpoint a slave connects to: the first connect endpoint, else the first listen one."""
-        return (self.connect or self.listen)[0]
+        """Endpoint a process on this machine connects to: the first connect endpoint, else the
+        robot's own listener as reached from this machine (``local_endpoint``), preferring one
+        that loopback reaches."""
+        if self.connect:
+            return self.connect[0]
+        for ep in self.listen:
+            if _reached_by_loopback(ep):
+                return local_endpoint(ep)
+        return local_endpoint(self.listen[0])
+
+
+def _split_endpoint(endpoint: str) -> tuple[str, str, str]:
+    """``tcp/HOST:PORT[#iface=NAME]`` → (host, port, iface or "")."""
+    locator, _, params = endpoint.partition("#")
+    host, _, port = locator.split("/", 1)[1].rpartition(":")
+    iface = params[len("iface="):] if params.startswith("iface=") else ""
+    return host, port, iface
+
+
+def _reached_by_loopback(endpoint: str) -> bool:
+    host, _, iface = _split_endpoint(endpoint)
+    if iface:
+        return iface == "lo"
+    return host in _WILDCARD_HOSTS or host in ("localhost", "[::1]") or host.startswith("127.")
+
+
+def interface_address(iface: str) -> str:
+    """The IPv4 address of network interface ``iface`` (Linux); ValueError naming what exists."""
+    import fcntl
+    import socket
+    import struct
+
+    names = [n for _, n in socket.if_nameindex()]
+    if iface not in names:
+        raise ValueError(f"no network interface {iface!r} on this machine (it has: {', '.join(names)})")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            packed = fcntl.ioctl(s.fileno(), 0x8915, struct.pack("256s", iface.encode()))  # SIOCGIFADDR
+        except OSError:
+            raise ValueError(f"network interface {iface!r} has no IPv4 address (is it up?)") from None
+    return socket.inet_ntoa(packed[20:24])
+
+
+def local_endpoint(endpoint: str) -> str:
+    """The endpoint a process on this machine connects to for a listener at ``endpoint``: a
+    wildcard host becomes loopback (``0.0.0.0`` → ``127.0.0.1``), a wildcard bound to an
+    interface (``#iface=wlan0``) that interface's address (``lo``: loopback); the ``#iface``
+    part is dropped. Raises ValueError when the interface does not exist or has no address."""
+    host, port, iface = _split_endpoint(endpoint)
+    proto = endpoint.split("/", 1)[0]
+    if host in _WILDCARD_HOSTS:
+        if iface == "lo" or not iface:
+            host = _WILDCARD_HOSTS[host]
+        else:
+            host = interface_address(iface)
+    return f"{proto}/{host}:{port}"
 
 
 @dataclass(frozen=True)
@@ -382,15 +441,29 @@ def _nonneg(file: str) -> Callable[[Any, str], float]:
     return check
 
 
-def _endpoint(file: str) -> Callable[[Any, str], str]:
+def _endpoint(file: str, pattern: re.Pattern[str] = _ENDPOINT_RE,
+              example: str = "tcp/127.0.0.1:7447") -> Callable[[Any, str], str]:
     def check(v: Any, where: str) -> str:
-        if not isinstance(v, str) or not _ENDPOINT_RE.match(v):
-            raise ConfigError(file, where, f"must be an endpoint like tcp/127.0.0.1:7447, got {v!r}")
-        port = int(v.rsplit(":", 1)[1])
+        if not isinstance(v, str) or not pattern.match(v):
+            raise ConfigError(file, where, f"must be an endpoint like {example} (or "
+                                           f"{example.replace('127.0.0.1', '0.0.0.0')}#iface=wlan0 for one "
+                                           f"network interface), got {v!r}")
+        port = int(_split_endpoint(v)[1])
         if not 0 < port < 65536:
             raise ConfigError(file, where, f"port must be 1..65535, got {port}")
         return v
     return check
+
+
+def _check_not_every_interface(r: "_Reader", key: str, ep: str, allowed: bool) -> None:
+    """A robot listens on a named interface or address, not on every interface of the machine
+    (the robot's network, the school's Wi-Fi and a USB modem alike), unless the file says so."""
+    host, port, iface = _split_endpoint(ep)
+    if host in _WILDCARD_HOSTS and not iface and not allowed:
+        raise r.err(key, f"{ep} listens on every network interface of the machine; name one "
+                         f"({ep}#iface=wlan0, and {ep}#iface=lo for this machine's own parts) or an "
+                         f"address ({ep.split('/')[0]}/192.168.1.10:{port}), or set "
+                         f"{r._name('all_interfaces')} = true to mean every interface")
 
 
 def check_endpoint(value: str, where: str = "--endpoint") -> str:
@@ -539,16 +612,19 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     prefix = top.str_("prefix", "omni", pattern=_NAME_RE)
 
     z = top.sub("zenoh")
-    z.unknown({"mode", "listen", "connect"})
+    z.unknown({"mode", "listen", "connect", "all_interfaces"})
     zen = ZenohConfig(
         mode=z.str_("mode", "router", choices=("router", "client")),
         listen=z.list_("listen", _endpoint(file), ["tcp/127.0.0.1:7447"]),
         connect=z.list_("connect", _endpoint(file), []),
+        all_interfaces=z.bool_("all_interfaces", False),
     )
     if zen.mode == "router" and not zen.listen:
         raise z.err("listen", "router mode needs at least one listen endpoint")
     if zen.mode == "client" and not zen.connect:
         raise z.err("connect", "client mode needs at least one router to connect to")
+    for i, ep in enumerate(zen.listen):
+        _check_not_every_interface(z, f"listen[{i}]", ep, zen.all_interfaces)
 
     g = top.sub("geometry")
     g.unknown({"center_of_rotation"})

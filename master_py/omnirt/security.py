@@ -255,8 +255,11 @@ def credentials(cfg: RobotConfig, part: str) -> Credentials | None:
 
 
 def is_loopback(endpoint: str) -> bool:
-    """Whether a ``tcp/HOST:PORT`` endpoint listens on this machine only."""
-    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+    """Whether a ``tcp/HOST:PORT[#iface=NAME]`` endpoint listens on this machine only."""
+    locator, _, params = endpoint.partition("#")
+    if params:
+        return params == "iface=lo"
+    host = locator.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
     return host in ("localhost", "::1") or host.startswith("127.")
 
 

@@ -12,14 +12,13 @@ from pathlib import Path
 
 from ._keys import keys_dir
 from ..security import user_of
-from ..config import ConfigError, RobotConfig
+from ..config import ConfigError, RobotConfig, local_endpoint
 from ._paths import Tools
 
 __all__ = ["ProcessSpec", "Plan", "make_plan", "parse_endpoint", "local_endpoint", "STOP_ORDER",
-           "ROUTER_CHOICES"]
+           "ROUTER_CHOICES", "board_processes", "serial_router_argv"]
 
-_ENDPOINT_RE = re.compile(r"^tcp/(\[[0-9A-Fa-f:]+\]|[^:/\s\[\]]+):(\d{1,5})$")
-_WILDCARDS = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
+_ENDPOINT_RE = re.compile(r"^tcp/(\[[0-9A-Fa-f:]+\]|[^:/\s\[\]#]+):(\d{1,5})(#iface=[A-Za-z0-9_.:-]{1,15})?$")
 
 ROUTER_CHOICES = ("auto", "start", "external")
 
@@ -65,14 +64,6 @@ def parse_endpoint(endpoint: str, what: str = "--endpoint") -> tuple[str, int]:
     return m.group(1).strip("[]"), int(m.group(2))
 
 
-def local_endpoint(endpoint: str) -> str:
-    """The endpoint a process on this machine connects to: ``0.0.0.0`` → ``127.0.0.1``."""
-    host = endpoint[len("tcp/"):].rsplit(":", 1)[0]
-    if host in _WILDCARDS:
-        return endpoint.replace(host, _WILDCARDS[host], 1)
-    return endpoint
-
-
 def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
               endpoint: str | None = None, router: str = "auto",
               external_router_up: bool = False) -> Plan:
@@ -100,7 +91,12 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
         parse_endpoint(ep, field)
     except ValueError as e:
         raise ConfigError(cfg.path, field, str(e).split(": ", 1)[1]) from None
-    connect = local_endpoint(ep)
+    try:
+        # Where this machine's processes join: the robot's own listener as loopback reaches it
+        # (a robot may listen on lo and on its Wi-Fi interface, named), or its router.
+        connect = z.slave_endpoint() if z.mode == "router" else local_endpoint(ep)
+    except ValueError as e:
+        raise ConfigError(cfg.path, "zenoh.listen", str(e)) from None
     cfg_arg = str(cfg_path.resolve())
     procs: list[ProcessSpec] = []
     start_router = z.mode == "client" and (router == "start" or (router == "auto" and not external_router_up))
@@ -109,7 +105,26 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
                                  (str(tools.python), "-m", "omnirt.router", "--listen", ep, "--robot", cfg_arg)))
     procs.append(ProcessSpec("master", "master",
                              (str(tools.omnirt), "master", "--robot", cfg_arg,
-                              *(("--listen", ep) if z.mode == "router" else ("--connect", connect)))))
+                              # the file's own listeners (all of them) unless --endpoint overrode them
+                              *(("--listen", ep) if z.mode == "router" and endpoint is not None else ()),
+                              *(("--connect", connect) if z.mode == "client" else ()))))
+    serial_links, slaves = board_processes(cfg, cfg_arg, tools, connect, sim=sim)
+    if serial_links:
+        procs.append(ProcessSpec("serial-router", "router",
+                                 serial_router_argv(cfg_arg, tools, serial_links, connect)))
+    procs.extend(slaves)
+    if sim:
+        procs.append(ProcessSpec("sim", "sim",
+                                 (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect)))
+    return Plan(robot=cfg.name, endpoint=ep, connect=connect,
+                owns_port=z.mode == "router" or start_router, processes=tuple(procs))
+
+
+def board_processes(cfg: RobotConfig, cfg_arg: str, tools: Tools, connect: str, *,
+                    sim: bool) -> tuple[list[str], list[ProcessSpec]]:
+    """The serial links the serial router listens on, and one ``omnirt-slave`` per board that
+    runs as a Linux process (every board under ``sim``: the simulator stands in for the MCU
+    boards too). ``up`` and ``install`` both build their processes here."""
     serial_links: list[str] = []
     slaves: list[ProcessSpec] = []
     for b in cfg.boards:
@@ -138,15 +153,12 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
                 argv += ["--sim-connect", connect]
         name = f"slave-{b.wheels[0]}" if b.implied else f"board-{b.name}"
         slaves.append(ProcessSpec(name, "slave", tuple(argv), wheel=b.wheels[0], wheels=b.wheels))
-    if serial_links:
-        router_argv = [str(tools.python), "-m", "omnirt.router"]
-        for link in serial_links:
-            router_argv += ["--listen", link]
-        router_argv += ["--connect", connect, "--robot", cfg_arg, "--as", "serial-router"]
-        procs.append(ProcessSpec("serial-router", "router", tuple(router_argv)))
-    procs.extend(slaves)
-    if sim:
-        procs.append(ProcessSpec("sim", "sim",
-                                 (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect)))
-    return Plan(robot=cfg.name, endpoint=ep, connect=connect,
-                owns_port=z.mode == "router" or start_router, processes=tuple(procs))
+    return serial_links, slaves
+
+
+def serial_router_argv(cfg_arg: str, tools: Tools, links: list[str], connect: str) -> tuple[str, ...]:
+    """``omnirt router`` listening on the boards' serial lines, joined to the robot's router."""
+    argv = [str(tools.python), "-m", "omnirt.router"]
+    for link in links:
+        argv += ["--listen", link]
+    return (*argv, "--connect", connect, "--robot", cfg_arg, "--as", "serial-router")

@@ -12,10 +12,9 @@ from pathlib import Path
 from typing import Sequence
 
 from ._keys import keys_dir, make_keys
-from ..security import user_of
-from ..config import RobotConfig, load_robot
+from ..config import RobotConfig, load_robot, local_endpoint
 from ._paths import Tools
-from ._plan import local_endpoint, parse_endpoint
+from ._plan import board_processes, parse_endpoint, serial_router_argv
 
 __all__ = ["InstallResult", "unit_names", "render_units", "install", "systemd_is_init"]
 
@@ -34,17 +33,22 @@ class InstallResult:
 
 
 def unit_names(cfg: RobotConfig, router: bool) -> dict[str, str]:
-    """role → unit file name: target, [router], master, slave-<n> for each Linux wheel."""
+    """role → unit file name: target, [router], master, [serial-router], and one per board that
+    runs as a Linux process (``slave-<n>`` for a wheel of its own, ``board-<name>`` for a board of
+    one to four wheels: its process names in ``up``)."""
     r = cfg.name
     names = {"target": f"omnirt-{r}.target"}
     if router:
         names["router"] = f"omnirt-router-{r}.service"
     names["master"] = f"omnirt-master-{r}.service"
-    if any(b.serial and b.kind != "linux" for b in cfg.boards):
+    if any(b.serial and (b.kind != "linux" or b.device) for b in cfg.boards):
         names["serial-router"] = f"omnirt-serial-router-{r}.service"
-    for w in cfg.wheels:
-        if w.host == "linux":
-            names[f"slave-{w.number}"] = f"omnirt-slave-{r}-{w.number}.service"
+    for b in cfg.boards:
+        if b.kind == "linux":
+            if b.implied:
+                names[f"slave-{b.wheels[0]}"] = f"omnirt-slave-{r}-{b.wheels[0]}.service"
+            else:
+                names[f"board-{b.name}"] = f"omnirt-board-{r}-{b.name}.service"
     return names
 
 
@@ -84,8 +88,7 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
     names = unit_names(cfg, router)
     target = names["target"]
     z = cfg.zenoh
-    ep = z.listen[0] if z.mode == "router" else z.connect[0]
-    connect = local_endpoint(ep)
+    connect = z.slave_endpoint() if z.mode == "router" else local_endpoint(z.connect[0])
     net = ["network-online.target"]
     units: dict[str, str] = {}
     upstream: list[str] = []
@@ -97,6 +100,7 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
         return _service(description, target, after, after, argv, user, keys)
 
     if router:
+        ep = z.connect[0]
         units[names["router"]] = service(
             f"omnirt Zenoh router for robot {cfg.name} ({ep})", net,
             [str(tools.python), "-m", "omnirt.router", "--listen", ep, "--robot", str(config_path)])
@@ -104,28 +108,16 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
     units[names["master"]] = service(
         f"omnirt master of robot {cfg.name}", net + upstream,
         [str(tools.omnirt), "master", "--robot", str(config_path)])
-    if "serial-router" in names:
-        # The boards' serial lines, joined to the master's router (omnirt router runs the serial
-        # router binary for serial locators).
-        argv = [str(tools.python), "-m", "omnirt.router"]
-        for b in cfg.boards:
-            if b.serial and b.kind != "linux":
-                argv += ["--listen", b.link]
-        argv += ["--connect", connect, "--robot", str(config_path), "--as", "serial-router"]
-        dep = [names["master"]] + upstream
+    serial_links, boards = board_processes(cfg, str(config_path), tools, connect, sim=False)
+    dep = [names["master"]] + upstream
+    if serial_links:
         units[names["serial-router"]] = service(
-            f"omnirt serial router of robot {cfg.name} (its boards' serial lines)", dep, argv)
-    for w in cfg.wheels:
-        if w.host != "linux":
-            continue
-        dep = [names["master"]] + upstream
-        creds = keys_dir(cfg) / f"board-{cfg.board_of(w.number).name}.pw"
-        auth = (["--user", user_of(cfg, f"board-{cfg.board_of(w.number).name}"), "--password-file", str(creds)]
-                if cfg.security.enabled and creds.exists() else [])
-        units[names[f"slave-{w.number}"]] = service(
-            f"omnirt slave of robot {cfg.name}, wheel {w.number} ({w.name})", dep,
-            [str(tools.slave), "--robot", cfg.name, "--wheel", str(w.number), "--connect", connect,
-             "--prefix", cfg.prefix, "--config", str(config_path), *auth])
+            f"omnirt serial router of robot {cfg.name} (its boards' serial lines)", dep,
+            serial_router_argv(str(config_path), tools, serial_links, connect))
+    for p in boards:
+        what = (f"wheel {p.wheel} ({cfg.wheels[p.wheel - 1].name})" if p.name.startswith("slave-")
+                else f"board {p.name.removeprefix('board-')}, wheels {', '.join(map(str, p.wheels))}")
+        units[names[p.name]] = service(f"omnirt slave of robot {cfg.name}, {what}", dep, p.argv)
     members = [n for role, n in names.items() if role != "target"]
     units[target] = "\n".join([
         "[Unit]", f"Description=omnirt robot {cfg.name} (all its processes)",
@@ -159,7 +151,7 @@ def install(cfg_path: Path | str, root: Path | str | None = None, user: str | No
         parse_endpoint(cfg.zenoh.connect[0], "zenoh.connect[0]")
     prefix = Path(root) if root is not None else Path("/")
     need = [tools.omnirt] + ([tools.python] if with_router else [])
-    if any(w.host == "linux" for w in cfg.wheels):
+    if any(b.kind == "linux" for b in cfg.boards):
         need.append(tools.slave)
     missing = [str(p) for p in need if not (p.is_file() or (prefix / str(p).lstrip("/")).is_file())]
     if missing:
