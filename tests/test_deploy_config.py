@@ -128,7 +128,7 @@ def test_robotFiles_geometries() -> None:
     seed = load_robot(ROBOTS / "seed.toml")
     assert all(w.host == "mcu" and w.port == "stm32f4" for w in seed.wheels)
     # on two named interfaces (loopback and the robot's Wi-Fi), not on every one
-    assert seed.zenoh.listen == ("tcp/0.0.0.0:7447#iface=lo", "tcp/0.0.0.0:7447#iface=wlan0")
+    assert seed.zenoh.listen == ("tcp/0.0.0.0:7447#iface=lo", "tls/0.0.0.0:7447#iface=wlan0")
     omni3 = load_robot(ROBOTS / "omni3-sim.toml")
     assert [round(w.drive_deg - 90.0) % 360 for w in omni3.wheels] == [0, 120, 240]
     mec = load_robot(ROBOTS / "mecanum-sim.toml")
@@ -249,3 +249,15 @@ link = "serial//dev/ttyACM0#baudrate=921600"
     router = real.processes[1].argv
     assert [router[i + 1] for i, a in enumerate(router) if a == "--listen"] == [
         "serial//dev/pts/5#baudrate=115200", "serial//dev/ttyACM0#baudrate=921600"]
+
+
+def test_robotFile_tlsListener_needsSecurity(tmp_path: Path) -> None:
+    src = (ROBOTS / "seed-sim.toml").read_text()
+    p = tmp_path / "r.toml"
+    p.write_text(src.replace('listen = ["tcp/127.0.0.1:7447"]', 'listen = ["tcp/127.0.0.1:7447", "tls/127.0.0.1:7450"]')
+                 + "\n[security]\nenabled = false\n")
+    with pytest.raises(ConfigError) as e:
+        load_robot(p)
+    assert str(e.value).startswith(f"{p}: zenoh.listen[1]: tls/127.0.0.1:7450: a TLS link needs [security] enabled")
+    p.write_text(src.replace('listen = ["tcp/127.0.0.1:7447"]', 'listen = ["tcp/127.0.0.1:7447", "tls/127.0.0.1:7450"]'))
+    assert load_robot(p).zenoh.listen[1] == "tls/127.0.0.1:7450"

@@ -163,6 +163,12 @@ def test_boardCannotSpoofAnotherWheel_strangersGarbageReachesNoReceiver(secured:
     tele = zenoh.open(part_config(cfg, "teleop", rig.endpoint))
     try:
         heard = Heard(mon, cfg.key("**"))
+        # First each sender's own, allowed sample until the monitor hears it: the router then
+        # knows the monitor's subscription, so whatever it lets through later does reach it.
+        for sender, key in ((w1, cfg.key("wheel", 1, "state")), (tele, cfg.key("cmd", "twist"))):
+            hello = b"hello from " + key.encode()
+            wait_wall(lambda: sender.put(key, hello) is None and hello in heard.payloads(), 10,  # type: ignore[func-returns-value]
+                      f"the monitor hearing {key}")
         w1.put(cfg.key("wheel", 2, "state"), b"spoof: wheel 1 as wheel 2")
         w1.put(cfg.key("wheel", 1, "setpoint"), b"spoof: wheel 1 as the master")
         w1.put(cfg.key("cmd", "twist"), b"spoof: wheel 1 as teleop")
@@ -233,3 +239,89 @@ def test_securityValue_badType_namesFileAndField(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"security\.enabled") as e:
         load_robot(path)
     assert str(path) in str(e.value)
+
+
+# -- TLS for tools off the robot -----------------------------------------------------------------
+
+
+def _with_tls_listener(tls_port: int) -> Any:
+    """A FaultRig edit: the robot's router also listens with mutual TLS on ``tls_port``."""
+    import re
+
+    def edit(text: str) -> str:
+        return re.sub(r'listen = \["(tcp/127\.0\.0\.1:\d+)"\]', rf'listen = ["\1", "tls/127.0.0.1:{tls_port}"]',
+                      text, count=1)
+    return edit
+
+
+def test_tls_laptopWithExportedCertificate_drivesTheRobot_othersRefused(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A laptop's drive over the robot's TLS listener, with what `omnirt-deploy keys --for drive
+    --export FILE` wrote: it signs in and the robot moves as it says. Refused: no client
+    certificate, a certificate of another robot's CA, plain TCP to the TLS port, the right
+    certificate with a wrong password."""
+    import subprocess
+    from omnirt.deploy._tls import client_identity, make_tls
+    from omnirt.security import TlsIdentity
+    from rig import Pacer
+
+    tls_port = free_port()
+    tls_ep = f"tls/127.0.0.1:{tls_port}"
+    with FaultRig(tmp_path, client=False, edit=_with_tls_listener(tls_port)) as rig:
+        cfg = rig.cfg
+        assert tls_ep in cfg.zenoh.listen
+        laptop = tmp_path / "laptop-drive.toml"
+        r = subprocess.run([str(ROOT / "deploy" / "omnirt-deploy"), "keys", str(rig.cfg_path), "--for", "drive",
+                            "--export", str(laptop)], capture_output=True, text=True, timeout=60, check=False)
+        assert r.returncode == 0, r.stderr
+        assert oct(laptop.stat().st_mode & 0o777) == "0o600"
+        assert "BEGIN PRIVATE KEY" in laptop.read_text() and "BEGIN PRIVATE KEY" not in r.stdout + r.stderr
+        monkeypatch.setenv("OMNIRT_CREDENTIALS", str(laptop))
+        mine = credentials(cfg, "drive")
+        assert mine is not None and mine.tls is not None
+
+        other = tmp_path / "other-robot-keys"
+        other.mkdir(mode=0o700)
+        make_tls(cfg, other)
+        rogue = dataclasses.replace(mine, tls=TlsIdentity(*client_identity(cfg, other, "drive")))
+
+        def no_cert() -> zenoh.Config:  # the robot's CA, the right password, no certificate of its own
+            import base64
+            import json
+            return zenoh.Config.from_json5(json.dumps({
+                "mode": "client", "connect": {"endpoints": [tls_ep], "timeout_ms": 1500, "exit_on_failure": True},
+                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+                "transport": {"auth": {"usrpwd": {"user": mine.user, "password": mine.password}},
+                              "link": {"tls": {"root_ca_certificate_base64": base64.b64encode(
+                                  mine.tls.ca.encode()).decode(), "verify_name_on_connect": False}}}}))
+        for label, conf in [
+                ("a certificate of another robot's CA", lambda: client_config(tls_ep, 1.5, rogue)),
+                ("the right certificate, a wrong password",
+                 lambda: client_config(tls_ep, 1.5, dataclasses.replace(mine, password="wrong"))),
+                ("plain TCP to the TLS port", lambda: client_config(f"tcp/127.0.0.1:{tls_port}", 1.5, mine)),
+                ("no client certificate", no_cert)]:
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(conf()).close()  # type: ignore[no-untyped-call]
+            print(f"{label}: refused")
+        with pytest.raises(CredentialsError, match="a TLS link needs the robot's certificates"):
+            client_config(tls_ep, 1.0, dataclasses.replace(mine, tls=None))
+
+        # The laptop drives: a lockstep participant on its own TLS session, so its twists keep
+        # pace with the simulated robot.
+        with zenoh.open(client_config(tls_ep, 10.0, mine)) as s:
+            twist = s.declare_publisher(cfg.key("cmd", "twist"))
+            x0 = rig.truth.wait(lambda xs: bool(xs), 30, "truth")[-1].x  # type: ignore[attr-defined]
+            pacer = Pacer(s, cfg, "drive")
+            try:
+                t = pacer.start(rig.clock)
+                end = t + 2_000 * MS
+                seq = 0
+                while t < end:
+                    seq += 1
+                    twist.put(M.Twist(seq=seq, stamp_ns=t, vx=0.3, vy=0.0, omega=0.0).encode())
+                    t = pacer.advance(t + 50 * MS)
+            finally:
+                pacer.close()
+            moved = rig.truth.snapshot()[-1].x - x0  # type: ignore[attr-defined]
+        print(f"driven over TLS: {moved:.3f} m in 2 s at 0.3 m/s")
+        assert 0.4 < moved < 0.65, moved  # ≈ 0.6 m less the ramp up; nothing else drives it

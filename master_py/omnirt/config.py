@@ -40,7 +40,9 @@ __all__ = [
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
 _ENDPOINT_RE = re.compile(r"^tcp/[^:/\s#]+:\d{1,5}(#iface=[A-Za-z0-9_.:-]{1,15})?$")
-_TLS_RE = re.compile(r"^tls/[^:/\s#]+:\d{1,5}(#iface=[A-Za-z0-9_.:-]{1,15})?$")
+# What the robot's routers listen on and its tools join: TCP, or TLS (tools off the robot; its
+# certificates from omnirt-deploy keys). Boards speak TCP or serial only.
+_LISTEN_RE = re.compile(r"^(tcp|tls)/[^:/\s#]+:\d{1,5}(#iface=[A-Za-z0-9_.:-]{1,15})?$")
 _WILDCARD_HOSTS = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
 _SERIAL_RE = re.compile(r"^serial/(?P<dev>[^#\s]+)(#(?P<params>[^\s]*))?$")
 
@@ -197,6 +199,7 @@ class SecurityConfig:
     """``[security]``: usrpwd sign-in and default-deny access control on the robot's routers
     (omnirt.security). On unless the file says ``enabled = false``."""
     enabled: bool = True
+    tls_names: tuple[str, ...] = ()  # extra names/addresses in the router's TLS certificate
 
 
 @dataclass(frozen=True)
@@ -467,8 +470,16 @@ def _check_not_every_interface(r: "_Reader", key: str, ep: str, allowed: bool) -
 
 
 def check_endpoint(value: str, where: str = "--endpoint") -> str:
-    """Validate an endpoint given on a command line; raises ConfigError naming ``where``."""
-    return _endpoint("(command line)")(value, where)
+    """Validate an endpoint given on a command line (tcp/ or tls/); raises ConfigError naming ``where``."""
+    return _endpoint("(command line)", _LISTEN_RE)(value, where)
+
+
+def _tls_name(file: str) -> Callable[[Any, str], str]:
+    def check(v: Any, where: str) -> str:
+        if not isinstance(v, str) or not re.match(r"^[A-Za-z0-9.:*-]{1,253}$", v):
+            raise ConfigError(file, where, f"must be a host name or address (robot.local, 192.168.4.1), got {v!r}")
+        return v
+    return check
 
 
 def _wall(file: str) -> Callable[[Any, str], tuple[float, float, float, float]]:
@@ -615,8 +626,8 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     z.unknown({"mode", "listen", "connect", "all_interfaces"})
     zen = ZenohConfig(
         mode=z.str_("mode", "router", choices=("router", "client")),
-        listen=z.list_("listen", _endpoint(file), ["tcp/127.0.0.1:7447"]),
-        connect=z.list_("connect", _endpoint(file), []),
+        listen=z.list_("listen", _endpoint(file, _LISTEN_RE), ["tcp/127.0.0.1:7447"]),
+        connect=z.list_("connect", _endpoint(file, _LISTEN_RE), []),
         all_interfaces=z.bool_("all_interfaces", False),
     )
     if zen.mode == "router" and not zen.listen:
@@ -716,8 +727,14 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
     boards = _boards(file, top, wheels, rates.report_hz)
 
     sec = top.sub("security")
-    sec.unknown({"enabled"})
-    security = SecurityConfig(enabled=sec.bool_("enabled", True))
+    sec.unknown({"enabled", "tls_names"})
+    security = SecurityConfig(enabled=sec.bool_("enabled", True),
+                              tls_names=sec.list_("tls_names", _tls_name(file), []))
+    for i, ep in enumerate((*zen.listen, *zen.connect)):
+        if ep.startswith("tls/") and not security.enabled:
+            key = f"listen[{i}]" if i < len(zen.listen) else f"connect[{i - len(zen.listen)}]"
+            raise z.err(key, f"{ep}: a TLS link needs [security] enabled (its certificates come from "
+                             "omnirt-deploy keys)")
 
     ro = top.sub("ros2")
     ro.unknown({"enabled", "domain_id", "namespace", "node_name", "cmd_vel_topic", "odom_topic", "odom_frame",

@@ -24,11 +24,11 @@ from ._signals import stop_on_signals
 from .config import ConfigError, load_robot
 from .deploy._keys import write_private
 from .security import CredentialsError, acl_config, credentials, serial_router_acl, users_file
-from .zconf import router_dict
+from .zconf import router_dict, router_tls
 
 __all__ = ["main", "serial_router_binary", "check_locator", "SERIAL_LOCATOR_RE"]
 
-_ENDPOINT_RE = re.compile(r"^tcp/[^/\s]+:\d{1,5}$")
+_ENDPOINT_RE = re.compile(r"^(tcp|tls)/[^/\s#]+:\d{1,5}(#iface=[A-Za-z0-9_.:-]{1,15})?$")
 # serial/<device>[#baudrate=<N>[;...]]: the device is a path (/dev/ttyACM0) or a port name (COM3).
 SERIAL_LOCATOR_RE = re.compile(r"^serial/(?P<dev>[^#\s]+)(#(?P<params>[^\s]*))?$")
 
@@ -36,11 +36,12 @@ SERIAL_LOCATOR_RE = re.compile(r"^serial/(?P<dev>[^#\s]+)(#(?P<params>[^\s]*))?$
 def check_locator(loc: str) -> str | None:
     """Why ``loc`` is not a locator omnirt's links take (None when it is one)."""
     if _ENDPOINT_RE.match(loc):
-        port = int(loc.rsplit(":", 1)[1])
+        port = int(loc.split("#")[0].rsplit(":", 1)[1])
         return None if 1 <= port <= 65535 else "its port must be 1..65535"
     m = SERIAL_LOCATOR_RE.match(loc)
     if not m:
-        return "not a locator like tcp/127.0.0.1:7447 or serial//dev/ttyACM0#baudrate=921600"
+        return ("not a locator like tcp/127.0.0.1:7447, tls/0.0.0.0:7447#iface=wlan0 or "
+                "serial//dev/ttyACM0#baudrate=921600")
     for part in filter(None, (m.group("params") or "").split(";")):
         key, _, value = part.partition("=")
         if key == "baudrate" and not (value.isdigit() and int(value) > 0):
@@ -77,6 +78,10 @@ def _security(args: argparse.Namespace) -> dict[str, Any] | None:
         for k in ("rules", "subjects", "policies"):
             acl[k] = [x for a in acls for x in a[k]]
         kw: dict[str, Any] = {"acl": acl}
+        if any(ep.startswith("tls/") for ep in args.listen):
+            if len(cfgs) != 1:
+                raise ValueError("a tls/ listener serves one robot (its own CA): give one --robot")
+            kw["tls"] = router_tls(cfgs[0], args.listen)
     elif args.part == "serial-router":
         if len(args.robot) != 1:
             raise ValueError("--as serial-router: the serial router serves one robot (one --robot)")
@@ -114,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="omnirt router", description="Zenoh router for client-mode "
                                 "robots, fleets and serial boards (docs/deploy.md)")
     p.add_argument("--listen", action="append", required=True, metavar="LOCATOR",
-                   help="tcp/HOST:PORT or serial/DEVICE#baudrate=N to listen on (repeatable)")
+                   help="tcp/HOST:PORT[#iface=NAME], tls/HOST:PORT[#iface=NAME] (mutual TLS, with "
+                        "--robot) or serial/DEVICE#baudrate=N to listen on (repeatable)")
     p.add_argument("--connect", action="append", default=[], metavar="tcp/HOST:PORT",
                    help="another router to link with (repeatable)")
     p.add_argument("--robot", metavar="FILE.toml", action="append", default=[],
@@ -140,6 +146,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"omnirt router: {e}", file=sys.stderr)
         return 2
     if any(ep.startswith("serial/") for ep in args.listen + args.connect):
+        if any(ep.startswith("tls/") for ep in args.listen + args.connect):
+            print("omnirt router: the serial router speaks serial and TCP, not TLS: run the TLS listener "
+                  "in the robot's own router", file=sys.stderr)
+            return 2
         exe = serial_router_binary()
         if not os.access(exe, os.X_OK):
             print(f"omnirt router: a serial locator needs {exe} (the serial router): build it with "

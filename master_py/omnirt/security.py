@@ -30,7 +30,7 @@ from typing import Any
 
 from .config import RobotConfig
 
-__all__ = ["ROLE_KEYS", "Credentials", "CredentialsError", "acl_config", "role_keys", "user_of",
+__all__ = ["ROLE_KEYS", "Credentials", "TlsIdentity", "CredentialsError", "acl_config", "role_keys", "user_of",
            "credentials", "key_table_markdown", "TOOL_ROLES", "parts_of", "is_loopback",
            "users_file"]
 
@@ -105,9 +105,19 @@ class CredentialsError(RuntimeError):
 
 
 @dataclass(frozen=True)
+class TlsIdentity:
+    """A client's mutual-TLS identity for the robot's TLS listener, PEM text: the robot's CA,
+    the part's certificate and its private key (omnirt.deploy._tls)."""
+    ca: str
+    cert: str
+    key: str
+
+
+@dataclass(frozen=True)
 class Credentials:
     user: str
     password: str
+    tls: TlsIdentity | None = None
 
 
 def user_of(cfg: RobotConfig, part: str) -> str:
@@ -236,11 +246,13 @@ def credentials(cfg: RobotConfig, part: str) -> Credentials | None:
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
             user, pw, robot = str(data["user"]), str(data["password"]), str(data.get("robot", cfg.name))
+            t = data.get("tls")
+            tls = TlsIdentity(str(t["ca"]), str(t["cert"]), str(t["key"])) if isinstance(t, dict) else None
         except (OSError, tomllib.TOMLDecodeError, KeyError) as e:
             raise CredentialsError(f"$OMNIRT_CREDENTIALS={path}: not a credentials file ({e})") from None
         if robot != cfg.name:
             raise CredentialsError(f"$OMNIRT_CREDENTIALS={path}: credentials for robot {robot!r}, not {cfg.name!r}")
-        return Credentials(user, pw)
+        return Credentials(user, pw, tls)
     from .deploy._keys import KeyError_, keys_dir, read_password
 
     f = keys_dir(cfg) / f"{part}.pw"

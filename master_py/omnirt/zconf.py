@@ -6,6 +6,7 @@ configured endpoints only, so two robots on one network never join by accident.
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 from typing import Any, Sequence
@@ -13,10 +14,10 @@ from typing import Any, Sequence
 import zenoh
 
 from .config import RobotConfig
-from .security import Credentials, acl_config, credentials, users_file
+from .security import Credentials, CredentialsError, acl_config, credentials, users_file
 
 __all__ = ["router_config", "client_config", "master_config", "peer_config", "part_config",
-           "robot_router_config", "tool_router_config", "use_lean_runtime", "LEAN_RUNTIME"]
+           "robot_router_config", "tool_router_config", "use_lean_runtime", "LEAN_RUNTIME", "router_tls"]
 
 # Zenoh's runtime (its tokio thread pools) as one worker thread that every pool hands over to.
 # Zenoh reads ZENOH_RUNTIME once, when the first session of the process opens. On a 2-core board
@@ -41,9 +42,31 @@ def _usrpwd(creds: Credentials | None) -> dict[str, Any]:
     return {"user": creds.user, "password": creds.password} if creds is not None else {}
 
 
+def _tls_client(eps: Sequence[str], creds: Credentials | None) -> dict[str, Any] | None:
+    """The TLS block of a session joining ``eps``, when one of them is ``tls/``: the robot's CA
+    and the part's client certificate, inline. No name check: the robot's own CA signs one
+    server certificate, so the chain proves the robot (omnirt.deploy._tls)."""
+    tls_eps = [e for e in eps if e.startswith("tls/")]
+    if not tls_eps:
+        return None
+    if creds is None or creds.tls is None:
+        raise CredentialsError(f"{tls_eps[0]}: a TLS link needs the robot's certificates: on the robot, run "
+                               "omnirt-deploy keys ROBOT.toml --for PART --export FILE, and here set "
+                               "OMNIRT_CREDENTIALS=FILE")
+
+    def b64(pem: str) -> str:
+        return base64.b64encode(pem.encode()).decode()
+
+    return {"root_ca_certificate_base64": b64(creds.tls.ca), "connect_certificate_base64": b64(creds.tls.cert),
+            "connect_private_key_base64": b64(creds.tls.key), "enable_mtls": True,
+            "verify_name_on_connect": False}
+
+
 def router_dict(listen: Sequence[str], connect: Sequence[str] = (), *, users_file: str | None = None,
-                acl: dict[str, Any] | None = None, creds: Credentials | None = None) -> dict[str, Any]:
-    """``router_config`` as a plain dict (what the serial router reads from a JSON5 file)."""
+                acl: dict[str, Any] | None = None, creds: Credentials | None = None,
+                tls: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``router_config`` as a plain dict (what the serial router reads from a JSON5 file).
+    ``tls``: the ``transport/link/tls`` block of a router with ``tls/`` listeners."""
     conf: dict[str, Any] = {"mode": "router", "listen": {"endpoints": list(listen)}, "scouting": _NO_SCOUTING,
                             "timestamping": {"enabled": False}}
     if connect:
@@ -53,13 +76,16 @@ def router_dict(listen: Sequence[str], connect: Sequence[str] = (), *, users_fil
         usrpwd["dictionary_file"] = users_file
     if usrpwd:
         conf["transport"] = {"auth": {"usrpwd": usrpwd}}
+    if tls is not None:
+        conf.setdefault("transport", {})["link"] = {"tls": tls}
     if acl is not None:
         conf["access_control"] = acl
     return conf
 
 
 def router_config(listen: Sequence[str], connect: Sequence[str] = (), *, users_file: str | None = None,
-                  acl: dict[str, Any] | None = None, creds: Credentials | None = None) -> zenoh.Config:
+                  acl: dict[str, Any] | None = None, creds: Credentials | None = None,
+                  tls: dict[str, Any] | None = None) -> zenoh.Config:
     """Router mode listening on ``listen`` (``tcp/HOST:PORT``), optionally linked to other routers.
     No timestamps: a router would add one (26 bytes) to every sample it routes, and no omnirt
     process reads them; on a 115200-baud board line they were a third of each setpoint.
@@ -67,7 +93,7 @@ def router_config(listen: Sequence[str], connect: Sequence[str] = (), *, users_f
     ``access_control`` block (omnirt.security.acl_config); ``creds`` sign this router in to the
     routers it connects to."""
     return zenoh.Config.from_json5(json.dumps(router_dict(listen, connect, users_file=users_file,
-                                                          acl=acl, creds=creds)))
+                                                          acl=acl, creds=creds, tls=tls)))
 
 
 def client_config(connect: Sequence[str] | str, connect_timeout_s: float = 10.0,
@@ -83,6 +109,9 @@ def client_config(connect: Sequence[str] | str, connect_timeout_s: float = 10.0,
     }
     if creds is not None:
         conf["transport"] = {"auth": {"usrpwd": _usrpwd(creds)}}
+    tls = _tls_client(eps, creds)
+    if tls is not None:
+        conf["transport"]["link"] = {"tls": tls}
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
@@ -108,7 +137,25 @@ def robot_router_config(cfg: RobotConfig, listen: Sequence[str], connect: Sequen
     enforces the access control generated from the key table per role."""
     if not cfg.security.enabled:
         return router_config(listen, connect)
-    return router_config(listen, connect, users_file=str(users_file(cfg)), acl=acl_config(cfg))
+    return router_config(listen, connect, users_file=str(users_file(cfg)), acl=acl_config(cfg),
+                         tls=router_tls(cfg, listen))
+
+
+def router_tls(cfg: RobotConfig, listen: Sequence[str]) -> dict[str, Any] | None:
+    """The TLS block of the robot's router when it listens on ``tls/``: mutual TLS with the
+    robot's CA and router certificate (omnirt-deploy keys makes them). Raises CredentialsError
+    when they do not exist yet."""
+    if not any(ep.startswith("tls/") for ep in listen):
+        return None
+    from .deploy._keys import keys_dir
+    from .deploy._tls import tls_files
+
+    f = tls_files(keys_dir(cfg))
+    if not f.exist():
+        raise CredentialsError(f"no TLS certificates for robot {cfg.name} ({f.ca.parent} has none): run "
+                               f"omnirt-deploy keys {cfg.path}")
+    return {"root_ca_certificate": str(f.ca), "listen_certificate": str(f.router),
+            "listen_private_key": str(f.router_key), "enable_mtls": True}
 
 
 def peer_config(listen: Sequence[str]) -> zenoh.Config:

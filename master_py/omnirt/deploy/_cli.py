@@ -116,9 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("keys", help="make each part's credentials (usrpwd) outside the repository")
     _config_args(p)
     p.add_argument("--dir", type=Path, metavar="DIR", help="default: $OMNIRT_KEYS/<robot> or ~/.config/omnirt/keys/<robot>")
-    p.add_argument("--rotate", action="store_true", help="new passwords for every part (the old ones stop working)")
+    p.add_argument("--rotate", action="store_true", help="new passwords for every part and a new TLS CA (the old ones and every "
+                        "exported certificate stop working)")
     p.add_argument("--for", dest="part", metavar="PART", help="with --export: the part to export (e.g. teleop)")
-    p.add_argument("--export", type=Path, metavar="FILE", help="write PART's user and password to FILE (0600)")
+    p.add_argument("--export", type=Path, metavar="FILE", help="write PART's user and password to FILE (0600), "
+                   "and a TLS client certificate when the robot has a tls/ listener")
 
     p = sub.add_parser("firmware", help="build one board's MCU firmware and print its size and how to flash it")
     _config_args(p)
@@ -139,8 +141,9 @@ def _keys_cmd(args: argparse.Namespace) -> int:
                 _err("keys: --for PART and --export FILE go together")
                 return EXIT_USAGE
             out = _keys.export_part(cfg, args.part, args.export, args.dir)
-            print(f"{args.part}'s credentials for {cfg.name} written to {out} (mode 0600); copy it to the "
-                  "other machine and remove it here")
+            tls = " and TLS client certificate" if _keys.has_tls(cfg) else ""
+            print(f"{args.part}'s credentials{tls} for {cfg.name} written to {out} (mode 0600); copy it to "
+                  f"the other machine, set OMNIRT_CREDENTIALS={out.name} there, and remove it here")
             return EXIT_OK
         rep = _keys.make_keys(cfg, args.dir, rotate=args.rotate)
     except _keys.KeyError_ as e:
@@ -152,6 +155,9 @@ def _keys_cmd(args: argparse.Namespace) -> int:
         how = "new" if part in rep.created else "kept"
         print(f"  {part:16} {_keys.masked(pw):8} {how}")
     print(f"  users.txt        the routers' usrpwd dictionary")
+    if _keys.has_tls(cfg):
+        how = "new" if "tls-ca" in rep.created else "kept"
+        print(f"  tls/             the robot's CA and its router's certificate (mutual TLS), {how}")
     return EXIT_OK
 
 

@@ -8,7 +8,8 @@ outside the repository: ``$OMNIRT_KEYS`` or ``~/.config/omnirt/keys/<robot>/`` (
 ``<part>.pw`` file each (mode 0600, the password on its first line) and ``users.txt``, the usrpwd
 dictionary a router reads (``user:password`` a line, mode 0600). Existing credentials are kept
 unless ``--rotate``; passwords are never printed in full. ``--for PART --export FILE`` writes one
-part's user and password for another machine (a laptop's teleop).
+part's user and password for another machine (a laptop's teleop); for a robot with a TLS
+listener, the robot's CA and a client certificate for the part too (omnirt.deploy._tls).
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from pathlib import Path
 from ..config import RobotConfig
 from ..security import parts_of, user_of
 
-__all__ = ["KeyError_", "keys_dir", "parts_of", "make_keys", "read_password", "export_part", "write_private"]
+__all__ = ["KeyError_", "keys_dir", "parts_of", "make_keys", "read_password", "export_part", "write_private",
+           "has_tls"]
 
 PASSWORD_BYTES = 24  # 32 URL-safe characters: no offline guessing from a sniffed nonce and HMAC
 
@@ -100,7 +102,15 @@ def make_keys(cfg: RobotConfig, folder: Path | str | None = None, rotate: bool =
     tmp = d / "users.txt.new"
     write_private(tmp, "\n".join(users) + "\n")
     os.replace(tmp, d / "users.txt")
+    if has_tls(cfg):  # the robot's CA and its router's certificate, for its TLS listener
+        from ._tls import make_tls
+        created += make_tls(cfg, d, rotate)
     return KeysReport(d, created, kept)
+
+
+def has_tls(cfg: RobotConfig) -> bool:
+    """Whether the robot's router listens on (or its parts join) a TLS link."""
+    return any(ep.startswith("tls/") for ep in (*cfg.zenoh.listen, *cfg.zenoh.connect))
 
 
 def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str | None = None) -> Path:
@@ -113,7 +123,14 @@ def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str
         raise KeyError_(f"{f}: no credentials yet: run omnirt-deploy keys {cfg.path} first")
     pw = read_password(f)
     path = Path(out)
-    write_private(path, f'user = "{user_of(cfg, part)}"\npassword = "{pw}"\nrobot = "{cfg.name}"\n')
+    text = f'user = "{user_of(cfg, part)}"\npassword = "{pw}"\nrobot = "{cfg.name}"\n'
+    if has_tls(cfg):
+        from ._tls import client_identity, make_tls
+        make_tls(cfg, d)
+        ca, cert, key = client_identity(cfg, d, part)
+        text += ("\n# Mutual TLS with the robot's router: its CA, and this part's certificate and key.\n"
+                 f'[tls]\nca = """\n{ca}"""\ncert = """\n{cert}"""\nkey = """\n{key}"""\n')
+    write_private(path, text)
     return path
 
 
