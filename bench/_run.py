@@ -100,9 +100,12 @@ def echo_latency(n: int) -> None:
 
 def session_open(tmp: Path, n: int) -> None:
     """Session open time (connect → session up) against a Python router without and with usrpwd
-    sign-in, for the C client (zw-pub --opens) and zenoh-python; interleaved, so both see the
-    same machine. The signed-in router also runs default-deny access control (the robot's)."""
-    from omnirt.security import Credentials
+    sign-in, for the C client (zw-pub --opens) and zenoh-python, and zenoh-python over the
+    robot's mutual-TLS listener (with sign-in too); interleaved, so all see the same machine.
+    The signed-in routers also run default-deny access control (the robot's)."""
+    from omnirt.config import load_robot
+    from omnirt.deploy._tls import client_identity, make_tls, tls_files
+    from omnirt.security import Credentials, TlsIdentity
     pw = "b" * 32
     users = tmp / "bench-users.txt"
     users.write_text(f"bench:{pw}\n")
@@ -110,10 +113,19 @@ def session_open(tmp: Path, n: int) -> None:
     (tmp / "bench.pw").write_text(pw + "\n")
     (tmp / "bench.pw").chmod(0o600)
     acl = {"enabled": True, "default_permission": "deny", "rules": [], "subjects": [], "policies": []}
+    cfg = load_robot(SEED)
+    make_tls(cfg, tmp)
+    f = tls_files(tmp)
+    tls = {"root_ca_certificate": str(f.ca), "listen_certificate": str(f.router),
+           "listen_private_key": str(f.router_key), "enable_mtls": True}
+    tls_creds = Credentials("bench", pw, TlsIdentity(*client_identity(cfg, tmp, "teleop")))
     plain_ep, auth_ep = f"tcp/127.0.0.1:{rtt.free_port()}", f"tcp/127.0.0.1:{rtt.free_port()}"
+    tls_ep = f"tls/127.0.0.1:{rtt.free_port()}"
     times: dict[tuple[str, bool], list[float]] = {(c, a): [] for c in ("zw", "py") for a in (False, True)}
+    times[("tls", True)] = []
     with zenoh.open(router_config([plain_ep])), \
-            zenoh.open(router_config([auth_ep], users_file=str(users), acl=acl)):
+            zenoh.open(router_config([auth_ep], users_file=str(users), acl=acl)), \
+            zenoh.open(router_config([tls_ep], users_file=str(users), acl=acl, tls=tls)):
         for _ in range(5):
             for auth in (False, True):
                 ep = auth_ep if auth else plain_ep
@@ -127,10 +139,17 @@ def session_open(tmp: Path, n: int) -> None:
                     t0 = time.perf_counter()
                     zenoh.open(client_config(ep, 5.0, creds)).close()  # type: ignore[no-untyped-call]
                     times[("py", auth)].append((time.perf_counter() - t0) * 1e3)
+            for _ in range(max(1, n // 25)):
+                t0 = time.perf_counter()
+                zenoh.open(client_config(tls_ep, 5.0, tls_creds)).close()  # type: ignore[no-untyped-call]
+                times[("tls", True)].append((time.perf_counter() - t0) * 1e3)
     for client, label in (("zw", "C zw"), ("py", "zenoh-python")):
         plain, auth = statistics.median(times[(client, False)]), statistics.median(times[(client, True)])
         row(f"session open, {label}: without / with usrpwd sign-in (median ms)",
             f"{plain:.2f} / {auth:.2f}", f"{auth / plain:.2f}")
+    plain, over_tls = statistics.median(times[("py", False)]), statistics.median(times[("tls", True)])
+    row("session open, zenoh-python over the mutual-TLS listener with sign-in (median ms; ratio to plain TCP)",
+        f"{over_tls:.2f}", f"{over_tls / plain:.2f}")
 
 
 def ros_face_cost(n: int) -> None:
