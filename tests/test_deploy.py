@@ -130,13 +130,20 @@ def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str
     assert r.returncode == 0, r.stdout + r.stderr
     st = _state(run_dir)
     names = [p["name"] for p in st["processes"]]
-    assert names == ["master", "slave-1", "slave-2", "slave-3", "slave-4", "sim"]
+    # the simulator before the slaves: their sim HAL joins its own router
+    assert names == ["master", "sim", "slave-1", "slave-2", "slave-3", "slave-4"]
     assert st["robot"] == "seed" and st["endpoint"] == f"tcp/127.0.0.1:{port}"
+    sim_argv = st["processes"][1]["argv"]
+    sim_ep = sim_argv[sim_argv.index("--listen") + 1]
+    assert all(p["argv"][p["argv"].index("--sim-connect") + 1] == sim_ep for p in st["processes"][2:])
+    assert sim_argv[sim_argv.index("--speed") + 1] == "1"  # real time unless told otherwise
     for p in st["processes"]:
         assert _alive(p["pid"], p["start_ticks"]), p["name"]
         assert (run_dir / "logs" / f"{p['name']}.log").is_file()
         assert p["argv"][0].startswith("/")
     assert not _port_free(port)
+    sim_port = int(sim_ep.rsplit(":", 1)[1])
+    assert not _port_free(sim_port)
 
     r = _cli("status", "--run-dir", run_dir)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -158,7 +165,7 @@ def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str
     for p in st["processes"]:
         assert not _alive(p["pid"], p["start_ticks"]), p["name"]
         assert _group(p["pgid"]) == [], p  # nothing left in its process group either
-    assert _port_free(port)
+    assert _port_free(port) and _port_free(sim_port)
     assert not (run_dir / "deploy.json").exists()
     master_log = (run_dir / "logs" / "master.log").read_text()
     assert "zero setpoints" in master_log  # SIGTERM reached the master while slaves still ran

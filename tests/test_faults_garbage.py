@@ -139,9 +139,14 @@ def test_garbageOnEveryKey_countedNothingCrashesRobotStillDrives(tmp_path: Path)
                           k("wheel", w, "state"): f"board-wheel{w}", k("sim", "wheel", w, "encoder"): "sim",
                           k("sim", "wheel", w, "drive"): f"board-wheel{w}"})
         sent: Counter[tuple[str, str]] = Counter()
-        sessions = {part: zenoh.open(part_config(cfg, part, rig.endpoint)) for part in set(owner.values())}
-        pubs = {key: sessions[owner[key]].declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-                for key, *_ in plan}
+        # The simulated motors' and encoders' keys live on the sim's own router: garbage goes
+        # where their receivers listen.
+        def where(key: str) -> str:
+            return rig.sim_endpoint if key.startswith(k("sim", "wheel")) else rig.endpoint
+        sessions = {(part, ep): zenoh.open(part_config(cfg, part, ep))
+                    for part, ep in {(owner[key], where(key)) for key, *_ in plan}}
+        pubs = {key: sessions[owner[key], where(key)].declare_publisher(
+                    key, congestion_control=zenoh.CongestionControl.BLOCK) for key, *_ in plan}
         done = threading.Event()
 
         def flood() -> None:

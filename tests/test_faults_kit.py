@@ -22,7 +22,7 @@ import zenoh
 
 from omnirt import deploy
 from omnirt import messages as M
-from omnirt.config import RobotConfig, load_robot
+from omnirt.config import RobotConfig, load_robot, local_endpoint
 from omnirt.deploy._keys import make_keys
 from omnirt.zconf import part_config
 from conftest import Procs
@@ -61,6 +61,7 @@ class FaultRig:
         self.cfg: RobotConfig = load_robot(self.cfg_path)
         self.dep: deploy.Deployment | None = None
         self.session: zenoh.Session | None = None
+        self._hal: zenoh.Session | None = None
 
     def __enter__(self) -> "FaultRig":
         try:
@@ -85,6 +86,9 @@ class FaultRig:
         self._cmd_seq = 0
 
     def __exit__(self, *exc: object) -> None:
+        if self._hal is not None:
+            self._hal.close()  # type: ignore[no-untyped-call]
+            self._hal = None
         if self.session is not None:
             try:
                 self.session.close()  # type: ignore[no-untyped-call]
@@ -106,6 +110,19 @@ class FaultRig:
         p = self.dep.state.proc(name)
         assert p is not None, name
         return p
+
+    @property
+    def sim_endpoint(self) -> str:
+        """Where the simulated motors' and encoders' traffic runs: the sim's own router
+        (``omnirt sim --listen``, as ``up --sim`` starts it), else the robot's."""
+        argv = self.proc("sim").argv
+        return local_endpoint(argv[argv.index("--listen") + 1]) if "--listen" in argv else self.endpoint
+
+    def hal_session(self) -> zenoh.Session:
+        """A session on ``sim_endpoint`` (as the monitor) to watch SimDrives and SimEncoders."""
+        if self._hal is None:
+            self._hal = zenoh.open(part_config(self.cfg, "monitor", self.sim_endpoint))
+        return self._hal
 
     def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
         os.kill(self.proc(name).pid, sig)

@@ -31,8 +31,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FaultRig]:
 
 def _drives(rig: FaultRig) -> list:  # type: ignore[type-arg]
     from rig import Series
-    s = rig.session
-    assert s is not None
+    s = rig.hal_session()  # the drives run on the sim's own router
     return [Series(s, rig.cfg.key("sim", "wheel", w.number, "drive"), M.SimDrive.decode) for w in rig.cfg.wheels]
 
 

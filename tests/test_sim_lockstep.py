@@ -116,11 +116,18 @@ def slaves(ep: str, wheels: tuple[int, ...] = (1, 2, 3, 4)) -> list[StandInSlave
     return [StandInSlave(CFG, n, ep) for n in wheels]
 
 
-def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5, lane: str = "zw") -> list[bytes]:
+def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5, lane: str = "zw",
+            sim_args: tuple[str, ...] = (), hal_ep: str | None = None) -> list[bytes]:
+    """One lockstep run of ``duration`` sim seconds: the truths the robot's router heard.
+    hal_ep: where the stand-ins' motors and encoders go (the sim's own router), default the robot's."""
     session, ep = router
     truths = Truths(session)
-    standins = slaves(ep)
-    sim = Sim(ep, "--duration", str(duration), lane=lane)
+    if hal_ep is None:
+        standins = slaves(ep)
+        sim = Sim(ep, "--duration", str(duration), *sim_args, lane=lane)
+    else:  # the stand-ins join the sim's router: the sim first (it waits for them in lockstep)
+        sim = Sim(ep, "--duration", str(duration), *sim_args, lane=lane)
+        standins = slaves(hal_ep)
     try:
         assert sim.wait() == 0, sim.lines
     finally:
@@ -154,6 +161,46 @@ def test_lockstep_sameInputs_sameTrajectory(router: tuple[zenoh.Session, str], l
 def test_lockstep_cLaneAndPythonLane_sameTrajectory(router: tuple[zenoh.Session, str]) -> None:
     """The C lane decodes, checks and applies drives exactly as the Python path does."""
     assert one_run(router, lane="zw") == one_run(router, lane="zenoh-python")
+
+
+def test_lockstep_simsOwnRouter_sameTrajectory_noMotorTrafficOnTheRobotsRouter(
+        router: tuple[zenoh.Session, str], lane: str) -> None:
+    """--listen: the sim hosts its own router for the motors' and encoders' traffic (what
+    omnirt-deploy up --sim does). Same trajectory, bit for bit; the robot's router still gets the
+    truth (and the clock) and carries none of the 1 kHz traffic."""
+    session, _ = router
+    heard: list[str] = []
+    sub = session.declare_subscriber(CFG.key("sim", "wheel", "**"), lambda s: heard.append(str(s.key_expr)))
+    own = f"tcp/127.0.0.1:{free_port()}"
+    try:
+        mine = one_run(router, lane=lane, sim_args=("--listen", own), hal_ep=own)
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    assert mine == one_run(router, lane=lane)
+    assert heard == []
+
+
+def test_lockstep_paced_sameTrajectory_neverAheadOfTheWallClock(router: tuple[zenoh.Session, str]) -> None:
+    """--speed 2: at most 2 sim seconds per wall second, the same trajectory as flat out."""
+    session, ep = router
+    truths = Truths(session)
+    standins = slaves(ep)
+    sim = Sim(ep, "--duration", "0.5", "--speed", "2")
+    try:
+        assert sim.wait() == 0, sim.lines
+    finally:
+        sim.kill()
+        for s in standins:
+            s.close()
+    paced = truths.wait_count(51)
+    line = sim.wait_line(r"paced at 2x")[0]
+    m = re.search(r"([\d.]+) s sim in ([\d.]+) s wall", line)
+    assert m is not None, line
+    sim_s, wall_s = float(m.group(1)), float(m.group(2))
+    # Pacing holds a tick while sim time is ahead of wall time x 2 by more than 1 ms, counting
+    # from the first tick: wall time cannot be shorter than this.
+    assert wall_s >= (sim_s - 0.001) / 2 - 0.001, line
+    assert paced == one_run(router)
 
 
 def test_lockstep_slaveStartsLate_simWaitsForIt(router: tuple[zenoh.Session, str], lane: str) -> None:

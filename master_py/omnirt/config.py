@@ -36,6 +36,7 @@ __all__ = [
     "check_endpoint",
     "local_endpoint",
     "interface_address",
+    "sim_speed_arg",
 ]
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
@@ -472,6 +473,21 @@ def _check_not_every_interface(r: "_Reader", key: str, ep: str, allowed: bool) -
 def check_endpoint(value: str, where: str = "--endpoint") -> str:
     """Validate an endpoint given on a command line (tcp/ or tls/); raises ConfigError naming ``where``."""
     return _endpoint("(command line)", _LISTEN_RE)(value, where)
+
+
+def sim_speed_arg(text: str) -> float | None:
+    """A ``--speed`` argument: a positive factor (sim seconds per wall second), or ``max``
+    (None: flat out). Raises argparse.ArgumentTypeError."""
+    import argparse
+    if text == "max":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0 < v < 1e6:
+        raise argparse.ArgumentTypeError(f"must be a positive factor (1 = real time) or max, got {text!r}")
+    return v
 
 
 def _tls_name(file: str) -> Callable[[Any, str], str]:

@@ -10,8 +10,9 @@ from types import FrameType
 import zenoh
 
 from omnirt import zconf
-from omnirt.config import ConfigError, load_robot
-from omnirt.security import CredentialsError, credentials
+from omnirt.config import ConfigError, check_endpoint, load_robot, local_endpoint, sim_speed_arg
+from omnirt.config import RobotConfig
+from omnirt.security import Credentials, CredentialsError, credentials
 
 from ._faults import FAULT_KINDS, FaultError, parse_faults
 from ._lane import Lane, LaneError, find_library
@@ -32,6 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", choices=("lockstep", "realtime"), help="default: the config's sim.clock")
     p.add_argument("--connect", "--endpoint", dest="endpoint", metavar="LOCATOR",
                    help="router to join (default: the config's slave endpoint; --endpoint is the old spelling)")
+    p.add_argument("--listen", metavar="LOCATOR",
+                   help="host the simulator's own router here, joined to --connect: the slaves' sim HAL "
+                        "(omnirt-slave --sim-connect) and the sim's lane meet on it, so the robot's "
+                        "router (the master's) carries none of the 1 kHz motor and encoder traffic")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help=f"inject a fault, repeatable: {', '.join(FAULT_KINDS)} (docs/sim.md)")
     p.add_argument("--seed", type=int, help="RNG seed for encoder noise (default: sim.seed)")
@@ -43,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default: the config's timeouts.lockstep_timeout_ms")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="how long to retry connecting to the router (default 10)")
+    p.add_argument("--speed", type=sim_speed_arg, default=None, metavar="X|max",
+                   help="lockstep: at most X sim seconds per wall second (1 = real time, for driving "
+                        "or watching it; 0.5 half speed); max (default) runs flat out, as tests do")
     p.add_argument("--quiet", action="store_true", help="no summary line at exit")
     return p
 
@@ -70,24 +78,47 @@ def main(argv: list[str] | None = None) -> int:
     except CredentialsError as e:
         print(f"omnisim: {e}", file=sys.stderr)
         return EXIT_USAGE
+    own_router: zenoh.Session | None = None  # --listen: the simulator's own router
+    lane_endpoint = endpoint
     try:
         conf = client_config(endpoint, args.connect_timeout, creds)
-    except zenoh.ZError as e:
-        print(f"omnisim: bad endpoint {endpoint!r}: {e}", file=sys.stderr)
+        if args.listen:
+            check_endpoint(args.listen, "--listen")
+            lane_endpoint = local_endpoint(args.listen)
+            router_conf = zconf.robot_router_config(cfg, [args.listen])
+    except (zenoh.ZError, ConfigError, ValueError, CredentialsError) as e:
+        print(f"omnisim: bad endpoint {args.listen or endpoint!r}: {e}", file=sys.stderr)
         return EXIT_USAGE
-    zconf.use_lean_runtime()  # the sim's tick is a few small messages: one Zenoh thread (zconf)
+    if not args.listen:  # a router needs Zenoh's default runtime (zconf.LEAN_RUNTIME says why)
+        zconf.use_lean_runtime()  # the sim's tick is a few small messages: one Zenoh thread (zconf)
     try:
+        if args.listen:
+            own_router = zenoh.open(router_conf)
         session = zenoh.open(conf)
     except zenoh.ZError as e:
-        print(f"omnisim: cannot connect to {endpoint}: {e}", file=sys.stderr)
+        where = f"listen on {args.listen}" if args.listen and own_router is None else f"connect to {endpoint}"
+        print(f"omnisim: cannot {where}: {e}", file=sys.stderr)
+        if own_router is not None:
+            own_router.close()  # type: ignore[no-untyped-call]
         return EXIT_ZENOH
+    try:
+        return _run(args, cfg, world, session, creds, lane_endpoint, own_router)
+    finally:
+        if own_router is not None:
+            own_router.close()  # type: ignore[no-untyped-call]
+
+
+def _run(args: argparse.Namespace, cfg: RobotConfig, world: World, session: zenoh.Session,
+         creds: Credentials | None, lane_endpoint: str, own_router: zenoh.Session | None) -> int:
+    """Run the node on open sessions until it stops; returns the exit code."""
+    hal_session: zenoh.Session | None = None
     with session:
         clock = args.clock or cfg.sim.clock
         lane = None
         lib = find_library() if clock == "lockstep" else None
         if lib is not None:
             try:
-                lane = Lane(lib, endpoint, cfg.key("sim", "wheel"), len(cfg.wheels), args.connect_timeout,
+                lane = Lane(lib, lane_endpoint, cfg.key("sim", "wheel"), len(cfg.wheels), args.connect_timeout,
                             *((creds.user, creds.password) if creds is not None else ()))
             except OSError as e:  # there but not loadable (another build's leftover): go without
                 print(f"omnisim: cannot load {lib} ({e}); encoders and drives go through zenoh-python",
@@ -95,15 +126,21 @@ def main(argv: list[str] | None = None) -> int:
             except LaneError as e:
                 print(f"omnisim: {e}", file=sys.stderr)
                 return EXIT_ZENOH
+        if own_router is not None and lane is None:
+            # encoders and drives on a session of the simulator's own router (no lane)
+            hal_session = zenoh.open(client_config(lane_endpoint, args.connect_timeout, creds))
         try:
             node = SimNode(world, session, clock=clock, on_missing=args.on_missing,
                            lockstep_timeout_s=(None if args.lockstep_timeout_ms is None
                                                else args.lockstep_timeout_ms / 1000.0),
-                           duration=args.duration, lane=lane)
+                           duration=args.duration, lane=lane, speed=args.speed,
+                           lane_clock=own_router is None, hal_session=hal_session)
         except LaneError as e:
             print(f"omnisim: {e}", file=sys.stderr)
             if lane is not None:
                 lane.close()
+            if hal_session is not None:
+                hal_session.close()  # type: ignore[no-untyped-call]
             return EXIT_ZENOH
 
         def stop(signum: int, frame: FrameType | None) -> None:
@@ -116,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
             for s, h in old.items():
                 signal.signal(s, h)
             node.close()
+            if hal_session is not None:
+                hal_session.close()  # type: ignore[no-untyped-call]
         if not args.quiet:
             print(node.summary(), file=sys.stderr, flush=True)
     return code

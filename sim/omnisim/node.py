@@ -22,6 +22,7 @@ Realtime: step at wall-clock pace with the latest drive of each wheel; encoders 
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -43,6 +44,8 @@ _TICK_MASK = 0xFFFFFFFF
 CLOCK_PERIOD_MS = 10  # lockstep: the clock for observers (participants get their ticks besides)
 _REPUBLISH_S = 0.05  # how often a stalled tick's encoders are re-sent (slaves joining or restarting)
 _REALTIME_MAX_LAG_S = 0.1  # behind by more than this: skip ahead instead of racing to catch up
+_PACE_SLEEP_MIN_S = 0.001  # paced lockstep: sleep only when this far ahead (fewer, longer sleeps)
+_PACE_BEHIND_S = 0.1  # paced lockstep: behind by more than this, count afresh (no catch-up burst)
 _DRIVE_QUEUE = 4096  # lockstep drive ring: a flood of junk drops its oldest samples, never blocks Zenoh
 _DOORBELL = "0"  # wheel number of the session-local wake-up sample (no real wheel is 0)
 
@@ -76,13 +79,18 @@ class SimNode:
     "exit" (report and return ``EXIT_MISSING_SLAVE``). duration: sim seconds to run (None: until
     ``request_stop``). truth_every: publish ``sim/truth`` every this many ticks. lane: in lockstep,
     carry encoders and drives on this C lane (``omnisim._lane``, the node closes it) instead of
-    ``session``.
+    ``session``. speed: in lockstep, at most this many sim seconds per wall second (1.0: real
+    time, for a person driving or watching; None: flat out, for tests and benchmarks). Pacing
+    only ever waits between ticks, so the trajectory is the same at every speed. lane_clock:
+    the clock and the truth go out on the lane too (False: on ``session``, when the lane is on
+    the simulator's own router, which carries only the motors' and encoders' traffic).
     """
 
     def __init__(self, world: World, session: zenoh.Session, *, clock: str = "lockstep",
                  on_missing: str = "wait", lockstep_timeout_s: float | None = None,
                  duration: float | None = None, truth_every: int | None = None,
-                 log: TextIO | None = None, lane: Lane | None = None) -> None:
+                 log: TextIO | None = None, lane: Lane | None = None, speed: float | None = None,
+                 lane_clock: bool = True, hal_session: zenoh.Session | None = None) -> None:
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"clock must be lockstep or realtime, got {clock!r}")
         if on_missing not in ("wait", "exit"):
@@ -102,6 +110,10 @@ class SimNode:
         # (the master's is in the process that routes the robot's traffic) is not needed.
         self.clock_every = max(1, round(CLOCK_PERIOD_MS / cfg.rates.sim_dt_ms))
         self.log = log if log is not None else sys.stderr
+        if speed is not None and not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be a positive number of sim seconds per second, got {speed!r}")
+        self.speed = speed
+        self._pace_base: tuple[float, int] | None = None  # (wall s, sim ns) pacing counts from
         self.stats = NodeStats()
         n = world.wheel_count
         self._names = [w.name for w in cfg.wheels]
@@ -117,17 +129,20 @@ class SimNode:
         self._part_alive: set[str] = set()  # participants whose liveliness token is up
         self._truth_seq = 0
         self._lane = lane if self.lockstep else None
+        self._lane_clock = self._lane is not None and lane_clock
         cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
+        hal = self._hal = hal_session if hal_session is not None else session
         self._enc_pub = [] if self._lane else [
-            session.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"), express=False,
+            hal.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"), express=False,
                                       congestion_control=cc)
             for i in range(n)]
-        # With a lane, clock and truth go out on it; these publishers exist only without one.
-        self._clock_pub = None if self._lane else session.declare_publisher(
+        # With a lane that carries them, clock and truth go out on it; else on the session.
+        self._clock_pub = None if self._lane_clock else session.declare_publisher(
             cfg.key("clock"), express=False, congestion_control=cc)
-        self._truth_pub = None if self._lane else session.declare_publisher(
+        self._truth_pub = None if self._lane_clock else session.declare_publisher(
             cfg.key("sim", "truth"), express=True, congestion_control=cc)
-        if self._lane is not None:
+        if self._lane_clock:
+            assert self._lane is not None
             self._clock_key = self._lane.declare(cfg.key("clock"))
             self._truth_key = self._lane.declare(cfg.key("sim", "truth"))
         self._drive_keys = {cfg.key("sim", "wheel", i + 1, "drive"): i for i in range(n)}
@@ -137,11 +152,11 @@ class SimNode:
         self._watch_stop = threading.Event()
         self._subs: list[zenoh.Subscriber[Any]] = []  # with a lane the drives arrive on it
         if self._lane is None and self.lockstep:
-            self._drives = session.declare_subscriber(cfg.key("sim", "wheel", "*", "drive"),
+            self._drives = hal.declare_subscriber(cfg.key("sim", "wheel", "*", "drive"),
                                                       zenoh.handlers.RingChannel(_DRIVE_QUEUE))
             self._subs = [self._drives]
         elif self._lane is None:
-            self._subs = [session.declare_subscriber(key, self._callback(i))
+            self._subs = [hal.declare_subscriber(key, self._callback(i))
                           for key, i in self._drive_keys.items()]
         self._tokens = session.liveliness().declare_subscriber(cfg.key("wheel", "*", "alive"), self._on_token,
                                                                history=True)
@@ -263,7 +278,7 @@ class SimNode:
         uses, delivered inside this session only (the lane's loop polls, it needs no bell)."""
         if self.lockstep and self._lane is None:
             try:
-                self.session.put(self._doorbell_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+                self._hal.put(self._doorbell_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
             except zenoh.ZError:
                 pass  # session closing: the loop is ending anyway
 
@@ -285,8 +300,14 @@ class SimNode:
                 continue
             pub.put(SimEncoder(i + 1, tick, stamp, w.encoder_raw(i + 1), ls).encode())
 
-    def _put_clock(self, clock: bytes) -> None:
-        """The Python path's clock (only it calls this: the lane sends its own)."""
+    def _put_clock(self, clock: bytes, flush: bool = False) -> None:
+        """The clock, on the lane (``flush``: now, not with the next batch) or the session."""
+        if self._lane_clock:
+            assert self._lane is not None
+            self._lane.put(self._clock_key, clock)
+            if flush:
+                self._lane.flush()
+            return
         assert self._clock_pub is not None
         self._clock_pub.put(clock)
 
@@ -294,7 +315,8 @@ class SimNode:
         t = self.world.truth()
         msg = Odometry(self._truth_seq & _TICK_MASK, self._stamp(), t.x, t.y, t.theta, t.vx, t.vy, t.omega,
                        t.distance).encode()
-        if self._lane is not None:
+        if self._lane_clock:
+            assert self._lane is not None
             self._lane.put(self._truth_key, msg)  # goes out with the next tick's batch
         else:
             assert self._truth_pub is not None  # declared whenever there is no lane
@@ -416,6 +438,23 @@ class SimNode:
               f"{'; exiting' if self.on_missing == 'exit' else '; still waiting'}",
               file=self.log, flush=True)
 
+    def _pace(self) -> None:
+        """Hold the next tick until wall time catches up with sim time / speed. A stall (slaves
+        gone, a debugger) restarts the count instead of running flat out to catch up."""
+        if self.speed is None:
+            return
+        now = time.monotonic()
+        t_sim = self.world.time_ns
+        if self._pace_base is None:
+            self._pace_base = (now, t_sim)
+            return
+        wall0, sim0 = self._pace_base
+        ahead = wall0 + (t_sim - sim0) / 1e9 / self.speed - now
+        if ahead > _PACE_SLEEP_MIN_S:
+            self._stop.wait(ahead)
+        elif ahead < -_PACE_BEHIND_S:
+            self._pace_base = (now, t_sim)
+
     def _run_lockstep(self) -> int:
         w = self.world
         end = self._end_tick()
@@ -454,6 +493,7 @@ class SimNode:
             self._progress += 1
             if w.tick % every == 0:
                 self._publish_truth()
+            self._pace()
         with self._cond:
             self._wait_tick = -1
         return EXIT_OK
@@ -474,7 +514,7 @@ class SimNode:
                 clock = Clock(tick, w.time_ns, dt_ns).encode()
                 sent = self._clock_due(tick)
                 if sent:
-                    lane.put(self._clock_key, clock)
+                    self._put_clock(clock)
                 lane.publish(tick, w.time_ns, w.encoder_raws(), True, lane.full & ~gone)
                 if not self._wait_lane(tick, gone, clock, sent):
                     return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
@@ -488,6 +528,9 @@ class SimNode:
                 w.step()
                 if w.tick % every == 0:
                     self._publish_truth()
+                if self.speed is not None:
+                    lane.flush()  # the truth goes out now, not when the paced next tick does
+                    self._pace()
         finally:
             lane.flush()  # the last truth
             lane.end()
@@ -524,8 +567,7 @@ class SimNode:
             if drives_in and not pending:
                 return True
             if pending and not clock_sent:  # it waits for this tick: its clock now
-                lane.put(self._clock_key, clock)
-                lane.flush()
+                self._put_clock(clock, flush=True)
                 clock_sent = True
             now = time.monotonic()
             if now >= republish:
@@ -537,8 +579,7 @@ class SimNode:
                         return False
                     deadline = now + self.timeout_s
                 if pending:  # a participant that joined after this tick's clock went out needs it
-                    lane.put(self._clock_key, clock)
-                    lane.flush()
+                    self._put_clock(clock, flush=True)
                 if waiting:
                     self._publish_encoders(waiting)
             left = max(republish - now, 0.001)
@@ -595,4 +636,5 @@ class SimNode:
                 f"cpu {s.cpu_s:.3f} s); "
                 f"drives {s.drives}; bad payloads {s.bad} (length {s.bad_length}, version "
                 f"{s.bad_version}, value {s.bad_value}); stale {s.stale}; overruns {s.overruns}; "
-                f"lane {'zw' if self._lane is not None else 'zenoh-python'}")
+                + (f"paced at {self.speed:g}x; " if self.speed is not None and self.lockstep else "")
+                + f"lane {'zw' if self._lane is not None else 'zenoh-python'}")

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from ..config import ConfigError
+from ..config import ConfigError, sim_speed_arg
 from . import _runner
 from ._firmware import FirmwareError, build_firmware
 from ._paths import Tools
@@ -73,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("up", help="validate a robot config, start its processes, wait until healthy")
     _config_args(p)
     p.add_argument("--sim", action="store_true", help="run the simulator in place of motors and encoders")
+    p.add_argument("--speed", type=sim_speed_arg, default=1.0, metavar="X|max",
+                   help="with --sim in lockstep: sim seconds per wall second (default 1, real time, so "
+                        "teleop and the monitor see the robot's own speed; max: flat out, as tests run)")
     p.add_argument("--run-dir", type=Path, metavar="DIR", help="default: $OMNIRT_RUN_DIR/<robot> or run/<robot>")
     p.add_argument("--endpoint", metavar="tcp/HOST:PORT", help="router endpoint replacing the config's")
     p.add_argument("--timeout", type=float, default=_runner.DEFAULT_WAIT_S, metavar="S",
@@ -233,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
                     _err(f"{e}\nnothing was started")
                     return EXIT_USAGE
             dep = _runner.up(args.config, sim=args.sim, run_dir=args.run_dir, endpoint=args.endpoint,
-                             wait_healthy_s=args.timeout, router=args.router, log=_log)
+                             wait_healthy_s=args.timeout, router=args.router, log=_log,
+                             sim_speed=args.speed)
             report = dep.status()
             print(format_status(report))
             return EXIT_OK if report.ok or args.timeout <= 0 else EXIT_FAIL

@@ -66,7 +66,8 @@ def parse_endpoint(endpoint: str, what: str = "--endpoint") -> tuple[str, int]:
 
 def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
               endpoint: str | None = None, router: str = "auto",
-              external_router_up: bool = False) -> Plan:
+              external_router_up: bool = False, sim_speed: float | None = None,
+              sim_listen: str | None = None) -> Plan:
     """The processes for ``cfg``: [router], master, [serial router], one slave process per Linux
     board (every board with ``sim``: the simulator stands in for the MCU boards too), [sim].
 
@@ -74,6 +75,10 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     listening on the SBC's end of every such link, joined to the robot's router); under ``sim``
     only Linux boards that name their own end of the line (``device``) use it, the stand-ins for
     MCU boards join over TCP. A Linux board on a serial line takes its sim HAL over TCP.
+
+    sim_listen: with ``sim``, the simulator hosts its own router there (joined to the robot's),
+    started before the slaves, and their sim HAL joins it: the robot's router carries none of the
+    simulated motors' and encoders' traffic. sim_speed: the simulator's lockstep pace.
 
     router: in client mode, "start" runs ``omnirt router`` on the connect endpoint, "external"
     uses one already running, "auto" starts one unless ``external_router_up``. Raises ValueError
@@ -108,23 +113,28 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
                               # the file's own listeners (all of them) unless --endpoint overrode them
                               *(("--listen", ep) if z.mode == "router" and endpoint is not None else ()),
                               *(("--connect", connect) if z.mode == "client" else ()))))
-    serial_links, slaves = board_processes(cfg, cfg_arg, tools, connect, sim=sim)
+    serial_links, slaves = board_processes(cfg, cfg_arg, tools, connect, sim=sim,
+                                           sim_connect=local_endpoint(sim_listen) if sim_listen else None)
     if serial_links:
         procs.append(ProcessSpec("serial-router", "router",
                                  serial_router_argv(cfg_arg, tools, serial_links, connect)))
-    procs.extend(slaves)
     if sim:
-        procs.append(ProcessSpec("sim", "sim",
-                                 (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect)))
+        pace = ("--speed", f"{sim_speed:g}") if sim_speed is not None else ()
+        own = ("--listen", sim_listen) if sim_listen else ()
+        sim_proc = ProcessSpec("sim", "sim", (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect,
+                                              *own, *pace))
+    # The simulator first when the slaves' sim HAL joins its router, else last, as before.
+    procs.extend([sim_proc, *slaves] if sim and sim_listen else [*slaves, *([sim_proc] if sim else [])])
     return Plan(robot=cfg.name, endpoint=ep, connect=connect,
                 owns_port=z.mode == "router" or start_router, processes=tuple(procs))
 
 
 def board_processes(cfg: RobotConfig, cfg_arg: str, tools: Tools, connect: str, *,
-                    sim: bool) -> tuple[list[str], list[ProcessSpec]]:
+                    sim: bool, sim_connect: str | None = None) -> tuple[list[str], list[ProcessSpec]]:
     """The serial links the serial router listens on, and one ``omnirt-slave`` per board that
     runs as a Linux process (every board under ``sim``: the simulator stands in for the MCU
-    boards too). ``up`` and ``install`` both build their processes here."""
+    boards too; their sim HAL joins ``sim_connect``, default ``connect``). ``up`` and ``install``
+    both build their processes here."""
     serial_links: list[str] = []
     slaves: list[ProcessSpec] = []
     for b in cfg.boards:
@@ -149,8 +159,9 @@ def board_processes(cfg: RobotConfig, cfg_arg: str, tools: Tools, connect: str, 
             argv += ["--user", user_of(cfg, f"board-{b.name}"), "--password-file", str(creds)]
         if sim:
             argv += ["--hal", "sim"]
-            if board_connect != connect:
-                argv += ["--sim-connect", connect]
+            hal = sim_connect or connect
+            if board_connect != hal:
+                argv += ["--sim-connect", hal]
         name = f"slave-{b.wheels[0]}" if b.implied else f"board-{b.name}"
         slaves.append(ProcessSpec(name, "slave", tuple(argv), wheel=b.wheels[0], wheels=b.wheels))
     return serial_links, slaves

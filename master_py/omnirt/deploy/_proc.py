@@ -153,6 +153,13 @@ def stop_group(procs: Sequence[tuple[int, int, int]], grace_s: float) -> list[in
     return killed
 
 
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port nothing listens on now (the kernel's pick), for a listener started next."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
 def port_in_use(host: str, port: int) -> bool:
     """True when something listens on host:port (a bind with SO_REUSEADDR fails; TIME_WAIT
     leftovers of a closed listener do not count)."""

@@ -263,10 +263,12 @@ def _monitor_creds(st: DeployState) -> Credentials | None:
 
 def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None,
        endpoint: str | None = None, wait_healthy_s: float = DEFAULT_WAIT_S, *, router: str = "auto",
-       tools: Tools | None = None, grace_s: float = DEFAULT_GRACE_S, log: Log = _quiet) -> Deployment:
+       tools: Tools | None = None, grace_s: float = DEFAULT_GRACE_S, log: Log = _quiet,
+       sim_speed: float | None = None) -> Deployment:
     """Validate ``cfg_path``, start its processes detached, wait until every wheel is healthy.
 
-    sim: run the simulator (and sim-HAL slaves for every wheel). endpoint: ``tcp/HOST:PORT``
+    sim: run the simulator (and sim-HAL slaves for every wheel). sim_speed: its lockstep pace
+    (sim seconds per wall second; None: flat out, as tests want; the CLI's default is 1). endpoint: ``tcp/HOST:PORT``
     replacing the config's router endpoint. router: client-mode configs only, see ``make_plan``.
     Raises ConfigError (nothing started), DeployError (what was started is stopped again).
     """
@@ -284,7 +286,11 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
             log(f"security: made credentials for {', '.join(keys.created)} in {keys.folder} "
                 "(omnirt-deploy keys ROBOT.toml --rotate replaces them)")
     try:
-        pre = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router)
+        # The simulator's own router, on a port of loopback: its 1 kHz motor and encoder traffic
+        # never passes through the master's router (docs/sim.md).
+        sim_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim else None
+        pre = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router, sim_speed=sim_speed,
+                        sim_listen=sim_listen)
     except ValueError as e:
         raise DeployError(str(e)) from None
     external_up = False
@@ -293,7 +299,7 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
         if router == "external" and not external_up:
             raise DeployError(f"--router external: no router accepts connections at {pre.connect}")
     plan: Plan = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router,
-                           external_router_up=external_up)
+                           external_router_up=external_up, sim_speed=sim_speed, sim_listen=sim_listen)
     problems = tools.missing(need_slave=any(p.kind == "slave" for p in plan.processes))
     if problems:
         raise DeployError("cannot deploy, nothing started:\n  " + "\n  ".join(problems))
