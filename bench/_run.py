@@ -287,31 +287,77 @@ def realtime_run(tmp: Path, control_hz: int, seconds: float, cpu: bool) -> None:
 # -- 3. lockstep real-time factor ---------------------------------------------------------------
 
 def lockstep_rtf(tmp: Path, seconds: float) -> None:
+    """Lockstep flat out: sim + four C slaves with no master (the test's Python router), with the
+    master participating and the sim's traffic through the master's router (as before the sim
+    hosted its own), and with the sim's own router (what up --sim does), spread and on one CPU."""
     from rig import Rig, robot_copy
     results = {}
     cpus = os.sched_getaffinity(0)
-    for with_master, one_cpu in ((False, False), (True, False), (True, True)):
-        work = tmp / f"ls-{with_master}-{one_cpu}"
+    configs = ((False, True, False), (True, False, False), (True, True, False), (True, False, True),
+               (True, True, True))  # (with master, sim's own router, one CPU)
+    for with_master, own, one_cpu in configs:
+        work = tmp / f"ls-{with_master}-{own}-{one_cpu}"
         work.mkdir()
         if one_cpu:
             set_affinity({max(cpus)})
         try:
-            with Rig(robot_copy(work), work, with_master=with_master) as rig:
+            with Rig(robot_copy(work), work, with_master=with_master, sim_router=own) as rig:
                 clock = rig.clock
                 clock.wait_until(100_000_000, timeout=60)
                 t0, s0 = time.monotonic(), clock.now
                 while time.monotonic() - t0 < seconds:
                     time.sleep(0.1)
-                results[with_master, one_cpu] = (clock.now - s0) / 1e9 / (time.monotonic() - t0)
+                results[with_master, own, one_cpu] = (clock.now - s0) / 1e9 / (time.monotonic() - t0)
         finally:
             set_affinity(cpus)
-    base = results[False, False]
+    base = results[False, True, False]
     row("lockstep real-time factor, sim + 4 C slaves (Python test router, no master)",
         f"{base:.2f}× real time", "baseline")
-    row("lockstep real-time factor, sim + 4 C slaves + master participant (embedded router)",
-        f"{results[True, False]:.2f}× real time", f"× {results[True, False] / base:.2f} of no master")
-    row("lockstep real-time factor, the same, every process on one CPU",
-        f"{results[True, True]:.2f}× real time", f"× {results[True, True] / base:.2f} of no master")
+    for own, label in ((False, "sim traffic through the master's router"), (True, "the sim's own router")):
+        for one_cpu in (False, True):
+            r = results[True, own, one_cpu]
+            where = "every process on one CPU" if one_cpu else "spread"
+            row(f"lockstep real-time factor, + master participant, {label}, {where}",
+                f"{r:.2f}× real time", f"× {r / base:.2f} of no master")
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) of every thread of ``pid`` so far."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for t in os.listdir(f"/proc/{pid}/task"):
+        f = Path(f"/proc/{pid}/task/{t}/stat").read_text().rsplit(")", 1)[1].split()
+        total += int(f[11]) + int(f[12])
+    return total / tick
+
+
+def idle_cost(tmp: Path, seconds: float) -> None:
+    """The simulated robot standing still at real time (up --sim, --speed 1): CPU of the master
+    and of the sim, with the sim's traffic through the master's router and on the sim's own."""
+    from omnirt import deploy
+    from rig import robot_copy
+    got = {}
+    for own in (False, True):
+        work = tmp / f"idle-{own}"
+        work.mkdir()
+        dep = deploy.up(robot_copy(work), sim=True, run_dir=work / "run", sim_speed=1.0, sim_router=own)
+        try:
+            pids = {p.name: p.pid for p in dep.state.processes}
+            time.sleep(1.0)  # past start-up: config pushes, first sessions
+            a = {n: _cpu_s(p) for n, p in pids.items()}
+            t0 = time.monotonic()
+            time.sleep(seconds)  # sampling window of a CPU meter, not a wait for an event
+            dt = time.monotonic() - t0
+            b = {n: _cpu_s(p) for n, p in pids.items()}
+            got[own] = {n: 100 * (b[n] - a[n]) / dt for n in pids}
+        finally:
+            dep.down()
+    for own, label in ((False, "sim traffic through the master's router (before)"), (True, "the sim's own router")):
+        c = got[own]
+        slaves = sum(v for n, v in c.items() if n.startswith(("slave", "board")))
+        ratio = "baseline" if not own else f"master × {c['master'] / got[False]['master']:.2f}"
+        row(f"standing still at 1× (up --sim): CPU of master / sim / all slaves, {label}",
+            f"{c['master']:.0f} % / {c['sim']:.0f} % / {slaves:.0f} %", ratio)
 
 
 # -- 4. firmware and step cost --------------------------------------------------------------------
@@ -515,6 +561,7 @@ def main() -> int:
             ("master 100 Hz + CPU", lambda: realtime_run(tmp, 100, 3 if q else 15, cpu=True)),
             ("master 1 kHz", lambda: realtime_run(tmp, 1000, 3 if q else 10, cpu=False)),
             ("lockstep RTF", lambda: lockstep_rtf(tmp, 2 if q else 8)),
+            ("idle cost at 1x", lambda: idle_cost(tmp, 3 if q else 10)),
         ]
         if not args.skip_firmware:
             steps.append(("firmware", firmware))

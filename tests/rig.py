@@ -197,8 +197,9 @@ class Rig:
     """Sim + C slaves (+ master) for one robot config; a context manager that always cleans up."""
 
     def __init__(self, cfg_path: Path, work: Path, *, with_master: bool = False,
-                 faults: Sequence[str] = (), slave_args: Sequence[str] = ()) -> None:
+                 faults: Sequence[str] = (), slave_args: Sequence[str] = (), sim_router: bool = True) -> None:
         self.cfg_path = cfg_path
+        self.sim_router = sim_router  # with_master: the sim hosts its own router (deploy's default)
         self.cfg: RobotConfig = load_robot(cfg_path)
         self.work = work
         self.with_master = with_master
@@ -239,7 +240,7 @@ class Rig:
             if self.with_master:
                 from omnirt import deploy
                 self._deployment = deploy.up(self.cfg_path, sim=True, run_dir=self.work / "run",
-                                             endpoint=self.endpoint)
+                                             endpoint=self.endpoint, sim_router=self.sim_router)
                 if self.faults:
                     raise ValueError("faults need with_master=False (deploy starts the sim without them)")
             else:

@@ -264,11 +264,13 @@ def _monitor_creds(st: DeployState) -> Credentials | None:
 def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None,
        endpoint: str | None = None, wait_healthy_s: float = DEFAULT_WAIT_S, *, router: str = "auto",
        tools: Tools | None = None, grace_s: float = DEFAULT_GRACE_S, log: Log = _quiet,
-       sim_speed: float | None = None) -> Deployment:
+       sim_speed: float | None = None, sim_router: bool = True) -> Deployment:
     """Validate ``cfg_path``, start its processes detached, wait until every wheel is healthy.
 
     sim: run the simulator (and sim-HAL slaves for every wheel). sim_speed: its lockstep pace
-    (sim seconds per wall second; None: flat out, as tests want; the CLI's default is 1). endpoint: ``tcp/HOST:PORT``
+    (sim seconds per wall second; None: flat out, as tests want; the CLI's default is 1).
+    sim_router: the simulator hosts its own router for its motors' and encoders' traffic (False:
+    that traffic goes through the robot's router, as before; benchmarks compare the two). endpoint: ``tcp/HOST:PORT``
     replacing the config's router endpoint. router: client-mode configs only, see ``make_plan``.
     Raises ConfigError (nothing started), DeployError (what was started is stopped again).
     """
@@ -288,7 +290,7 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
     try:
         # The simulator's own router, on a port of loopback: its 1 kHz motor and encoder traffic
         # never passes through the master's router (docs/sim.md).
-        sim_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim else None
+        sim_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim and sim_router else None
         pre = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router, sim_speed=sim_speed,
                         sim_listen=sim_listen)
     except ValueError as e:
