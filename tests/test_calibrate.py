@@ -447,3 +447,58 @@ def test_reportTable_namesEachVerdict() -> None:
     assert len(table) == 5
     assert "drives wheel 4 (rear_left)" in table[1] and "motor reversed" in table[2]
     assert "did not move" in table[3]
+
+
+# -- one command (omnirt-deploy calibrate) ---------------------------------------------------------
+
+def _deploy_calibrate(robot: Path, run_dir: Path, *args: str) -> "subprocess.CompletedProcess[str]":
+    import subprocess
+    return subprocess.run([str(ROOT / "deploy" / "omnirt-deploy"), "calibrate", str(robot), "--sim",
+                           "--run-dir", str(run_dir), *args], stdin=subprocess.DEVNULL, capture_output=True,
+                          text=True, timeout=300, check=False)
+
+
+def _nothing_left(run_dir: Path, robot: Path) -> None:
+    """No deployment recorded and no process left whose command line names the robot file."""
+    import os
+    assert not (run_dir / "deploy.json").exists()
+    left = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            continue  # gone meanwhile
+        if str(robot).encode() in cmd and int(pid) != os.getpid():
+            left.append(cmd.replace(b"\0", b" ").decode(errors="replace"))
+    assert left == []
+
+
+@needs_slave
+def test_deployCalibrate_oneCommand_simulatedWiringFault_foundWrittenNothingLeft(tmp_path: Path) -> None:
+    """The documented flow in one command: the robot up without its master (the simulator with a
+    reversed motor on wheel 2), calibrate in the master's place, the fix written, all stopped."""
+    port = free_port()
+    text = SEED_TEXT.replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    robot = write(tmp_path, text)
+    r = _deploy_calibrate(robot, tmp_path / "run", "--fault", "motor_inverted:2", "--yes")
+    assert r.returncode == 0, r.stdout + r.stderr
+    new = robot.read_text()
+    assert te.get_value(new, 2, "invert_motor") == "true", r.stdout
+    assert all(te.get_value(new, n, "invert_motor") == te.get_value(text, n, "invert_motor") for n in (1, 3, 4))
+    assert "written:" in r.stdout and "omnirt-deploy up" in r.stdout
+    assert "--fault motor_inverted:2" in (tmp_path / "run" / "logs" / "sim.log").read_text()
+    _nothing_left(tmp_path / "run", robot)
+    from omnirt.deploy._proc import port_accepts
+    assert not port_accepts("127.0.0.1", port)  # calibrate's router is gone too
+
+
+@needs_slave
+def test_deployCalibrate_noTerminalNoYes_saysToPassYes_fileUntouched(tmp_path: Path) -> None:
+    port = free_port()
+    text = SEED_TEXT.replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    robot = write(tmp_path, text)
+    r = _deploy_calibrate(robot, tmp_path / "run", "--fault", "encoder_inverted:3")
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "run again with --yes" in r.stdout, r.stdout
+    assert robot.read_text() == text
+    _nothing_left(tmp_path / "run", robot)

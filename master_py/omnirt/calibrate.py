@@ -695,6 +695,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.dry_run:
         print("dry run: not written")
         return EXIT_FAULTS
+    if not args.yes and not sys.stdin.isatty():
+        print("not written: no terminal to ask on; run again with --yes to write the fix, "
+              "or --dry-run to only see it")
+        return EXIT_FAULTS
     if not (args.yes or _confirm(f"write the fix to {args.robot}?")):
         print("not written")
         return EXIT_FAULTS

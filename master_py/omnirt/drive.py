@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from dataclasses import asdict, dataclass
+from typing import Callable, Sequence
 
 import zenoh
 
@@ -152,20 +153,10 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
         truth.keep = False
         end = odom.value
         assert end is not None
-        terr: list[float] = []
-        for tr in truth.history:
-            t = (tr.stamp_ns - t0) / 1e9
-            if 0 <= t <= path.duration:
-                rx, ry, *_ = placed(t)
-                terr.append(math.hypot(rx - tr.x, ry - tr.y))
+        terr, odom_err = truth_errors(placed, t0, path.duration, start, end, truth_start, truth.value,
+                                      truth.history)
         dist = end.distance - start.distance
-        odom_err = drift = None
-        if truth.value is not None and truth_start is not None:
-            # Both frames start where the robot stood at the start of the run.
-            ox, oy = end.x - start.x, end.y - start.y
-            tx, ty = truth.value.x - truth_start.x, truth.value.y - truth_start.y
-            odom_err = math.hypot(ox - tx, oy - ty)
-            drift = 100 * odom_err / dist if dist > 0 else None
+        drift = 100 * odom_err / dist if odom_err is not None and dist > 0 else None
 
         def rms(v: list[float]) -> float:
             return math.sqrt(sum(e * e for e in v) / len(v)) if v else 0.0
@@ -181,6 +172,36 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
         pub.undeclare()  # type: ignore[no-untyped-call]
         odom.close()
         truth.close()
+
+
+def truth_errors(placed: Callable[[float], tuple[float, ...]], t0: int, duration: float, start: M.Odometry,
+                 end: M.Odometry, truth_start: M.Odometry | None, truth_end: M.Odometry | None,
+                 history: Sequence[M.Odometry]) -> tuple[list[float], float | None]:
+    """The run against ground truth: each truth sample's distance from the reference (the path
+    placed at the odometry's start pose), and the odometry's error at the end. The simulator's
+    world frame is not the odometry's (a master restarted after the robot moved or turned, say
+    after a calibration run, starts its odometry at the origin): truth is mapped into the odometry
+    frame by the two start poses, so a robot that tracks perfectly scores zero however it stood."""
+    if truth_start is None:
+        return [], None
+    rot = start.theta - truth_start.theta
+    c, s = math.cos(rot), math.sin(rot)
+
+    def in_odom(tr: M.Odometry) -> tuple[float, float]:
+        dx, dy = tr.x - truth_start.x, tr.y - truth_start.y
+        return start.x + c * dx - s * dy, start.y + s * dx + c * dy
+
+    errors = []
+    for tr in history:
+        t = (tr.stamp_ns - t0) / 1e9
+        if 0 <= t <= duration:
+            rx, ry = placed(t)[:2]
+            tx, ty = in_odom(tr)
+            errors.append(math.hypot(rx - tx, ry - ty))
+    if truth_end is None:
+        return errors, None
+    tx, ty = in_odom(truth_end)
+    return errors, math.hypot(end.x - tx, end.y - ty)
 
 
 def run_path(session: zenoh.Session, cfg: RobotConfig, endpoint: str, path: Path, use_sim: bool,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -73,6 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("up", help="validate a robot config, start its processes, wait until healthy")
     _config_args(p)
     p.add_argument("--sim", action="store_true", help="run the simulator in place of motors and encoders")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="with --sim: a fault of the simulated hardware (omnirt sim --fault; docs/sim.md), repeatable")
+    p.add_argument("--no-master", dest="master", action="store_false",
+                   help="everything but the master (for omnirt calibrate or wheel-test, which take its place)")
     p.add_argument("--speed", type=sim_speed_arg, default=1.0, metavar="X|max",
                    help="with --sim in lockstep: sim seconds per wall second (default 1, real time, so "
                         "teleop and the monitor see the robot's own speed; max: flat out, as tests run)")
@@ -83,6 +88,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--router", choices=ROUTER_CHOICES, default="auto",
                    help="client-mode configs: start a router, use a running one, or start one only "
                         "when none listens (auto, default)")
+
+    p = sub.add_parser("calibrate", help="check and fix motor/encoder directions and wheel numbering in one "
+                                         "command: the robot up without its master, omnirt calibrate, down")
+    _config_args(p)
+    p.add_argument("--sim", action="store_true", help="on the simulator in place of motors and encoders")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="with --sim: a wiring fault of the simulated hardware (motor_inverted:2, swap:1:2, ...)")
+    p.add_argument("--yes", action="store_true", help="write the fix without asking (needed without a terminal)")
+    p.add_argument("--dry-run", action="store_true", help="show the fix, write nothing")
+    p.add_argument("--assume-motion", choices=("ok",), help="hardware: take every body motion as expected "
+                   "(wheels lifted), check only the encoders")
+    p.add_argument("--run-dir", type=Path, metavar="DIR", help="default: $OMNIRT_RUN_DIR/<robot> or run/<robot>")
 
     p = sub.add_parser("status", help="processes and wheel health; non-zero exit when anything is down")
     _run_dir_args(p, positional=True)
@@ -164,6 +181,57 @@ def _keys_cmd(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _calibrate_cmd(args: argparse.Namespace) -> int:
+    """``omnirt calibrate`` in one command: calibrate first (it is the robot's router in router
+    mode), then everything but the master (with --sim, the simulator with --fault), then down."""
+    from ..config import load_robot
+    from ._paths import default_run_dir
+    if args.fault and not args.sim:
+        _err("calibrate: --fault is a fault of the simulated hardware: give --sim too")
+        return EXIT_USAGE
+    cfg = load_robot(args.config)
+    tools = Tools.default()
+    argv = [str(tools.omnirt), "calibrate", "--robot", str(args.config)]
+    argv += ["--yes"] if args.yes else []
+    argv += ["--dry-run"] if args.dry_run else []
+    argv += ["--assume-motion", args.assume_motion] if args.assume_motion else []
+    rdir = args.run_dir if args.run_dir is not None else default_run_dir(cfg.name)
+    _runner.refuse_running(rdir)  # the master must not run: calibrate takes its place
+    cal = subprocess.Popen(argv)  # the terminal's: it asks the operator and prints the diff
+    dep = None
+    try:
+        # calibrate's session is up before the slaves look for it (they retry in any case)
+        if cfg.zenoh.mode == "router":
+            host, port = parse_endpoint(cfg.zenoh.slave_endpoint())
+            _proc_wait_listening(host, port, cal)
+        dep = _runner.up(args.config, sim=args.sim, run_dir=rdir, wait_healthy_s=0, log=_log,
+                         sim_speed=None, master=False, sim_faults=args.fault)
+        rc = cal.wait()
+    except BaseException:
+        cal.terminate()
+        cal.wait(30)
+        raise
+    finally:
+        if dep is not None:
+            dep.down()
+    if rc == 0:
+        print("calibrate: done; start the robot with omnirt-deploy up (the master pushes the fixed config)")
+    return rc
+
+
+def _proc_wait_listening(host: str, port: int, proc: "subprocess.Popen[bytes]", timeout_s: float = 30.0) -> None:
+    """Wait until calibrate's router accepts connections (DeployError if it exits first)."""
+    from . import _proc
+    deadline = time.monotonic() + timeout_s
+    while not _proc.port_accepts(host, port):
+        if proc.poll() is not None:
+            raise _runner.DeployError(f"omnirt calibrate exited ({proc.returncode}) before listening on "
+                                      f"{host}:{port}")
+        if time.monotonic() > deadline:
+            raise _runner.DeployError(f"omnirt calibrate does not listen on {host}:{port} after {timeout_s:.0f} s")
+        time.sleep(0.05)  # polling a port: there is no event to wait on
+
+
 def _err(msg: str) -> None:
     print(f"omnirt-deploy: {msg}", file=sys.stderr)
 
@@ -221,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``omnirt-deploy`` / ``python -m omnirt.deploy``; returns the exit code."""
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.cmd in ("up", "install", "firmware", "keys"):
+    if args.cmd in ("up", "install", "firmware", "keys", "calibrate"):
         if args.config and args.robot_file and args.config != args.robot_file:
             ap.error(f"{args.cmd}: two robot files ({args.config}, --robot {args.robot_file}): give one")
         args.config = args.config or args.robot_file
@@ -235,12 +303,20 @@ def main(argv: list[str] | None = None) -> int:
                 except ValueError as e:
                     _err(f"{e}\nnothing was started")
                     return EXIT_USAGE
+            if args.fault and not args.sim:
+                _err("up: --fault is a fault of the simulated hardware: give --sim too\nnothing was started")
+                return EXIT_USAGE
             dep = _runner.up(args.config, sim=args.sim, run_dir=args.run_dir, endpoint=args.endpoint,
                              wait_healthy_s=args.timeout, router=args.router, log=_log,
-                             sim_speed=args.speed)
+                             sim_speed=args.speed, master=args.master, sim_faults=args.fault)
             report = dep.status()
             print(format_status(report))
+            if not args.master:
+                print("no master: the wheels wait for omnirt calibrate or wheel-test (health is the master's to report)")
+                return EXIT_OK
             return EXIT_OK if report.ok or args.timeout <= 0 else EXIT_FAIL
+        if args.cmd == "calibrate":
+            return _calibrate_cmd(args)
         if args.cmd == "status":
             report = _runner.status(_runner.resolve_run_dir(args.run_dir, args.robot), args.look)
             print(format_status(report))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import Sequence
 from pathlib import Path
 
 from ._keys import keys_dir
@@ -67,7 +68,7 @@ def parse_endpoint(endpoint: str, what: str = "--endpoint") -> tuple[str, int]:
 def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
               endpoint: str | None = None, router: str = "auto",
               external_router_up: bool = False, sim_speed: float | None = None,
-              sim_listen: str | None = None) -> Plan:
+              sim_listen: str | None = None, master: bool = True, sim_faults: Sequence[str] = ()) -> Plan:
     """The processes for ``cfg``: [router], master, [serial router], one slave process per Linux
     board (every board with ``sim``: the simulator stands in for the MCU boards too), [sim].
 
@@ -79,6 +80,9 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     sim_listen: with ``sim``, the simulator hosts its own router there (joined to the robot's),
     started before the slaves, and their sim HAL joins it: the robot's router carries none of the
     simulated motors' and encoders' traffic. sim_speed: the simulator's lockstep pace.
+    sim_faults: ``omnirt sim --fault`` specs (the simulated hardware's faults). master=False:
+    everything but the master (calibrate and wheel-test run in its place; in router mode the
+    tool is then the robot's router).
 
     router: in client mode, "start" runs ``omnirt router`` on the connect endpoint, "external"
     uses one already running, "auto" starts one unless ``external_router_up``. Raises ValueError
@@ -108,11 +112,12 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     if start_router:
         procs.append(ProcessSpec("router", "router",
                                  (str(tools.python), "-m", "omnirt.router", "--listen", ep, "--robot", cfg_arg)))
-    procs.append(ProcessSpec("master", "master",
-                             (str(tools.omnirt), "master", "--robot", cfg_arg,
-                              # the file's own listeners (all of them) unless --endpoint overrode them
-                              *(("--listen", ep) if z.mode == "router" and endpoint is not None else ()),
-                              *(("--connect", connect) if z.mode == "client" else ()))))
+    if master:
+        procs.append(ProcessSpec("master", "master", (
+            str(tools.omnirt), "master", "--robot", cfg_arg,
+            # the file's own listeners (all of them) unless --endpoint overrode them
+            *(("--listen", ep) if z.mode == "router" and endpoint is not None else ()),
+            *(("--connect", connect) if z.mode == "client" else ()))))
     serial_links, slaves = board_processes(cfg, cfg_arg, tools, connect, sim=sim,
                                            sim_connect=local_endpoint(sim_listen) if sim_listen else None)
     if serial_links:
@@ -121,12 +126,13 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     if sim:
         pace = ("--speed", f"{sim_speed:g}") if sim_speed is not None else ()
         own = ("--listen", sim_listen) if sim_listen else ()
+        faults = tuple(a for f in sim_faults for a in ("--fault", f))
         sim_proc = ProcessSpec("sim", "sim", (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect,
-                                              *own, *pace))
+                                              *own, *pace, *faults))
     # The simulator first when the slaves' sim HAL joins its router, else last, as before.
     procs.extend([sim_proc, *slaves] if sim and sim_listen else [*slaves, *([sim_proc] if sim else [])])
     return Plan(robot=cfg.name, endpoint=ep, connect=connect,
-                owns_port=z.mode == "router" or start_router, processes=tuple(procs))
+                owns_port=(z.mode == "router" and master) or start_router, processes=tuple(procs))
 
 
 def board_processes(cfg: RobotConfig, cfg_arg: str, tools: Tools, connect: str, *,

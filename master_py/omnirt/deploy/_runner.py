@@ -8,7 +8,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Sequence
 
 import zenoh
 
@@ -24,7 +24,7 @@ from ._state import (DeployState, ProcRecord, StateError, WheelRecord, load_stat
 
 __all__ = ["DeployError", "Deployment", "ProcStatus", "WheelStatus", "StatusReport", "up", "down",
            "status", "restart", "resolve_run_dir", "tail", "log_path", "DEFAULT_WAIT_S",
-           "DEFAULT_GRACE_S"]
+           "DEFAULT_GRACE_S", "refuse_running"]
 
 DEFAULT_WAIT_S = 30.0  # until every wheel is healthy
 DEFAULT_GRACE_S = 5.0  # SIGTERM → SIGKILL
@@ -240,6 +240,11 @@ class Deployment:
             self.down()
 
 
+def refuse_running(run_dir: Path) -> None:
+    """DeployError when a deployment in ``run_dir`` still has a live process."""
+    _refuse_duplicate(run_dir)
+
+
 def _refuse_duplicate(run_dir: Path) -> None:
     try:
         old = load_state(run_dir)
@@ -264,13 +269,16 @@ def _monitor_creds(st: DeployState) -> Credentials | None:
 def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None,
        endpoint: str | None = None, wait_healthy_s: float = DEFAULT_WAIT_S, *, router: str = "auto",
        tools: Tools | None = None, grace_s: float = DEFAULT_GRACE_S, log: Log = _quiet,
-       sim_speed: float | None = None, sim_router: bool = True) -> Deployment:
+       sim_speed: float | None = None, sim_router: bool = True, master: bool = True,
+       sim_faults: Sequence[str] = ()) -> Deployment:
     """Validate ``cfg_path``, start its processes detached, wait until every wheel is healthy.
 
     sim: run the simulator (and sim-HAL slaves for every wheel). sim_speed: its lockstep pace
     (sim seconds per wall second; None: flat out, as tests want; the CLI's default is 1).
     sim_router: the simulator hosts its own router for its motors' and encoders' traffic (False:
-    that traffic goes through the robot's router, as before; benchmarks compare the two). endpoint: ``tcp/HOST:PORT``
+    that traffic goes through the robot's router, as before; benchmarks compare the two).
+    master=False: everything but the master (calibrate runs in its place); nothing waits for
+    health then, since the master is what reports it. sim_faults: the simulated hardware's faults. endpoint: ``tcp/HOST:PORT``
     replacing the config's router endpoint. router: client-mode configs only, see ``make_plan``.
     Raises ConfigError (nothing started), DeployError (what was started is stopped again).
     """
@@ -292,7 +300,7 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
         # never passes through the master's router (docs/sim.md).
         sim_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim and sim_router else None
         pre = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router, sim_speed=sim_speed,
-                        sim_listen=sim_listen)
+                        sim_listen=sim_listen, master=master, sim_faults=sim_faults)
     except ValueError as e:
         raise DeployError(str(e)) from None
     external_up = False
@@ -301,7 +309,8 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
         if router == "external" and not external_up:
             raise DeployError(f"--router external: no router accepts connections at {pre.connect}")
     plan: Plan = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router,
-                           external_router_up=external_up, sim_speed=sim_speed, sim_listen=sim_listen)
+                           external_router_up=external_up, sim_speed=sim_speed, sim_listen=sim_listen,
+                           master=master, sim_faults=sim_faults)
     problems = tools.missing(need_slave=any(p.kind == "slave" for p in plan.processes))
     if problems:
         raise DeployError("cannot deploy, nothing started:\n  " + "\n  ".join(problems))
@@ -330,7 +339,7 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
                 if not _proc.wait_port_accepts(host, port, _LISTEN_WAIT_S, [(rec.pid, rec.start_ticks)]):
                     raise DeployError(f"{spec.name} does not accept connections on {plan.connect}\n"
                                       + _log_tails(st, [spec.name]))
-        if wait_healthy_s > 0:
+        if wait_healthy_s > 0 and master:
             _wait_healthy(st, wait_healthy_s, log)
     except BaseException as e:
         msg = str(e) if isinstance(e, DeployError) else f"{type(e).__name__}: {e}"
