@@ -41,9 +41,13 @@ def publisher(endpoint: str) -> None:
     from omnirt.monitor import shape_from_config
     from omnirt.monitor._synthetic import FakeRobot
 
+    from omnirt.deploy._keys import make_keys
+    from omnirt.zconf import robot_router_config
+
     cfg = load_robot(str(CFG))
-    conf = {"mode": "router", "listen": {"endpoints": [endpoint]}, "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
-    with zenoh.open(zenoh.Config.from_json5(json.dumps(conf))) as session:
+    if cfg.security.enabled:  # the robot's router, as the master's: the monitor signs in to it
+        make_keys(cfg)
+    with zenoh.open(robot_router_config(cfg, [endpoint])) as session:
         robot = FakeRobot(session, cfg.prefix, cfg.name, shape_from_config(cfg), incidents=False)
         print("ready", flush=True)
         for line in sys.stdin:
@@ -130,8 +134,68 @@ def run_stages(ep: str, pub: subprocess.Popen[str], label: str, sinks: list[obje
     return max_ok, results
 
 
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def memory(ep: str, pub: subprocess.Popen[str], hours: float, speedup: float, server_memory: str,
+           chunk_s: float = 30.0) -> tuple[float, float]:
+    """``omnirt monitor --serve`` (the CLI, a process) fed ``hours`` of the nominal load at
+    ``speedup`` times its rate; its resident memory after each ``chunk_s`` of feeding.
+    Returns (peak MB, last MB)."""
+    assert pub.stdin is not None and pub.stdout is not None
+    web, grpc = free_port(), free_port()
+    mon = subprocess.Popen([sys.executable, "-m", "omnirt.monitor", str(CFG), "--connect", ep, "--serve",
+                            "--web-port", str(web), "--grpc-port", str(grpc), "--server-memory", server_memory],
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert mon.stdout is not None
+        while "web viewer at" not in mon.stdout.readline():
+            if mon.poll() is not None:
+                raise SystemExit("the monitor exited")
+        deadline = time.monotonic() + 30
+        while True:
+            pub.stdin.write("matched\n")
+            pub.stdin.flush()
+            if pub.stdout.readline().strip() == "matched 1":
+                break
+            if time.monotonic() > deadline:
+                raise SystemExit("monitor never matched the publisher")
+            time.sleep(0.05)
+        total = hours * 3600 / speedup
+        fed, peak, last = 0.0, 0.0, 0.0
+        print(f"\nmonitor --serve --server-memory {server_memory}: {hours:g} h of the nominal load at {speedup:g}x "
+              f"({100 * speedup:.0f} rounds/s, {total:.0f} s)")
+        print(f"{'robot time':>11} {'RSS MB':>8}")
+        while fed < total:
+            step = min(chunk_s, total - fed)
+            pub.stdin.write(f"run {100 * speedup} {step}\n")
+            pub.stdin.flush()
+            pub.stdout.readline()
+            fed += step
+            last = _rss_mb(mon.pid)
+            peak = max(peak, last)
+            print(f"{fed * speedup / 60:9.1f} m {last:8.0f}", flush=True)
+        return peak, last
+    finally:
+        mon.terminate()
+        try:
+            mon.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            mon.kill()
+            mon.wait()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--memory", action="store_true",
+                    help="instead: the served monitor's memory over --hours of the nominal load, fed --speedup times faster")
+    ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--speedup", type=float, default=10.0)
+    ap.add_argument("--server-memory", default="64MB", help="with --memory: the monitor's --server-memory")
     ap.add_argument("--seconds", type=float, default=3.0, help="per rate stage")
     ap.add_argument("--rates", default="100,200,500,1000,2000,4000", help="rounds per second (10 messages each)")
     ap.add_argument("--flush-ms", default="20,50", help="logging-thread batch periods to measure (ms)")
@@ -139,6 +203,9 @@ def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--publisher":
         return
     rates = [float(r) for r in args.rates.split(",")]
+    sys.path.insert(0, str(ROOT / "tests"))
+    from rig import throwaway_keys
+    throwaway_keys()  # the robot's credentials for this run only (publisher and monitor share them)
     ep = f"tcp/127.0.0.1:{free_port()}"
     pub = subprocess.Popen([sys.executable, __file__, "--publisher", ep], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     import rerun as rr
@@ -146,6 +213,11 @@ def main() -> None:
     try:
         assert pub.stdout is not None
         assert pub.stdout.readline().strip() == "ready"
+        if args.memory:
+            peak, last = memory(ep, pub, args.hours, args.speedup, args.server_memory)
+            print(f"\nsummary: monitor --serve over {args.hours:g} h of the nominal load: peak RSS {peak:.0f} MB, "
+                  f"last {last:.0f} MB (goal <= 300 MB)")
+            return
         print(f"monitor lag = wall clock when handed to rerun - sample stamp (wall clock); {args.seconds:.0f} s per stage")
         print("nominal load: 100 rounds/s = 4 wheels' state + setpoint, odom, truth at 100 Hz (+ status 10 Hz, cmd 20 Hz) = 1200 msgs/s")
         summary = []

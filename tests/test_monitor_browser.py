@@ -204,20 +204,26 @@ def test_monitor_serve_renders_in_headless_chromium(router: tuple[zenoh.Session,
     mon = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         assert mon.stdout is not None
-        url = ""
+        urls: list[str] = []
         deadline = time.monotonic() + 60
         lines: queue.Queue[str] = queue.Queue()  # read by a thread: never block past the deadline
         threading.Thread(target=lambda: [lines.put(x) for x in iter(mon.stdout.readline, "")] + [lines.put("")],
                          daemon=True).start()
-        while not url and time.monotonic() < deadline:
+        # One URL per address: loopback first, then this machine's other addresses (what a
+        # browser on a laptop uses). The viewer is loaded from the last one, as from elsewhere.
+        while not any(not u.startswith("http://127.") for u in urls) and time.monotonic() < deadline:
             try:
                 line = lines.get(timeout=max(0.01, deadline - time.monotonic()))
             except queue.Empty:
                 break
             assert line, f"monitor exited: {mon.communicate()[1]}"
             if "web viewer at " in line:
-                url = line.split("web viewer at ", 1)[1].strip()
-        assert url.startswith(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp"), url
+                urls.append(line.split("web viewer at ", 1)[1].strip())
+        assert urls and urls[0].startswith(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1"), urls
+        url = urls[-1]
+        host = url.split("//", 1)[1].split(":", 1)[0]
+        assert not host.startswith("127."), urls  # the test machines have an address besides loopback
+        assert f"rerun%2Bhttp%3A%2F%2F{host}%3A{grpc}" in url, url  # the data server at the same address
         robot = FakeRobot(session, seed.prefix, seed.name, shape_from_config(seed))
         wait_for(robot.matched, 30.0, "the monitor to subscribe")
         play(robot, rounds=500)

@@ -15,6 +15,7 @@ import rerun as rr
 from ..config import ConfigError, load_robot
 from ..security import CredentialsError
 from ._monitor import Monitor, Sink
+from ._rrd import quiet_logs_env, viewer_hosts
 
 __all__ = ["main", "parser"]
 
@@ -36,6 +37,9 @@ def parser() -> argparse.ArgumentParser:
     out.add_argument("--serve", action="store_true", help="host a gRPC server and the web viewer; prints the URL")
     out.add_argument("--web-port", type=int, default=9090, help="web viewer HTTP port (default 9090)")
     out.add_argument("--grpc-port", type=int, default=9876, help="gRPC server port for --serve (default 9876)")
+    out.add_argument("--server-memory", default="64MB", metavar="SIZE",
+                     help="--serve: what the server keeps for viewers that connect late (default 64MB; the "
+                          "oldest data goes first, newest is sent first, so a late viewer sees the robot now)")
     out.add_argument("--save", metavar="FILE.rrd", help="write the recording to this file")
     p.add_argument("--flush-ms", type=float, default=20.0, help="logging batch period: lower = less lag, bigger file (default 20)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (wall clock)")
@@ -44,6 +48,9 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(sys.argv[1:] if argv is None else argv)
+    if not sys.stderr.isatty():  # a log file or a journal: no colour codes from rerun's Rust side
+        for k, v in quiet_logs_env().items():
+            os.environ.setdefault(k, v)
     if args.duration is not None and not args.duration > 0:
         print(f"omnirt monitor: --duration must be > 0, got {args.duration:g}", file=sys.stderr)
         return 2
@@ -67,11 +74,15 @@ def main(argv: list[str] | None = None) -> int:
     sinks: list[Sink] = []
     if args.save:
         sinks.append(rr.FileSink(args.save))
+        mon.optimize_on_stop.append(args.save)
     if args.spawn:
         rr.spawn(port=args.viewer_port, connect=False)
         sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{args.viewer_port}/proxy"))
     if args.serve:
-        server = rr.GrpcServerSink(port=args.grpc_port)
+        # Every interface, as rerun's web viewer: a browser on another machine needs the data server
+        # too, at the same address (CORS: the web viewer's own origin on any host).
+        server = rr.GrpcServerSink(port=args.grpc_port, server_memory_limit=args.server_memory, newest_first=True,
+                                   cors_allow_origin=[f"http://*:{args.web_port}"])
         sinks.append(server)
 
     stop = threading.Event()
@@ -92,10 +103,12 @@ def main(argv: list[str] | None = None) -> int:
         if not mon.start(sinks):
             return 0
         if args.serve:
-            url = server.uri
-            rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=url)
-            print(f"omnirt monitor: web viewer at http://127.0.0.1:{args.web_port}/?url={urllib.parse.quote(url, safe='')}", flush=True)
-            print(f"omnirt monitor: native viewer: rerun {url}", flush=True)
+            rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=server.uri)
+            for host in viewer_hosts():  # loopback, then the addresses other machines reach
+                grpc = f"rerun+http://{host}:{args.grpc_port}/proxy"
+                print(f"omnirt monitor: web viewer at http://{host}:{args.web_port}/?url="
+                      f"{urllib.parse.quote(grpc, safe='')}", flush=True)
+                print(f"omnirt monitor: native viewer: rerun {grpc}", flush=True)
         print(f"omnirt monitor: watching {mon.prefix}/{mon.robot} via {mon.endpoint}", file=sys.stderr, flush=True)
         stop.wait()
     finally:

@@ -20,6 +20,7 @@ from ..config import RobotConfig
 from ..security import credentials
 from ._blueprint import blueprint
 from ._geometry import RobotShape, default_shape, shape_from_config
+from ._rrd import optimize_rrd
 from ._logger import RerunLogger
 from ._source import KINDS, Item, Source, open_session
 
@@ -95,6 +96,7 @@ class Monitor:
         self.rec: rr.RecordingStream | None = None
         self._stats = MonitorStats(received=dict.fromkeys(KINDS, 0), bad=dict.fromkeys(KINDS, 0))
         self._stats_lock = threading.Lock()
+        self.optimize_on_stop: list[str] = []  # .rrd files to optimise once the recording is closed
 
     def blueprint(self) -> rr.blueprint.Blueprint:
         return blueprint(self.shape, self.robot)
@@ -127,7 +129,8 @@ class Monitor:
         return True
 
     def start_save(self, path: str) -> bool:
-        """``start([rr.FileSink(path)])``: record to an .rrd file."""
+        """``start([rr.FileSink(path)])``: record to an .rrd file (optimised at ``stop``)."""
+        self.optimize_on_stop.append(path)
         return self.start([rr.FileSink(path)])
 
     def _drain(self, cap: int = 50_000) -> list[Item]:
@@ -216,6 +219,13 @@ class Monitor:
         if self.rec is not None:
             self.rec.flush()
             self.rec.disconnect()
+            self.rec = None
+        for path in self.optimize_on_stop:
+            sizes = optimize_rrd(path)
+            if sizes is not None:
+                print(f"omnirt monitor: {path}: {sizes[0] / 1e6:.1f} MB -> {sizes[1] / 1e6:.1f} MB (rerun rrd optimize)",
+                      file=sys.stderr)
+        self.optimize_on_stop = []
 
 
 def record(robot: RobotConfig | str, save_path: str, stop_event: threading.Event, *, prefix: str | None = None, endpoint: str | None = None) -> MonitorStats:
@@ -231,7 +241,7 @@ def record(robot: RobotConfig | str, save_path: str, stop_event: threading.Event
 
     threading.Thread(target=relay, daemon=True).start()
     try:
-        if mon.start([rr.FileSink(save_path)]):
+        if mon.start_save(save_path):
             stop_event.wait()
     finally:
         mon.stop()
