@@ -560,7 +560,7 @@ class WheelTest:
 
 @dataclass(slots=True)
 class WheelConfig:
-    """Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. Each field's default is what a slave runs before any config arrives (config_id 0) and what a robot file that leaves it out gets; min/max (min_open: min excluded), choices, mask and above are what the slave accepts and the robot file must meet (both generated from here).
+    """Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. Each field's default is what a slave runs before any config arrives (config_id 0) and what a robot file that leaves it out gets; min/max (min_open: min excluded), choices, mask and above are what the slave accepts and the robot file must meet (both generated from here). file is the robot file's key the field comes from (TABLE.KEY; wheels: the wheel's [[wheels]] entry or [wheel_defaults]), file_flags the keys of the flags bits: omnirt-slave --config reads exactly these spellings (generated), the master builds the message from the same keys (a test holds both to it).
 
     config_id: u32, 1. non-zero id chosen by the master
     kp: f32, duty/(rad/s). proportional gain
@@ -639,6 +639,31 @@ class WheelConfig:
     def defaults(cls) -> WheelConfig:
         """Every field at its schema default (what a slave runs before any config arrives)."""
         return cls(**{k: v.default for k, v in cls.LIMITS.items()})  # type: ignore[arg-type]
+
+    # The robot file's key of each field (TABLE.KEY; wheels: [[wheels]] or [wheel_defaults]), and
+    # of each bit of flags: what the master builds the message from and omnirt-slave --config reads.
+    FILE_KEYS: ClassVar[dict[str, str]] = {
+        "kp": "pid.kp",
+        "ki": "pid.ki",
+        "kd": "pid.kd",
+        "kv": "pid.kv",
+        "ks": "pid.ks",
+        "d_filter_hz": "pid.d_filter_hz",
+        "i_limit": "pid.i_limit",
+        "duty_limit": "pid.duty_limit",
+        "accel_limit": "pid.accel_limit",
+        "max_speed": "wheels.max_speed",
+        "counts_per_rev": "wheels.counts_per_rev",
+        "speed_filter_hz": "pid.speed_filter_hz",
+        "ramp_ms": "timeouts.setpoint_ramp_ms",
+        "disable_ms": "timeouts.setpoint_disable_ms",
+        "report_hz": "rates.report_hz",
+        "encoder_bits": "wheels.encoder_bits",
+        "stall_duty": "pid.stall_duty",
+        "stall_ms": "pid.stall_ms",
+        "pid_hz": "rates.pid_hz",
+    }
+    FILE_FLAGS: ClassVar[dict[int, str]] = {0x01: 'wheels.invert_motor', 0x02: 'wheels.invert_encoder', 0x04: 'timeouts.setpoint_ramp_pid'}
 
     def limit_error(self) -> tuple[str, str] | None:
         """(field, why) for the first field outside its limits, as the slave checks them; or None."""

@@ -12,33 +12,36 @@
 typedef enum { K_F32, K_U16, K_U8, K_FLAG, K_PIDHZ } om_kind_t;
 
 typedef struct {
-    const char *name;
+    const char *table; /* the robot file's table: pid, wheels ([[wheels]] or [wheel_defaults]), timeouts, rates */
+    const char *key;   /* its key there */
+    const char *field; /* the WheelConfig field: the flat form's spelling (the key works too) */
     om_kind_t kind;
     size_t offset;
     uint8_t flag;
 } om_key_t;
 
-#define F(n) {#n, K_F32, offsetof(om_wheel_config_t, n), 0}
-#define U16(n) {#n, K_U16, offsetof(om_wheel_config_t, n), 0}
-
-/* WheelConfig fields a file may set (flat form and [pid]/[wheel] tables). */
+/* The robot file's spelling of every WheelConfig field and flag bit: generated from
+ * schemas/messages.toml, the one the master builds its WheelConfig from. */
 static const om_key_t om_keys[] = {
-    F(kp), F(ki), F(kd), F(kv), F(ks), F(d_filter_hz), F(i_limit), F(duty_limit), F(accel_limit),
-    F(max_speed), F(counts_per_rev), F(speed_filter_hz), F(stall_duty), U16(ramp_ms),
-    U16(disable_ms), U16(report_hz), U16(stall_ms),
-    {"encoder_bits", K_U8, offsetof(om_wheel_config_t, encoder_bits), 0},
-    {"invert_motor", K_FLAG, 0, OM_CONFIG_INVERT_MOTOR},
-    {"invert_encoder", K_FLAG, 0, OM_CONFIG_INVERT_ENCODER},
-    {"pid_hz", K_PIDHZ, 0, 0},
-    /* robot-file spellings */
-    {"setpoint_ramp_ms", K_U16, offsetof(om_wheel_config_t, ramp_ms), 0},
-    {"setpoint_disable_ms", K_U16, offsetof(om_wheel_config_t, disable_ms), 0},
-    {"setpoint_ramp_pid", K_FLAG, 0, OM_CONFIG_WATCHDOG_PID_RAMP},
+#include "om_cfgfile_keys.inc"
 };
+_Static_assert(sizeof om_keys / sizeof om_keys[0] <= 32, "om_cfgfile_load keeps one bit per key");
 
+/* A key of the flat form (key = value, no table, or [slave]): a field name or a file key. */
 static const om_key_t *om_find(const char *name) {
     for (size_t i = 0; i < sizeof om_keys / sizeof om_keys[0]; i++) {
-        if (strcmp(om_keys[i].name, name) == 0) {
+        if (strcmp(om_keys[i].field, name) == 0 || strcmp(om_keys[i].key, name) == 0) {
+            return &om_keys[i];
+        }
+    }
+    return NULL;
+}
+
+/* The key ``key`` of robot-file table ``table``, or NULL when the slave does not take it. */
+static const om_key_t *om_find_in(const char *table, const char *key) {
+    const char *t = strcmp(table, "wheel_defaults") == 0 ? "wheels" : table;
+    for (size_t i = 0; i < sizeof om_keys / sizeof om_keys[0]; i++) {
+        if (strcmp(om_keys[i].table, t) == 0 && strcmp(om_keys[i].key, key) == 0) {
             return &om_keys[i];
         }
     }
@@ -54,21 +57,6 @@ static char *om_trim(char *s) {
         *--e = '\0';
     }
     return s;
-}
-
-/* Robot-file tables whose keys we take, and which keys of each. */
-static bool om_table_takes(const char *table, const char *key) {
-    if (strcmp(table, "pid") == 0 || strcmp(table, "wheel_defaults") == 0 || strcmp(table, "wheels") == 0) {
-        return om_find(key) != NULL && strcmp(key, "pid_hz") != 0;
-    }
-    if (strcmp(table, "timeouts") == 0) {
-        return strcmp(key, "setpoint_ramp_ms") == 0 || strcmp(key, "setpoint_disable_ms") == 0 ||
-               strcmp(key, "setpoint_ramp_pid") == 0;
-    }
-    if (strcmp(table, "rates") == 0) {
-        return strcmp(key, "report_hz") == 0 || strcmp(key, "pid_hz") == 0;
-    }
-    return false;
 }
 
 static int om_set(const om_key_t *k, const char *val, om_wheel_config_t *cfg, uint32_t *pid_hz) {
@@ -121,6 +109,7 @@ int om_cfgfile_load(const char *path, uint8_t wheel, om_wheel_config_t *cfg, uin
     char line[512];
     char table[64] = "";
     unsigned wheels_seen = 0;
+    uint32_t own = 0; /* bit i: om_keys[i] set by this wheel's [[wheels]] entry */
     unsigned lineno = 0;
     int depth = 0; /* open '[' of a multi-line array value being skipped */
     int rc = 0;
@@ -173,7 +162,7 @@ int om_cfgfile_load(const char *path, uint8_t wheel, om_wheel_config_t *cfg, uin
             continue; /* arrays are never ours */
         }
         const bool flat = table[0] == '\0' || strcmp(table, "slave") == 0;
-        const om_key_t *k = om_find(key);
+        const om_key_t *k = flat ? om_find(key) : om_find_in(table, key);
         if (flat) {
             if (k == NULL) {
                 if (val[0] == '"') {
@@ -183,9 +172,16 @@ int om_cfgfile_load(const char *path, uint8_t wheel, om_wheel_config_t *cfg, uin
                 rc = -1;
                 break;
             }
-        } else if (!om_table_takes(table, key) ||
-                   (strcmp(table, "wheels") == 0 && wheels_seen != wheel)) {
-            continue;
+        } else if (k == NULL || (strcmp(table, "wheels") == 0 && wheels_seen != wheel)) {
+            continue; /* not the slave's (the master's, the simulator's), or another wheel's */
+        } else {
+            /* The wheel's own [[wheels]] entry wins over [wheel_defaults], wherever each is. */
+            const uint32_t bit = 1u << (uint32_t)(k - om_keys);
+            if (strcmp(table, "wheels") == 0) {
+                own |= bit;
+            } else if (strcmp(table, "wheel_defaults") == 0 && (own & bit) != 0u) {
+                continue;
+            }
         }
         if (om_set(k, val, cfg, pid_hz) != 0) {
             (void)snprintf(err, err_cap, "%s:%u: %s: bad value %s", path, lineno, key, val);

@@ -176,7 +176,7 @@ OM_MUST_USE int om_wheel_test_pack(const om_wheel_test_t *m, uint8_t *buf, size_
 /* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
 OM_MUST_USE om_err_t om_wheel_test_unpack(om_wheel_test_t *out, const uint8_t *buf, size_t len);
 
-/* WheelConfig: Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. Each field's default is what a slave runs before any config arrives (config_id 0) and what a robot file that leaves it out gets; min/max (min_open: min excluded), choices, mask and above are what the slave accepts and the robot file must meet (both generated from here). */
+/* WheelConfig: Runtime configuration of slave n (wheel/<n>/config); the slave echoes config_id in WheelState. Each field's default is what a slave runs before any config arrives (config_id 0) and what a robot file that leaves it out gets; min/max (min_open: min excluded), choices, mask and above are what the slave accepts and the robot file must meet (both generated from here). file is the robot file's key the field comes from (TABLE.KEY; wheels: the wheel's [[wheels]] entry or [wheel_defaults]), file_flags the keys of the flags bits: omnirt-slave --config reads exactly these spellings (generated), the master builds the message from the same keys (a test holds both to it). */
 #define OM_WHEEL_CONFIG_VERSION 2
 #define OM_WHEEL_CONFIG_SIZE 69
 typedef struct {
