@@ -327,3 +327,18 @@ def test_monitor_on_the_callers_session(router: tuple[zenoh.Session, str], tmp_p
     assert not session.is_closed()
     assert mon.stats().received["state"] == 200
     assert near(len(rows(read_rrd(rrd), "/chassis/vx/odom", "Scalars:scalars")), 50, 1)
+
+
+def test_backlog_full_dropsOldestCounted_neverGrows() -> None:
+    """A monitor that falls behind drops its oldest waiting samples (counted) instead of growing
+    without bound (bench/monitor --memory)."""
+    import queue as q
+    from omnirt.monitor._source import Backlog
+    b = Backlog(cap=3)
+    for i in range(5):
+        b.put(("odom", 0, i, i))  # type: ignore[arg-type]
+    assert b.qsize() == 3 and b.dropped == 2
+    assert [b.get_nowait()[2] for _ in range(3)] == [2, 3, 4]
+    assert b.empty()
+    with pytest.raises(q.Empty):
+        b.get_nowait()

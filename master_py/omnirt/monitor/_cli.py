@@ -119,5 +119,7 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(s, h)
     st = mon.stats()
     bad = sum(st.bad.values())
-    print(f"omnirt monitor: {sum(st.received.values())} messages, {bad} bad payloads dropped, {st.logged} samples logged", file=sys.stderr)
+    behind = f", {st.dropped_behind} dropped while behind" if st.dropped_behind else ""
+    print(f"omnirt monitor: {sum(st.received.values())} messages, {bad} bad payloads dropped, {st.logged} samples "
+          f"logged{behind}", file=sys.stderr)
     return 0

@@ -22,7 +22,7 @@ from ._blueprint import blueprint
 from ._geometry import RobotShape, default_shape, shape_from_config
 from ._rrd import optimize_rrd
 from ._logger import RerunLogger
-from ._source import KINDS, Item, Source, open_session
+from ._source import KINDS, Backlog, Item, Source, open_session
 
 __all__ = ["Monitor", "MonitorStats", "Sink", "record"]
 
@@ -40,6 +40,7 @@ class MonitorStats:
     logged: int = 0  # high-rate samples handed to rerun
     batches: int = 0
     max_queue: int = 0  # deepest backlog seen by the logging thread
+    dropped_behind: int = 0  # samples dropped because the backlog was full (the monitor fell behind)
     queue_depth: int = 0
 
 
@@ -87,7 +88,7 @@ class Monitor:
         self._draw_hz = draw_hz
         self._app_id = application_id
         self._recording_id = recording_id
-        self._queue: queue.SimpleQueue[Item] = queue.SimpleQueue()
+        self._queue = Backlog()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._session: zenoh.Session | None = session
@@ -149,6 +150,7 @@ class Monitor:
         last_counts: dict[str, int] = {}
         last_stats_t = time.monotonic()
         last_bad = 0
+        last_dropped = 0
         while True:
             stopping = self._stop.wait(max(0.0, next_flush - time.monotonic()))
             next_flush = time.monotonic() + self.flush_s
@@ -168,6 +170,10 @@ class Monitor:
                 rates = {k: (v - last_counts.get(k, 0)) / max(dt, 1e-3) for k, v in received.items() if v}
                 self._logger.monitor_stats(received, bad, rates, self._queue.qsize())
                 nbad = sum(bad.values())
+                if self._queue.dropped > last_dropped:
+                    self._logger.warn_monitor(f"behind: dropped the {self._queue.dropped - last_dropped} oldest "
+                                              f"samples waiting to be logged (totals: {self._queue.dropped})")
+                    last_dropped = self._queue.dropped
                 if nbad > last_bad:
                     detail = ", ".join(f"{k} {v}" for k, v in bad.items() if v)
                     self._logger.warn_monitor(f"dropped {nbad - last_bad} bad payloads (totals: {detail})")
@@ -183,6 +189,7 @@ class Monitor:
         if self._source is not None:
             s.received, s.bad = self._source.counts()
         s.queue_depth = self._queue.qsize()
+        s.dropped_behind = self._queue.dropped
         return s
 
     def take_lags(self) -> npt.NDArray[np.int64]:

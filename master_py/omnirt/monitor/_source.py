@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import collections
 import queue
 import threading
 import time
@@ -23,7 +24,7 @@ from ..boards import slot_state, unwrap32
 from ..security import Credentials
 from ..zconf import client_config
 
-__all__ = ["Path", "Item", "KINDS", "open_session", "Source"]
+__all__ = ["Path", "Item", "KINDS", "open_session", "Source", "Backlog"]
 
 
 @dataclass(frozen=True)
@@ -73,10 +74,38 @@ def parse_path(data: bytes) -> Path:
     return Path(name=str(obj.get("name", "")), points=tuple(pts))
 
 
+class Backlog:
+    """The samples waiting for the logging thread: at most ``cap``. A monitor that falls behind
+    (a busy machine, a slow viewer) drops its oldest samples, counted in ``dropped``, instead of
+    growing without bound (it once reached 1.4 GB). Zenoh callbacks put, one thread takes."""
+
+    def __init__(self, cap: int = 100_000) -> None:
+        self._items: collections.deque[Item] = collections.deque(maxlen=cap)
+        self.cap = cap
+        self.dropped = 0
+
+    def put(self, item: Item) -> None:
+        if len(self._items) == self.cap:
+            self.dropped += 1  # the append below pushes the oldest out
+        self._items.append(item)
+
+    def get_nowait(self) -> Item:
+        try:
+            return self._items.popleft()
+        except IndexError:
+            raise queue.Empty from None
+
+    def qsize(self) -> int:
+        return len(self._items)
+
+    def empty(self) -> bool:
+        return not self._items
+
+
 class Source:
     """Subscriptions of one robot; decoded items go to ``out``."""
 
-    def __init__(self, session: zenoh.Session, prefix: str, robot: str, out: "queue.SimpleQueue[Item]") -> None:
+    def __init__(self, session: zenoh.Session, prefix: str, robot: str, out: "Backlog | queue.SimpleQueue[Item]") -> None:
         self._out = out
         self._lock = threading.Lock()
         self.received = dict.fromkeys(KINDS, 0)
