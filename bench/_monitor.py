@@ -79,6 +79,20 @@ def publisher(endpoint: str) -> None:
             print(f"done {sent} {elapsed:.3f}", flush=True)
 
 
+def wait_matched(pub: subprocess.Popen[str], timeout_s: float = 30.0) -> None:
+    """Until the monitor's subscriptions have reached the publisher (it answers ``matched 1``)."""
+    assert pub.stdin is not None and pub.stdout is not None
+    deadline = time.monotonic() + timeout_s
+    while True:
+        pub.stdin.write("matched\n")
+        pub.stdin.flush()
+        if pub.stdout.readline().strip() == "matched 1":
+            return
+        if time.monotonic() > deadline:
+            raise SystemExit("monitor never matched the publisher")
+        time.sleep(0.05)  # the publisher answers at once; this paces the asking
+
+
 def run_stages(ep: str, pub: subprocess.Popen[str], label: str, sinks: list[object], rates: list[float], seconds: float, flush_s: float) -> tuple[float, list[tuple[float, float, float, float, bool]]]:
     import rerun as rr  # noqa: F401  (imported for its side effects on first use, outside the timing)
 
@@ -88,15 +102,7 @@ def run_stages(ep: str, pub: subprocess.Popen[str], label: str, sinks: list[obje
     assert pub.stdin is not None and pub.stdout is not None
     mon = Monitor(load_robot(str(CFG)), endpoint=ep, flush_s=flush_s)
     mon.start(sinks)  # type: ignore[arg-type]
-    deadline = time.monotonic() + 30
-    while True:  # wait for the subscriptions to reach the publisher
-        pub.stdin.write("matched\n")
-        pub.stdin.flush()
-        if pub.stdout.readline().strip() == "matched 1":
-            break
-        if time.monotonic() > deadline:
-            raise SystemExit("monitor never matched the publisher")
-        time.sleep(0.05)
+    wait_matched(pub)
     # Warm-up (not reported): first rerun calls per entity, numpy/arrow code paths, Zenoh routes.
     pub.stdin.write("run 100 1\n")
     pub.stdin.flush()
@@ -156,15 +162,7 @@ def memory(ep: str, pub: subprocess.Popen[str], hours: float, speedup: float, se
         while "web viewer at" not in mon.stdout.readline():
             if mon.poll() is not None:
                 raise SystemExit("the monitor exited")
-        deadline = time.monotonic() + 30
-        while True:
-            pub.stdin.write("matched\n")
-            pub.stdin.flush()
-            if pub.stdout.readline().strip() == "matched 1":
-                break
-            if time.monotonic() > deadline:
-                raise SystemExit("monitor never matched the publisher")
-            time.sleep(0.05)
+        wait_matched(pub)
         total = hours * 3600 / speedup
         fed, peak, last = 0.0, 0.0, 0.0
         print(f"\nmonitor --serve --server-memory {server_memory}: {hours:g} h of the nominal load at {speedup:g}x "

@@ -120,6 +120,12 @@ def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5, lane: str 
             sim_args: tuple[str, ...] = (), hal_ep: str | None = None) -> list[bytes]:
     """One lockstep run of ``duration`` sim seconds: the truths the robot's router heard.
     hal_ep: where the stand-ins' motors and encoders go (the sim's own router), default the robot's."""
+    return run_sim(router, duration, lane, sim_args, hal_ep)[0]
+
+
+def run_sim(router: tuple[zenoh.Session, str], duration: float = 0.5, lane: str = "zw",
+            sim_args: tuple[str, ...] = (), hal_ep: str | None = None) -> tuple[list[bytes], Sim]:
+    """``one_run``, and the sim process (its stderr lines) too."""
     session, ep = router
     truths = Truths(session)
     if hal_ep is None:
@@ -138,7 +144,7 @@ def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5, lane: str 
     got = truths.wait_count(n)
     assert len(got) == n
     assert sim.wait_line(r"bad payloads 0")
-    return got
+    return got, sim
 
 
 def test_lane_builtBySetup_found() -> None:
@@ -182,17 +188,7 @@ def test_lockstep_simsOwnRouter_sameTrajectory_noMotorTrafficOnTheRobotsRouter(
 
 def test_lockstep_paced_sameTrajectory_neverAheadOfTheWallClock(router: tuple[zenoh.Session, str]) -> None:
     """--speed 2: at most 2 sim seconds per wall second, the same trajectory as flat out."""
-    session, ep = router
-    truths = Truths(session)
-    standins = slaves(ep)
-    sim = Sim(ep, "--duration", "0.5", "--speed", "2")
-    try:
-        assert sim.wait() == 0, sim.lines
-    finally:
-        sim.kill()
-        for s in standins:
-            s.close()
-    paced = truths.wait_count(51)
+    paced, sim = run_sim(router, 0.5, sim_args=("--speed", "2"))
     line = sim.wait_line(r"paced at 2x")[0]
     m = re.search(r"([\d.]+) s sim in ([\d.]+) s wall", line)
     assert m is not None, line
