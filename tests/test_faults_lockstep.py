@@ -29,6 +29,17 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FaultRig]:
         yield r
 
 
+@pytest.fixture(autouse=True)
+def _every_process_up(rig: FaultRig) -> Iterator[None]:
+    """Each test starts and leaves the set whole: a test that failed halfway (its master still
+    killed) must not fail the next ones for it."""
+    yield
+    assert rig.dep is not None
+    for p in rig.dep.status(look_s=0.5).processes:
+        if not p.running:
+            rig.dep.restart(p.name, wait_healthy_s=UP_TIMEOUT_S)
+
+
 def _drives(rig: FaultRig) -> list:  # type: ignore[type-arg]
     from rig import Series
     s = rig.hal_session()  # the drives run on the sim's own router
@@ -51,10 +62,19 @@ def test_masterKilled_dutyZeroAtRampMsWithinOneControlPeriod_disabledAtDisableMs
                 break
             rig.hold(0.05, vx=SPEED)
         drives = _drives(rig)
+        t_kill = rig.clock.now
         rig.kill("master")
         # The master stopped at the kill: its last setpoint stamp is at or before the kill, per wheel.
-        t_end = rig.clock.now + (disable_ms + 200) * MS
+        t_end = t_kill + (disable_ms + 200) * MS
         rig.clock.wait_until(t_end)
+        # The states and the drives reach this test on paths of their own (the robot's router,
+        # the sim's): wait for each wheel's disabled report and drive, the events the checks below
+        # end on, instead of taking whatever had arrived when the clock passed t_end.
+        for i, w in enumerate(cfg.wheels):
+            rig.states[i].wait(lambda xs: any(x.mode == M.MODE_DISABLED and x.stamp_ns > t_kill for x in xs),  # type: ignore[attr-defined]
+                               60, f"trial {trial}: wheel {w.number}'s disabled report")
+            drives[i].wait(lambda xs: any(not d.enabled and d.tick * tick_ms * MS > t_kill for d in xs),  # type: ignore[attr-defined]
+                           60, f"trial {trial}: wheel {w.number}'s disabled drive")
         for i, w in enumerate(cfg.wheels):
             last: M.WheelSetpoint = max(rig.setpoints[i].snapshot(), key=lambda x: x.stamp_ns)  # type: ignore[arg-type, return-value]
             # The watchdog runs from the last setpoint the *slave* applied. The test's own copy of
