@@ -37,6 +37,7 @@ __all__ = [
     "local_endpoint",
     "interface_address",
     "sim_speed_arg",
+    "split_endpoint",
 ]
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
@@ -229,18 +230,18 @@ class ZenohConfig:
     all_interfaces: bool = False  # the file means a wildcard listen address (every interface)
 
     def slave_endpoint(self) -> str:
-        """Endpoint a process on this machine connects to: the first connect endpoint, else the
-        robot's own listener as reached from this machine (``local_endpoint``), preferring one
-        that loopback reaches."""
+        """Endpoint a process on this machine connects to (``local_endpoint``): the first connect
+        endpoint, else the robot's own listener, preferring one that loopback reaches. Raises
+        ValueError for a listener on an interface that does not exist here."""
         if self.connect:
-            return self.connect[0]
+            return local_endpoint(self.connect[0])
         for ep in self.listen:
             if _reached_by_loopback(ep):
                 return local_endpoint(ep)
         return local_endpoint(self.listen[0])
 
 
-def _split_endpoint(endpoint: str) -> tuple[str, str, str]:
+def split_endpoint(endpoint: str) -> tuple[str, str, str]:
     """``tcp/HOST:PORT[#iface=NAME]`` → (host, port, iface or "")."""
     locator, _, params = endpoint.partition("#")
     host, _, port = locator.split("/", 1)[1].rpartition(":")
@@ -249,7 +250,7 @@ def _split_endpoint(endpoint: str) -> tuple[str, str, str]:
 
 
 def _reached_by_loopback(endpoint: str) -> bool:
-    host, _, iface = _split_endpoint(endpoint)
+    host, _, iface = split_endpoint(endpoint)
     if iface:
         return iface == "lo"
     return host in _WILDCARD_HOSTS or host in ("localhost", "[::1]") or host.startswith("127.")
@@ -277,7 +278,7 @@ def local_endpoint(endpoint: str) -> str:
     wildcard host becomes loopback (``0.0.0.0`` → ``127.0.0.1``), a wildcard bound to an
     interface (``#iface=wlan0``) that interface's address (``lo``: loopback); the ``#iface``
     part is dropped. Raises ValueError when the interface does not exist or has no address."""
-    host, port, iface = _split_endpoint(endpoint)
+    host, port, iface = split_endpoint(endpoint)
     proto = endpoint.split("/", 1)[0]
     if host in _WILDCARD_HOSTS:
         if iface == "lo" or not iface:
@@ -452,7 +453,7 @@ def _endpoint(file: str, pattern: re.Pattern[str] = _ENDPOINT_RE,
             raise ConfigError(file, where, f"must be an endpoint like {example} (or "
                                            f"{example.replace('127.0.0.1', '0.0.0.0')}#iface=wlan0 for one "
                                            f"network interface), got {v!r}")
-        port = int(_split_endpoint(v)[1])
+        port = int(split_endpoint(v)[1])
         if not 0 < port < 65536:
             raise ConfigError(file, where, f"port must be 1..65535, got {port}")
         return v
@@ -462,7 +463,7 @@ def _endpoint(file: str, pattern: re.Pattern[str] = _ENDPOINT_RE,
 def _check_not_every_interface(r: "_Reader", key: str, ep: str, allowed: bool) -> None:
     """A robot listens on a named interface or address, not on every interface of the machine
     (the robot's network, the school's Wi-Fi and a USB modem alike), unless the file says so."""
-    host, port, iface = _split_endpoint(ep)
+    host, port, iface = split_endpoint(ep)
     if host in _WILDCARD_HOSTS and not iface and not allowed:
         raise r.err(key, f"{ep} listens on every network interface of the machine; name one "
                          f"({ep}#iface=wlan0, and {ep}#iface=lo for this machine's own parts) or an "

@@ -21,13 +21,14 @@ from typing import Any
 import zenoh
 
 from ._signals import stop_on_signals
-from .config import ConfigError, load_robot
+from .config import ConfigError, load_robot, split_endpoint
 from .deploy._keys import write_private
 from .security import CredentialsError, acl_config, credentials, serial_router_acl, users_file
 from .zconf import router_dict, router_tls
 
 __all__ = ["main", "serial_router_binary", "check_locator", "SERIAL_LOCATOR_RE"]
 
+# What a robot file's listeners may be (config's tcp/ and tls/ locators), and bracketed IPv6 hosts.
 _ENDPOINT_RE = re.compile(r"^(tcp|tls)/[^/\s#]+:\d{1,5}(#iface=[A-Za-z0-9_.:-]{1,15})?$")
 # serial/<device>[#baudrate=<N>[;...]]: the device is a path (/dev/ttyACM0) or a port name (COM3).
 SERIAL_LOCATOR_RE = re.compile(r"^serial/(?P<dev>[^#\s]+)(#(?P<params>[^\s]*))?$")
@@ -36,7 +37,7 @@ SERIAL_LOCATOR_RE = re.compile(r"^serial/(?P<dev>[^#\s]+)(#(?P<params>[^\s]*))?$
 def check_locator(loc: str) -> str | None:
     """Why ``loc`` is not a locator omnirt's links take (None when it is one)."""
     if _ENDPOINT_RE.match(loc):
-        port = int(loc.split("#")[0].rsplit(":", 1)[1])
+        port = int(split_endpoint(loc)[1])
         return None if 1 <= port <= 65535 else "its port must be 1..65535"
     m = SERIAL_LOCATOR_RE.match(loc)
     if not m:

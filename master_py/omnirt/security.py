@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .config import RobotConfig
+from .config import RobotConfig, split_endpoint
 
 __all__ = ["ROLE_KEYS", "Credentials", "TlsIdentity", "CredentialsError", "acl_config", "role_keys", "user_of",
            "credentials", "key_table_markdown", "TOOL_ROLES", "parts_of", "is_loopback",
@@ -268,11 +268,10 @@ def credentials(cfg: RobotConfig, part: str) -> Credentials | None:
 
 def is_loopback(endpoint: str) -> bool:
     """Whether a ``tcp/HOST:PORT[#iface=NAME]`` endpoint listens on this machine only."""
-    locator, _, params = endpoint.partition("#")
-    if params:
-        return params == "iface=lo"
-    host = locator.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
-    return host in ("localhost", "::1") or host.startswith("127.")
+    host, _, iface = split_endpoint(endpoint)
+    if iface:
+        return iface == "lo"
+    return host.strip("[]") in ("localhost", "::1") or host.startswith("127.")
 
 
 def users_file(cfg: RobotConfig) -> Path:

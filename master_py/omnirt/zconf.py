@@ -132,16 +132,13 @@ def tool_router_config(cfg: RobotConfig, part: str) -> zenoh.Config:
     return part_config(cfg, part, cfg.zenoh.connect)
 
 
-def robot_router_config(cfg: RobotConfig, listen: Sequence[str], connect: Sequence[str] = (),
-                        part: str | None = None) -> zenoh.Config:
+def robot_router_config(cfg: RobotConfig, listen: Sequence[str], connect: Sequence[str] = ()) -> zenoh.Config:
     """The robot's own router: with security on it holds the robot's usrpwd dictionary and
-    enforces the access control generated from the key table per role. ``part``: the part this
-    router is (the simulator's own router), signed in as it to the ``connect`` routers."""
+    enforces the access control generated from the key table per role."""
     if not cfg.security.enabled:
         return router_config(listen, connect)
-    creds = credentials(cfg, part) if part is not None else None
     return router_config(listen, connect, users_file=str(users_file(cfg)), acl=acl_config(cfg),
-                         tls=router_tls(cfg, listen), creds=creds)
+                         tls=router_tls(cfg, listen))
 
 
 def router_tls(cfg: RobotConfig, listen: Sequence[str]) -> dict[str, Any] | None:

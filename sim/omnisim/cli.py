@@ -10,8 +10,7 @@ from types import FrameType
 import zenoh
 
 from omnirt import zconf
-from omnirt.config import ConfigError, check_endpoint, load_robot, local_endpoint, sim_speed_arg
-from omnirt.config import RobotConfig
+from omnirt.config import ConfigError, RobotConfig, check_endpoint, load_robot, local_endpoint, sim_speed_arg
 from omnirt.security import Credentials, CredentialsError, credentials
 
 from ._faults import FAULT_KINDS, FaultError, parse_faults
@@ -34,9 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", "--endpoint", dest="endpoint", metavar="LOCATOR",
                    help="router to join (default: the config's slave endpoint; --endpoint is the old spelling)")
     p.add_argument("--listen", metavar="LOCATOR",
-                   help="host the simulator's own router here, joined to --connect: the slaves' sim HAL "
-                        "(omnirt-slave --sim-connect) and the sim's lane meet on it, so the robot's "
-                        "router (the master's) carries none of the 1 kHz motor and encoder traffic")
+                   help="host the simulator's own router here, apart from the robot's: the slaves' sim "
+                        "HAL (omnirt-slave --sim-connect) and the sim's lane meet on it, so the robot's "
+                        "router (the master's) carries none of the 1 kHz motor and encoder traffic; the "
+                        "clock and truth still go to --connect")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help=f"inject a fault, repeatable: {', '.join(FAULT_KINDS)} (docs/sim.md)")
     p.add_argument("--seed", type=int, help="RNG seed for encoder noise (default: sim.seed)")

@@ -185,6 +185,7 @@ def _calibrate_cmd(args: argparse.Namespace) -> int:
     """``omnirt calibrate`` in one command: calibrate first (it is the robot's router in router
     mode), then everything but the master (with --sim, the simulator with --fault), then down."""
     from ..config import load_robot
+    from . import _proc
     from ._paths import default_run_dir
     if args.fault and not args.sim:
         _err("calibrate: --fault is a fault of the simulated hardware: give --sim too")
@@ -203,7 +204,10 @@ def _calibrate_cmd(args: argparse.Namespace) -> int:
         # calibrate's session is up before the slaves look for it (they retry in any case)
         if cfg.zenoh.mode == "router":
             host, port = parse_endpoint(cfg.zenoh.slave_endpoint())
-            _proc_wait_listening(host, port, cal)
+            if not _proc.wait_port_accepts(host, port, 30.0, gone=lambda: cal.poll() is not None):
+                raise _runner.DeployError(f"omnirt calibrate does not listen on {host}:{port}"
+                                          + (f" (it exited, status {cal.returncode})" if cal.poll() is not None
+                                             else " after 30 s"))
         dep = _runner.up(args.config, sim=args.sim, run_dir=rdir, wait_healthy_s=0, log=_log,
                          sim_speed=None, master=False, sim_faults=args.fault)
         rc = cal.wait()
@@ -217,19 +221,6 @@ def _calibrate_cmd(args: argparse.Namespace) -> int:
     if rc == 0:
         print("calibrate: done; start the robot with omnirt-deploy up (the master pushes the fixed config)")
     return rc
-
-
-def _proc_wait_listening(host: str, port: int, proc: "subprocess.Popen[bytes]", timeout_s: float = 30.0) -> None:
-    """Wait until calibrate's router accepts connections (DeployError if it exits first)."""
-    from . import _proc
-    deadline = time.monotonic() + timeout_s
-    while not _proc.port_accepts(host, port):
-        if proc.poll() is not None:
-            raise _runner.DeployError(f"omnirt calibrate exited ({proc.returncode}) before listening on "
-                                      f"{host}:{port}")
-        if time.monotonic() > deadline:
-            raise _runner.DeployError(f"omnirt calibrate does not listen on {host}:{port} after {timeout_s:.0f} s")
-        time.sleep(0.05)  # polling a port: there is no event to wait on
 
 
 def _err(msg: str) -> None:

@@ -13,11 +13,11 @@ from pathlib import Path
 
 from ._keys import keys_dir
 from ..security import user_of
-from ..config import ConfigError, RobotConfig, local_endpoint
+from ..config import BoardConfig, ConfigError, RobotConfig, local_endpoint
 from ._paths import Tools
 
 __all__ = ["ProcessSpec", "Plan", "make_plan", "parse_endpoint", "local_endpoint", "STOP_ORDER",
-           "ROUTER_CHOICES", "board_processes", "serial_router_argv"]
+           "ROUTER_CHOICES", "board_processes", "serial_router_argv", "on_serial_router", "process_name"]
 
 _ENDPOINT_RE = re.compile(r"^tcp/(\[[0-9A-Fa-f:]+\]|[^:/\s\[\]#]+):(\d{1,5})(#iface=[A-Za-z0-9_.:-]{1,15})?$")
 
@@ -77,7 +77,7 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     only Linux boards that name their own end of the line (``device``) use it, the stand-ins for
     MCU boards join over TCP. A Linux board on a serial line takes its sim HAL over TCP.
 
-    sim_listen: with ``sim``, the simulator hosts its own router there (joined to the robot's),
+    sim_listen: with ``sim``, the simulator hosts its own router there (apart from the robot's),
     started before the slaves, and their sim HAL joins it: the robot's router carries none of the
     simulated motors' and encoders' traffic. sim_speed: the simulator's lockstep pace.
     sim_faults: ``omnirt sim --fault`` specs (the simulated hardware's faults). master=False:
@@ -103,9 +103,9 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     try:
         # Where this machine's processes join: the robot's own listener as loopback reaches it
         # (a robot may listen on lo and on its Wi-Fi interface, named), or its router.
-        connect = z.slave_endpoint() if z.mode == "router" else local_endpoint(ep)
+        connect = z.slave_endpoint()
     except ValueError as e:
-        raise ConfigError(cfg.path, "zenoh.listen", str(e)) from None
+        raise ConfigError(cfg.path, field.split("[")[0], str(e)) from None
     cfg_arg = str(cfg_path.resolve())
     procs: list[ProcessSpec] = []
     start_router = z.mode == "client" and (router == "start" or (router == "auto" and not external_router_up))
@@ -123,14 +123,15 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
     if serial_links:
         procs.append(ProcessSpec("serial-router", "router",
                                  serial_router_argv(cfg_arg, tools, serial_links, connect)))
+    sims: list[ProcessSpec] = []
     if sim:
         pace = ("--speed", f"{sim_speed:g}") if sim_speed is not None else ()
         own = ("--listen", sim_listen) if sim_listen else ()
         faults = tuple(a for f in sim_faults for a in ("--fault", f))
-        sim_proc = ProcessSpec("sim", "sim", (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect,
-                                              *own, *pace, *faults))
+        sims.append(ProcessSpec("sim", "sim", (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect,
+                                               *own, *pace, *faults)))
     # The simulator first when the slaves' sim HAL joins its router, else last, as before.
-    procs.extend([sim_proc, *slaves] if sim and sim_listen else [*slaves, *([sim_proc] if sim else [])])
+    procs.extend([*sims, *slaves] if sim_listen else [*slaves, *sims])
     return Plan(robot=cfg.name, endpoint=ep, connect=connect,
                 owns_port=(z.mode == "router" and master) or start_router, processes=tuple(procs))
 
@@ -145,7 +146,7 @@ def board_processes(cfg: RobotConfig, cfg_arg: str, tools: Tools, connect: str, 
     slaves: list[ProcessSpec] = []
     for b in cfg.boards:
         on_serial = b.serial and (b.kind != "linux" or bool(b.device))
-        if on_serial and (not sim or b.kind == "linux"):
+        if on_serial_router(b, sim):
             serial_links.append(b.link)
         if b.kind != "linux" and not sim:
             continue  # firmware on its board connects by itself
@@ -168,9 +169,21 @@ def board_processes(cfg: RobotConfig, cfg_arg: str, tools: Tools, connect: str, 
             hal = sim_connect or connect
             if board_connect != hal:
                 argv += ["--sim-connect", hal]
-        name = f"slave-{b.wheels[0]}" if b.implied else f"board-{b.name}"
-        slaves.append(ProcessSpec(name, "slave", tuple(argv), wheel=b.wheels[0], wheels=b.wheels))
+        slaves.append(ProcessSpec(process_name(b), "slave", tuple(argv), wheel=b.wheels[0], wheels=b.wheels))
     return serial_links, slaves
+
+
+def on_serial_router(b: BoardConfig, sim: bool) -> bool:
+    """Whether the serial router listens on ``b``'s link: a board on a serial line (a Linux
+    board only when it names its own end, ``device``); under ``sim`` only Linux boards, the
+    stand-ins for MCU boards joining over TCP."""
+    return b.serial and (b.kind != "linux" or bool(b.device)) and (not sim or b.kind == "linux")
+
+
+def process_name(b: BoardConfig) -> str:
+    """The name of ``b``'s omnirt-slave process (its log, its unit): ``slave-<n>`` for a wheel
+    of a file without [[boards]], else ``board-<name>``."""
+    return f"slave-{b.wheels[0]}" if b.implied else f"board-{b.name}"
 
 
 def serial_router_argv(cfg_arg: str, tools: Tools, links: list[str], connect: str) -> tuple[str, ...]:

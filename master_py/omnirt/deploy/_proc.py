@@ -14,7 +14,7 @@ import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 __all__ = [
     "ProcStat",
@@ -186,14 +186,16 @@ def port_accepts(host: str, port: int, timeout_s: float = 0.5) -> bool:
         return False
 
 
-def wait_port_accepts(host: str, port: int, timeout_s: float, alive: "Sequence[tuple[int, int]]" = ()) -> bool:
+def wait_port_accepts(host: str, port: int, timeout_s: float, alive: "Sequence[tuple[int, int]]" = (),
+                      gone: Callable[[], bool] | None = None) -> bool:
     """Wait until host:port accepts connections; gives up early when one of ``alive``
-    (pid, start_ticks) dies. Returns whether the port accepts."""
+    (pid, start_ticks) dies, or ``gone()`` says the listener's process has (for a child the
+    caller waits on itself: ``is_running`` would reap it). Returns whether the port accepts."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if port_accepts(host, port):
             return True
-        if any(not is_running(pid, ticks) for pid, ticks in alive):
+        if any(not is_running(pid, ticks) for pid, ticks in alive) or (gone is not None and gone()):
             return False
         time.sleep(0.05)
     return port_accepts(host, port)

@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Sequence
 
 from ._keys import keys_dir, make_keys
-from ..config import RobotConfig, load_robot, local_endpoint
+from ..config import RobotConfig, load_robot
 from ._paths import Tools
-from ._plan import board_processes, parse_endpoint, serial_router_argv
+from ._plan import board_processes, on_serial_router, parse_endpoint, process_name, serial_router_argv
 
 __all__ = ["InstallResult", "unit_names", "render_units", "install", "systemd_is_init"]
 
@@ -41,14 +41,12 @@ def unit_names(cfg: RobotConfig, router: bool) -> dict[str, str]:
     if router:
         names["router"] = f"omnirt-router-{r}.service"
     names["master"] = f"omnirt-master-{r}.service"
-    if any(b.serial and (b.kind != "linux" or b.device) for b in cfg.boards):
+    if any(on_serial_router(b, sim=False) for b in cfg.boards):
         names["serial-router"] = f"omnirt-serial-router-{r}.service"
     for b in cfg.boards:
-        if b.kind == "linux":
-            if b.implied:
-                names[f"slave-{b.wheels[0]}"] = f"omnirt-slave-{r}-{b.wheels[0]}.service"
-            else:
-                names[f"board-{b.name}"] = f"omnirt-board-{r}-{b.name}.service"
+        if b.kind == "linux":  # slave-<n> -> omnirt-slave-<r>-<n>, board-<x> -> omnirt-board-<r>-<x>
+            kind, _, which = process_name(b).partition("-")
+            names[process_name(b)] = f"omnirt-{kind}-{r}-{which}.service"
     return names
 
 
@@ -88,7 +86,7 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
     names = unit_names(cfg, router)
     target = names["target"]
     z = cfg.zenoh
-    connect = z.slave_endpoint() if z.mode == "router" else local_endpoint(z.connect[0])
+    connect = z.slave_endpoint()
     net = ["network-online.target"]
     units: dict[str, str] = {}
     upstream: list[str] = []
