@@ -43,7 +43,9 @@ def serial_robot(work: Path, relay: Relay) -> Path:
     return robot_copy(work, edit=lambda text: text.replace("\n[pid]\n", board + "\n[pid]\n", 1))
 
 
-@pytest.fixture(scope="module")
+# The lockstep robot lives for its one test only: left running beside the realtime robot below,
+# its simulator and master would keep both cores busy and starve the wall-clock tests.
+@pytest.fixture
 def relay() -> Iterator[Relay]:
     if not serial_router_binary().exists():
         pytest.fail(f"{serial_router_binary()} missing: ./setup.sh builds the serial router")
@@ -51,7 +53,7 @@ def relay() -> Iterator[Relay]:
         yield r
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def robot(tmp_path_factory: pytest.TempPathFactory, relay: Relay) -> Iterator[Rig]:
     work = tmp_path_factory.mktemp("serial")
     with Rig(serial_robot(work, relay), work, with_master=True) as rig:
@@ -142,10 +144,15 @@ def _driving_again(rig: Rig, series: dict[str, Series], t_mono: float, timeout: 
 
 
 def _fresh(series: dict[str, Series], wheel: int, st: M.WheelState, after_ns: int) -> bool:
-    """``st`` runs on a setpoint the master sent after ``after_ns`` (no replay of an old one)."""
+    """``st`` runs on a setpoint the master sent after ``after_ns`` (no replay of an old one).
+
+    The master numbers its periods and stamps them on one monotonic clock, so a setpoint is no
+    older than the newest one this test saw at or below its number: a sample the test's own
+    subscription missed (setpoints are sent drop-on-congestion) does not make a fresh one look
+    stale, and an old one still looks old."""
     sps: list[M.WheelSetpoint] = series[f"sp{wheel}"].snapshot()  # type: ignore[assignment]
-    sp = next((x for x in sps if x.seq == st.setpoint_seq), None)
-    return sp is not None and sp.stamp_ns > after_ns
+    seen = [x for x in sps if x.seq <= st.setpoint_seq]
+    return bool(seen) and max(seen, key=lambda x: x.seq).stamp_ns > after_ns
 
 
 @pytest.mark.realtime
