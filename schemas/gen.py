@@ -151,7 +151,7 @@ def load() -> tuple[list[Message], list[tuple[str, int, str]]]:
 
 def _is_bits(cname: str) -> bool:
     """Bit-flag constants are written in hex, enumerations in decimal."""
-    return cname.startswith(("FAULT_", "CONFIG_", "SETPOINT_"))
+    return cname.startswith(("FAULT_", "CONFIG_", "SETPOINT_", "SIM_ENCODER_"))
 
 
 # ---------------------------------------------------------------------------------- Python

@@ -46,6 +46,8 @@ __all__ = [
     "MODE_RAMPING",
     "MODE_DISABLED",
     "MODE_TEST",
+    "SIM_ENCODER_LOCKSTEP",
+    "SIM_ENCODER_AFTER_PARTICIPANT",
     "SETPOINT_ENABLE",
     "SETPOINT_CLEAR_FAULTS",
     "CONFIG_INVERT_MOTOR",
@@ -74,6 +76,8 @@ MODE_RUNNING = 1  # closing the loop on a fresh setpoint
 MODE_RAMPING = 2  # watchdog stage 1: duty 0 with the driver on (brake), or the target ramping to 0 under the PID
 MODE_DISABLED = 3  # watchdog stage 2 or a latched fault: motor disabled
 MODE_TEST = 4  # open-loop motor test (WheelTest): duty as asked, no master commanding
+SIM_ENCODER_LOCKSTEP = 0x1  # SimEncoder.lockstep: the sim waits for this tick's SimDrive
+SIM_ENCODER_AFTER_PARTICIPANT = 0x2  # SimEncoder.lockstep: a lockstep participant (the master) acted on the previous tick and acked it
 SETPOINT_ENABLE = 0x1  # WheelSetpoint.flags: drive the motor
 SETPOINT_CLEAR_FAULTS = 0x2  # WheelSetpoint.flags: clear latched faults
 CONFIG_INVERT_MOTOR = 0x1  # WheelConfig.flags: motor wired backwards
@@ -827,7 +831,7 @@ class SimEncoder:
     tick: u32, 1. sim tick k
     stamp_ns: i64, ns. sim time at tick k
     count: u32, counts. raw hardware counter (wraps at 2^32; a 16-bit HAL keeps the low bits)
-    lockstep: u8, bool. 1 when the sim waits for SimDrive of this tick before stepping
+    lockstep: u8, bits. SIM_ENCODER_LOCKSTEP: the sim waits for SimDrive of this tick before stepping; SIM_ENCODER_AFTER_PARTICIPANT: a lockstep participant acted on the tick before this one (what it sent before its ack exists)
     """
 
     wheel: int = 0

@@ -123,11 +123,11 @@ class Lane:
         """Send what ``put`` gathered."""
         self._lib.om_simlane_flush(self._l)
 
-    def publish(self, tick: int, stamp_ns: int, counts: list[int], lockstep: bool, mask: int) -> int:
+    def publish(self, tick: int, stamp_ns: int, counts: list[int], flags: int, mask: int) -> int:
         """SimEncoder for the wheels in ``mask`` (bit i = wheel i+1), sent in one batch after what
-        ``put`` gathered; ``counts``: every wheel's u32 register. Returns how many went out."""
-        return int(self._publish(self._l, tick, stamp_ns, self._counts.pack(*counts), 1 if lockstep else 0,
-                                 mask))
+        ``put`` gathered; ``counts``: every wheel's u32 register; ``flags``: SimEncoder.lockstep.
+        Returns how many went out."""
+        return int(self._publish(self._l, tick, stamp_ns, self._counts.pack(*counts), flags & 0xFF, mask))
 
     def wait(self, need: int, timeout_ms: int) -> int:
         """Receive until every wheel in ``need`` answered or ``timeout_ms``; the answered mask."""

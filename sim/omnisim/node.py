@@ -31,7 +31,8 @@ from typing import Any, Callable, TextIO
 
 import zenoh
 
-from omnirt.messages import BadLength, BadVersion, Clock, DecodeError, Odometry, SimDrive, SimEncoder
+from omnirt.messages import (SIM_ENCODER_AFTER_PARTICIPANT, SIM_ENCODER_LOCKSTEP, BadLength, BadVersion, Clock,
+                             DecodeError, Odometry, SimDrive, SimEncoder)
 
 from ._lane import Lane
 from ._world import World
@@ -126,6 +127,8 @@ class SimNode:
         self._remaining = n
         self._gone_bits = 0  # bit i: wheel i+1's token was seen, then vanished: not waited for
         self._parts: dict[str, int] = {}  # lockstep participant -> next tick it acts on
+        self._acted_prev = False  # a participant acted on the tick before (SimEncoder.lockstep)
+        self._pending_start: list[str] = []  # the participants acting on this tick, at its start
         self._part_alive: set[str] = set()  # participants whose liveliness token is up
         self._truth_seq = 0
         self._lane = lane if self.lockstep else None
@@ -290,15 +293,34 @@ class SimNode:
         w = self.world
         tick = w.tick & _TICK_MASK
         stamp = self._stamp()
-        ls = 1 if self.lockstep else 0
+        ls = self._encoder_flags()
         if self._lane is not None:
             mask = self._lane.full if only is None else sum(1 << i for i in only)
-            self._lane.publish(tick, stamp, w.encoder_raws(), True, mask)
+            self._lane.publish(tick, stamp, w.encoder_raws(), ls, mask)
             return
         for i, pub in enumerate(self._enc_pub):
             if only is not None and i not in only:
                 continue
             pub.put(SimEncoder(i + 1, tick, stamp, w.encoder_raw(i + 1), ls).encode())
+
+    def _encoder_flags(self) -> int:
+        """SimEncoder.lockstep of this tick: that the sim waits for its drives, and whether a
+        participant acted on the tick before (a slave then knows the master's setpoint of that
+        tick exists and waits for it, see omnirt-slave; a master gone is not waited for)."""
+        if not self.lockstep:
+            return 0
+        return SIM_ENCODER_LOCKSTEP | (SIM_ENCODER_AFTER_PARTICIPANT if self._acted_prev else 0)
+
+    def _note_participants(self, tick: int) -> None:
+        """At the start of ``tick``: the participants that act on it."""
+        with self._cond:
+            self._pending_start = self._pending(tick)
+
+    def _note_acted(self, tick: int) -> None:
+        """After ``tick``'s barrier: whether one of them acked it (a participant that died while
+        the simulator waited acted on nothing). The next tick's encoders say so."""
+        with self._cond:
+            self._acted_prev = any(self._parts.get(p, tick) > tick for p in self._pending_start)
 
     def _put_clock(self, clock: bytes, flush: bool = False) -> None:
         """The clock, on the lane (``flush``: now, not with the next batch) or the session."""
@@ -482,12 +504,14 @@ class SimNode:
                 self._answered = [bool(gone >> i & 1) for i in range(n)]
                 self._remaining = n - bin(gone).count("1")
             clock = Clock(tick, w.time_ns, dt_ns).encode()
+            self._note_participants(tick)
             sent = self._clock_due(tick)
             if sent:
                 self._put_clock(clock)
             self._publish_encoders()
             if not self._wait_all(tick, clock, sent):
                 return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
+            self._note_acted(tick)
             self._apply_drives()
             w.step()
             self._progress += 1
@@ -512,12 +536,14 @@ class SimNode:
                     self._wait_tick = tick
                 lane.begin(tick, gone)
                 clock = Clock(tick, w.time_ns, dt_ns).encode()
+                self._note_participants(tick)
                 sent = self._clock_due(tick)
                 if sent:
                     self._put_clock(clock)
-                lane.publish(tick, w.time_ns, w.encoder_raws(), True, lane.full & ~gone)
+                lane.publish(tick, w.time_ns, w.encoder_raws(), self._encoder_flags(), lane.full & ~gone)
                 if not self._wait_lane(tick, gone, clock, sent):
                     return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
+                self._note_acted(tick)
                 gone = self._gone_bits
                 duty, enabled = lane.drives()
                 for i in range(n):

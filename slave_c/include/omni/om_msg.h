@@ -30,6 +30,8 @@ extern "C" {
 #define OM_MODE_RAMPING 2u /* watchdog stage 1: duty 0 with the driver on (brake), or the target ramping to 0 under the PID */
 #define OM_MODE_DISABLED 3u /* watchdog stage 2 or a latched fault: motor disabled */
 #define OM_MODE_TEST 4u /* open-loop motor test (WheelTest): duty as asked, no master commanding */
+#define OM_SIM_ENCODER_LOCKSTEP 0x1u /* SimEncoder.lockstep: the sim waits for this tick's SimDrive */
+#define OM_SIM_ENCODER_AFTER_PARTICIPANT 0x2u /* SimEncoder.lockstep: a lockstep participant (the master) acted on the previous tick and acked it */
 #define OM_SETPOINT_ENABLE 0x1u /* WheelSetpoint.flags: drive the motor */
 #define OM_SETPOINT_CLEAR_FAULTS 0x2u /* WheelSetpoint.flags: clear latched faults */
 #define OM_CONFIG_INVERT_MOTOR 0x1u /* WheelConfig.flags: motor wired backwards */
@@ -267,7 +269,7 @@ typedef struct {
     uint32_t tick; /* 1: sim tick k */
     int64_t stamp_ns; /* ns: sim time at tick k */
     uint32_t count; /* counts: raw hardware counter (wraps at 2^32; a 16-bit HAL keeps the low bits) */
-    uint8_t lockstep; /* bool: 1 when the sim waits for SimDrive of this tick before stepping */
+    uint8_t lockstep; /* bits: SIM_ENCODER_LOCKSTEP: the sim waits for SimDrive of this tick before stepping; SIM_ENCODER_AFTER_PARTICIPANT: a lockstep participant acted on the tick before this one (what it sent before its ack exists) */
 } om_sim_encoder_t;
 
 /* Write *m to buf (cap >= OM_SIM_ENCODER_SIZE). Returns OM_SIM_ENCODER_SIZE or OM_ERR_ARG/OM_ERR_BUFFER. */
