@@ -55,11 +55,23 @@ typedef struct {
     om_log_level_t log_level;
 } app_args_t;
 
+/* A lockstep tick waiting for the master's setpoint of the period before it (see setpoint_due). */
+typedef struct {
+    om_sim_encoder_t tick;
+    int64_t due_ns;
+    uint64_t since_ms;
+    bool valid;
+} deferred_t;
+
 typedef struct {
     app_args_t args;
     om_wheel_config_t cfg[OM_HAL_MAX_WHEELS];
     bool realtime_ticks; /* auto: the last SimEncoder had lockstep = 0 */
     uint32_t steps;
+    int64_t awaited_ns[OM_HAL_MAX_WHEELS]; /* lockstep: the setpoint stamp last waited for */
+    int64_t stepped_ns[OM_HAL_MAX_WHEELS]; /* lockstep: the tick each slot last stepped */
+    deferred_t deferred[OM_HAL_MAX_WHEELS];
+    uint32_t await_timeouts;
 } app_t;
 
 static volatile sig_atomic_t g_stop = 0;
@@ -339,7 +351,84 @@ static void apply(uint8_t slot, const om_wheel_out_t *out) {
     om_wheel_set_hal_fault(&g_slave[slot].wheel, om_hal_drive(slot, out->duty, out->enabled) != OM_OK);
 }
 
-/* SimEncoder callback, inside zw_poll: in lockstep, step and answer right here. */
+/* Lockstep: the master's setpoint of its period T and the simulator's encoder of tick T+1 reach a
+ * slave by different paths (two routers with the sim HAL on its own session; on one session, a
+ * router that does not keep the order of what its own session sends and what it forwards), and
+ * the encoder can win. The simulator does not pass T before the master acked it, and the master
+ * acks after it sent its setpoints, so when T+1's encoder says a participant acted on T
+ * (SIM_ENCODER_AFTER_PARTICIPANT) and the setpoints so far came every P with the next one due at
+ * T, that setpoint exists: the tick is deferred until it is in (the main loop keeps polling)
+ * rather than stepped on the one before. A master that died acts on nothing and is not waited
+ * for; a participant that acted but is no master (it sent no setpoint) is waited for at most
+ * AWAIT_MS of wall time, once per stamp (counted, printed at exit), and the tick then steps as it
+ * always did. */
+#define AWAIT_MS 1000u
+#define AWAIT_MAX_PERIOD_NS (100LL * 1000000LL)
+
+/* The stamp of the setpoint the tick must wait for on slot, or 0 for none. */
+static int64_t setpoint_due(app_t *app, uint8_t slot, const om_sim_encoder_t *tick) {
+    const om_wheel_t *w = &g_slave[slot].wheel;
+    const int64_t last = w->rx_stamp_ns;
+    const int64_t period = last - w->rx_prev_stamp_ns;
+    if ((tick->lockstep & OM_SIM_ENCODER_AFTER_PARTICIPANT) == 0u || w->rx_prev_stamp_ns == 0 || period <= 0 ||
+        period > AWAIT_MAX_PERIOD_NS || !w->stepped) {
+        return 0;
+    }
+    const int64_t due = last + period;
+    /* The participant acted on the tick before this one: the one this wheel stepped last. */
+    if (w->now_ns != due || tick->stamp_ns <= due || app->awaited_ns[slot] == due) {
+        return 0;
+    }
+    app->awaited_ns[slot] = due; /* once: a stamp that never comes is not waited for again */
+    return due;
+}
+
+/* Step slot on a lockstep tick and answer it. */
+static void step_tick(app_t *app, uint8_t slot, const om_sim_encoder_t *tick) {
+    om_wheel_out_t out;
+    om_slave_step(&g_slave[slot], tick->stamp_ns, tick->count, &out);
+    apply(slot, &out);
+    app->steps++;
+    app->stepped_ns[slot] = tick->stamp_ns;
+    if (app->args.board == NULL) {
+        return;
+    }
+    for (uint8_t i = 0; i < app->args.n; i++) {
+        if (app->stepped_ns[i] != tick->stamp_ns) {
+            return; /* the board reports once every slot has stepped this tick */
+        }
+    }
+    om_boardmsg_report(&g_board, tick->stamp_ns);
+}
+
+/* Step the deferred ticks whose setpoint came, or whose wait is over. */
+static void run_deferred(app_t *app) {
+    for (uint8_t i = 0; i < app->args.n; i++) {
+        deferred_t *d = &app->deferred[i];
+        if (!d->valid) {
+            continue;
+        }
+        if (g_slave[i].wheel.rx_stamp_ns < d->due_ns && !g_stop) {
+            if (zw_plat_now_ms() - d->since_ms < AWAIT_MS) {
+                continue;
+            }
+            app->await_timeouts++;
+        }
+        d->valid = false;
+        step_tick(app, i, &d->tick);
+    }
+}
+
+static bool any_deferred(const app_t *app) {
+    for (uint8_t i = 0; i < app->args.n; i++) {
+        if (app->deferred[i].valid) {
+            return true;
+        }
+    }
+    return false;
+}
+
+/* SimEncoder callback, inside zw_poll: in lockstep, step and answer right here (or defer). */
 static void on_tick(uint8_t slot, const om_sim_encoder_t *tick, void *ctx) {
     app_t *app = ctx;
     const bool lockstep = app->args.clock == APP_CLOCK_LOCKSTEP ||
@@ -349,16 +438,20 @@ static void on_tick(uint8_t slot, const om_sim_encoder_t *tick, void *ctx) {
         /* auto: stamps share our time base only in lockstep (both sides on sim time) */
         om_wheel_set_stamp_check(&g_slave[slot].wheel, lockstep);
     }
+    om_wheel_set_hold_ahead(&g_slave[slot].wheel, lockstep);
     if (!lockstep || g_stop) {
         return; /* realtime: the main loop steps with the latest count */
     }
-    om_wheel_out_t out;
-    om_slave_step(&g_slave[slot], tick->stamp_ns, tick->count, &out);
-    apply(slot, &out);
-    app->steps++;
-    if (app->args.board != NULL && slot + 1u == app->args.n) {
-        om_boardmsg_report(&g_board, tick->stamp_ns); /* every slot has stepped this tick */
+    deferred_t *d = &app->deferred[slot];
+    if (d->valid) {
+        return; /* the same tick again (the simulator re-sends to a silent slave): still waiting */
     }
+    const int64_t due = setpoint_due(app, slot, tick);
+    if (due != 0 && g_slave[slot].wheel.rx_stamp_ns < due) {
+        *d = (deferred_t){.tick = *tick, .due_ns = due, .since_ms = zw_plat_now_ms(), .valid = true};
+        return;
+    }
+    step_tick(app, slot, tick);
 }
 
 /* Poll the board's session (waiting up to timeout_ms) and the sim HAL's own, if any. In lockstep
@@ -372,6 +465,19 @@ static void poll_all(uint32_t timeout_ms) {
     }
     for (uint8_t i = 0; i < app->args.n; i++) {
         (void)om_slave_poll(&g_slave[i], zw_plat_now_ms(), i == 0u ? timeout_ms : 0u);
+    }
+}
+
+/* The other way round, for a deferred lockstep tick: wait on the board's session (where the
+ * setpoint comes), then look at the sim HAL's own without waiting. */
+static void poll_boards(uint32_t timeout_ms) {
+    const app_t *app = &g_app;
+    for (uint8_t i = 0; i < app->args.n; i++) {
+        (void)om_slave_poll(&g_slave[i], zw_plat_now_ms(), i == 0u ? timeout_ms : 0u);
+    }
+    if (app->args.sim_connect != NULL) {
+        const zw_result_t rc = zw_poll(&g_sim_zs, zw_plat_now_ms(), 0u);
+        (void)rc; /* as in poll_all */
     }
 }
 
@@ -518,8 +624,14 @@ int main(int argc, char **argv) {
     while (!g_stop) {
         const bool realtime = app->args.clock == APP_CLOCK_REALTIME || app->realtime_ticks;
         if (!realtime) {
-            /* Lockstep: everything happens in callbacks; wake on data at once. */
-            poll_all(50u);
+            /* Lockstep: everything happens in callbacks; wake on data at once. A deferred tick
+             * waits on the board's session, where its setpoint comes. */
+            if (any_deferred(app)) {
+                poll_boards(1u);
+            } else {
+                poll_all(50u);
+            }
+            run_deferred(app);
             continue;
         }
         const uint16_t want_hz = g_slave[0].wheel.cfg.pid_hz;
@@ -558,8 +670,9 @@ int main(int argc, char **argv) {
         }
     }
 
-    om_hal_log(OM_LOG_INFO, "stopping after %u steps: motors off; bad SimEncoder payloads %u", (unsigned)app->steps,
-               (unsigned)om_hal_sim_rx_bad());
+    om_hal_log(OM_LOG_INFO, "stopping after %u steps: motors off; bad SimEncoder payloads %u; lockstep "
+               "setpoints waited for in vain %u", (unsigned)app->steps, (unsigned)om_hal_sim_rx_bad(),
+               (unsigned)app->await_timeouts);
     for (uint8_t i = 0; i < n; i++) {
         if (om_hal_drive(i, 0.0f, false) != OM_OK) {
             om_hal_log(OM_LOG_WARN, "final drive of wheel %u not delivered (no session)", (unsigned)app->args.wheels[i]);

@@ -77,6 +77,31 @@ void om_wheel_set_stamp_check(om_wheel_t *w, bool on) {
     w->stamp_check = on;
 }
 
+/* Apply the held setpoints stamped before `before` (all of them for INT64_MAX), in turn. */
+static void om_wheel_release_held(om_wheel_t *w, int64_t before) {
+    uint8_t kept = 0;
+    const uint8_t n = w->held_n;
+    w->held_n = 0; /* applying must not hold them again */
+    for (uint8_t i = 0; i < n; i++) {
+        if (w->held[i].stamp_ns < before) {
+            const bool ahead = w->hold_ahead;
+            w->hold_ahead = false;
+            (void)om_wheel_setpoint_apply(w, w->now_ns, &w->held[i]);
+            w->hold_ahead = ahead;
+        } else {
+            w->held[kept++] = w->held[i];
+        }
+    }
+    w->held_n = kept;
+}
+
+void om_wheel_set_hold_ahead(om_wheel_t *w, bool on) {
+    w->hold_ahead = on;
+    if (!on && w->held_n != 0u && w->stepped) {
+        om_wheel_release_held(w, INT64_MAX); /* a real clock: they act now */
+    }
+}
+
 om_err_t om_wheel_setpoint_apply(om_wheel_t *w, int64_t now_ns, const om_wheel_setpoint_t *sp) {
     if (!isfinite(sp->omega)) {
         w->rx_bad_value++;
@@ -96,6 +121,29 @@ om_err_t om_wheel_setpoint_apply(om_wheel_t *w, int64_t now_ns, const om_wheel_s
         om_wheel_diff(now_ns, w->sp_fresh_ns) < ramp_ns) {
         w->rx_stale++; /* a replay or duplicate while the stream is alive */
         return OM_ERR_WHEEL_STALE;
+    }
+    if (sp->stamp_ns > w->rx_stamp_ns) { /* (a held one applied later is not news) */
+        w->rx_prev_stamp_ns = w->rx_stamp_ns;
+        w->rx_stamp_ns = sp->stamp_ns;
+    }
+    if (w->hold_ahead && w->stepped && sp->stamp_ns > now_ns) {
+        if (w->held_n != 0u && !om_wheel_seq_newer(sp->seq, w->held[w->held_n - 1u].seq)) {
+            w->rx_stale++; /* a replay of one already waiting */
+            return OM_ERR_WHEEL_STALE;
+        }
+        if (w->held_n == OM_WHEEL_HELD_MAX) {
+            /* More than a master sends: the oldest acts now, as it would without the hold. */
+            const om_wheel_setpoint_t oldest = w->held[0];
+            for (uint8_t i = 1; i < w->held_n; i++) {
+                w->held[i - 1u] = w->held[i];
+            }
+            w->held_n--;
+            w->hold_ahead = false;
+            (void)om_wheel_setpoint_apply(w, now_ns, &oldest);
+            w->hold_ahead = true;
+        }
+        w->held[w->held_n++] = *sp; /* acts at the first step after its stamp (om_wheel_step) */
+        return OM_OK;
     }
     int64_t fresh = now_ns;
     if (w->stamp_check) {
@@ -212,6 +260,8 @@ om_err_t om_wheel_test_rx(om_wheel_t *w, int64_t now_ns, const uint8_t *buf, siz
 }
 
 void om_wheel_session_lost(om_wheel_t *w) {
+    w->held_n = 0;
+    w->rx_stamp_ns = w->rx_prev_stamp_ns = 0;
     w->sp_valid = false;
     w->sp_omega = 0.0f;
     w->seq_known = false;
@@ -245,6 +295,9 @@ void om_wheel_step(om_wheel_t *w, int64_t now_ns, uint32_t raw, om_wheel_out_t *
         w->now_ns = now_ns;
     }
     const float dt_s = (float)dt_ns * 1e-9f;
+    if (w->held_n != 0u) {
+        om_wheel_release_held(w, w->now_ns); /* their tick has come */
+    }
 
     /* Estimator and stall detector: the duty that drove the motor during this interval. */
     const int32_t delta = om_enc_update(&w->enc, &w->enc_p, raw, dt_s);

@@ -346,6 +346,60 @@ void test_om_wheel_setpoint_rx_OldStamp_DroppedWithStampCheck(void) {
     TEST_ASSERT_EQUAL_UINT32(1u, state().rx_stale);
 }
 
+/* Lockstep: the master's setpoint of period T acts from tick T+1 on, whether it came before or
+ * after the slave stepped tick T (two processes race for that). */
+void test_om_wheel_setpoint_apply_HoldAhead_ActsOnTheTickAfterItsStampWhoeverWins(void) {
+    om_wheel_set_stamp_check(&w, true);
+    om_wheel_set_hold_ahead(&w, true);
+    uint32_t seq = 0;
+    run(100, &seq, 2.0f, OM_SETPOINT_ENABLE);
+    /* Early: the slave has stepped T-1 when the setpoint stamped T arrives. */
+    om_wheel_setpoint_t sp = {.seq = ++seq, .stamp_ns = now + MS, .omega = 4.0f, .flags = OM_SETPOINT_ENABLE};
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
+    TEST_ASSERT_EQUAL_FLOAT(2.0f, state().omega_setpoint); /* held */
+    TEST_ASSERT_EQUAL_INT(OM_ERR_WHEEL_STALE, om_wheel_setpoint_apply(&w, now, &sp)); /* its replay */
+    tick(); /* tick T: still the one before */
+    TEST_ASSERT_EQUAL_FLOAT(2.0f, state().omega_setpoint);
+    tick(); /* tick T+1: this one */
+    TEST_ASSERT_EQUAL_FLOAT(4.0f, state().omega_setpoint);
+    TEST_ASSERT_EQUAL_UINT32(seq, state().setpoint_seq);
+    /* Late: the slave has stepped T already; it acts from T+1, the next step. */
+    sp = (om_wheel_setpoint_t){.seq = ++seq, .stamp_ns = now, .omega = 3.0f, .flags = OM_SETPOINT_ENABLE};
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
+    TEST_ASSERT_EQUAL_FLOAT(3.0f, state().omega_setpoint);
+    /* Two held at once (a clear-faults edge, then the stream): each acts in turn, none is lost. */
+    w.faults |= (uint16_t)OM_FAULT_WATCHDOG_DISABLE;
+    sp = (om_wheel_setpoint_t){.seq = ++seq, .stamp_ns = now + MS, .omega = 3.0f,
+                               .flags = OM_SETPOINT_ENABLE | OM_SETPOINT_CLEAR_FAULTS};
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
+    sp = (om_wheel_setpoint_t){.seq = ++seq, .stamp_ns = now + MS, .omega = 3.5f, .flags = OM_SETPOINT_ENABLE};
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
+    tick();
+    tick();
+    TEST_ASSERT_EQUAL_FLOAT(3.5f, state().omega_setpoint);
+    TEST_ASSERT_EQUAL_UINT16(0u, w.faults & OM_FAULT_WATCHDOG_DISABLE);
+    /* Off (a real clock): a setpoint acts on arrival, and one still held acts at once. */
+    sp = (om_wheel_setpoint_t){.seq = ++seq, .stamp_ns = now + MS, .omega = 1.0f, .flags = OM_SETPOINT_ENABLE};
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
+    om_wheel_set_hold_ahead(&w, false);
+    TEST_ASSERT_EQUAL_FLOAT(1.0f, state().omega_setpoint);
+}
+
+/* A held setpoint dies with the session, as the applied one does. */
+void test_om_wheel_session_lost_HeldSetpoint_Forgotten(void) {
+    om_wheel_set_stamp_check(&w, true);
+    om_wheel_set_hold_ahead(&w, true);
+    uint32_t seq = 0;
+    run(100, &seq, 2.0f, OM_SETPOINT_ENABLE);
+    om_wheel_setpoint_t sp = {.seq = ++seq, .stamp_ns = now + MS, .omega = 4.0f, .flags = OM_SETPOINT_ENABLE};
+    TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
+    om_wheel_session_lost(&w);
+    tick();
+    tick();
+    TEST_ASSERT_EQUAL_FLOAT(0.0f, state().omega_setpoint);
+    TEST_ASSERT_NOT_EQUAL(OM_MODE_RUNNING, w.mode);
+}
+
 /* Regression (found by fuzz_om_msg): now - stamp_ns overflowed for a stamp near INT64_MIN, so an
  * ancient setpoint passed the stamp check and its age wrapped negative: the watchdog never fired. */
 void test_om_wheel_setpoint_rx_HugeNegativeStamp_DroppedNoWatchdogWrap(void) {
@@ -568,5 +622,7 @@ int main(void) {
     RUN_TEST(test_om_wheel_report_due_100Hz_EveryTenMilliseconds);
     RUN_TEST(test_om_wheel_report_Sequence_IncrementsPerReport);
     RUN_TEST(test_om_wheel_config_apply_PidHzNotTheBoardsRate_RefusedNamingPidHz);
+    RUN_TEST(test_om_wheel_setpoint_apply_HoldAhead_ActsOnTheTickAfterItsStampWhoeverWins);
+    RUN_TEST(test_om_wheel_session_lost_HeldSetpoint_Forgotten);
     return UNITY_END();
 }

@@ -48,6 +48,9 @@ typedef struct {
     bool enabled; /**< false: driver off, motor coasts (duty is then 0) */
 } om_wheel_out_t;
 
+/** Lockstep: setpoints a wheel holds for their tick (a master sends one a period). */
+#define OM_WHEEL_HELD_MAX 4u
+
 /** One wheel. Fields are the core's own; read them through om_wheel_report. */
 typedef struct {
     om_wheel_config_t cfg; /* running configuration */
@@ -65,6 +68,11 @@ typedef struct {
     bool seq_known; /* sp_seq is a bound for new setpoints */
     bool armed;     /* at least one setpoint accepted: the watchdog runs */
     bool stamp_check;
+    bool hold_ahead;               /* lockstep: a setpoint takes effect after its own stamp */
+    uint8_t held_n;                /* setpoints stamped after the last step, in arrival order */
+    om_wheel_setpoint_t held[OM_WHEEL_HELD_MAX];
+    int64_t rx_stamp_ns;           /* stamps of the last two setpoints taken (applied or held) */
+    int64_t rx_prev_stamp_ns;
     uint16_t loop_hz; /* the control step rate this wheel is stepped at, fixed (0: not fixed) */
 
     /* control */
@@ -106,6 +114,16 @@ OM_MUST_USE om_err_t om_wheel_init(om_wheel_t *w, uint8_t wheel, const om_wheel_
  * lockstep sim time, or one machine's monotonic clock). Off after init.
  */
 void om_wheel_set_stamp_check(om_wheel_t *w, bool on);
+
+/**
+ * Lockstep (sim time on both sides): a setpoint stamped after the wheel's last step is held and
+ * takes effect at the first step after its stamp, never earlier (up to OM_WHEEL_HELD_MAX of them,
+ * each in turn; one more makes the oldest act at once, as without the hold). The master steps on the same
+ * tick as the slaves, and whether its setpoint beats that tick's encoder to the slave is a race
+ * between processes; with the hold the setpoint of period T acts from tick T+1 on, whoever wins.
+ * Off after init (on a real clock a setpoint acts on arrival).
+ */
+void om_wheel_set_hold_ahead(om_wheel_t *w, bool on);
 
 /**
  * Decode and apply a WheelSetpoint payload received at slave time now_ns.
