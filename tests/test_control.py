@@ -146,6 +146,26 @@ def test_supervisor_lostAfterThreeReportPeriods_thenBack() -> None:
     assert not sup.on_state(M.WheelState(wheel=9), 0)
 
 
+def test_supervisor_lockstep_periodSeesStatesStampedBeforeIt_laterOnesNext() -> None:
+    """Lockstep: the step at T uses each wheel's newest state stamped before T, whether the
+    state of tick T came before the step or not (the two race); that one counts at T+10 ms."""
+    sup = Supervisor(CFG, lockstep=True)
+    sup.on_state(M.WheelState(wheel=1, seq=1, stamp_ns=10 * MS), 10 * MS)
+    sup.on_state(M.WheelState(wheel=1, seq=2, stamp_ns=20 * MS), 20 * MS)  # won the race to T = 20 ms
+    sup.settle(20 * MS)
+    assert sup.wheels[0].state is not None and sup.wheels[0].state.seq == 1
+    sup.settle(30 * MS)
+    assert sup.wheels[0].state.seq == 2
+    assert sup.wheels[1].state is None  # nothing from wheel 2 yet
+    sup.on_state(M.WheelState(wheel=2, seq=7, stamp_ns=40 * MS), 40 * MS)
+    sup.settle(40 * MS)
+    assert sup.wheels[1].state is None
+    real = Supervisor(CFG)  # a real clock: every state counts on arrival
+    real.on_state(M.WheelState(wheel=1, seq=2, stamp_ns=20 * MS), 20 * MS)
+    real.settle(20 * MS)
+    assert real.wheels[0].state is not None and real.wheels[0].state.seq == 2
+
+
 def test_supervisor_faultBits_markWheelFaulted() -> None:
     sup = Supervisor(CFG)
     sup.on_state(M.WheelState(wheel=2, faults=M.FAULT_WATCHDOG_RAMP), 0)

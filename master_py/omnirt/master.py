@@ -93,6 +93,10 @@ class _LoopStats:
         return mean, dev
 
 
+# Lockstep: how long a step waits for another participant's ack that must be on its way (wall time).
+PARTICIPANT_WAIT_S = 1.0
+
+
 class Master:
     """The control loop of one robot on an open Zenoh session."""
 
@@ -102,7 +106,7 @@ class Master:
         self.clock = clock
         self.core = ControlCore(cfg)
         self.odom = Odometry(self.core.geometry)
-        self.sup = Supervisor(cfg)
+        self.sup = Supervisor(cfg, lockstep=isinstance(clock, SimTime))
         self.rejected = 0
         self._lock = threading.Lock()
         self._n = len(cfg.wheels)
@@ -121,6 +125,11 @@ class Master:
         self._state_count_t = time.monotonic()
         self._state_rate = 0.0
         self._hold = False
+        # Lockstep: the tick each other participant acts on next, from its acks (see _await_others).
+        self._lockstep = isinstance(clock, SimTime)
+        self._points: dict[str, int] = {}
+        self._points_cond = threading.Condition(self._lock)
+        self.waits_in_vain = 0
         self._config_mtime = self._mtime()
         self._config_checked = time.monotonic()
         period_ns = 1_000_000_000 // cfg.rates.control_hz
@@ -142,6 +151,9 @@ class Master:
             session.declare_subscriber(k("board", "*", "state"), self._on_board_state),
             session.liveliness().declare_subscriber(k("wheel", "*", "alive"), self._on_token, history=True),
         ]
+        if self._lockstep:
+            self._subs += [session.declare_subscriber(k("clock", "sync", "*"), self._on_ack),
+                           session.liveliness().declare_subscriber(k("clock", "sync", "*"), self._on_participant)]
         self.ros: Any = None
         self.ros_step_ns = 0  # time the ROS face took in the newest control step
         if cfg.ros2.enabled:
@@ -166,6 +178,27 @@ class Master:
             return
         with self._lock:
             self.core.command_twist(msg, self.clock.now_ns())
+
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        """Another lockstep participant's ack: the tick it acts on next."""
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if name == "master":
+            return
+        try:
+            ack = M.Clock.decode(sample.payload.to_bytes())
+        except M.DecodeError as e:
+            self._reject("clock/sync", e)
+            return
+        with self._lock:
+            self._points[name] = ack.stamp_ns
+            self._points_cond.notify_all()
+
+    def _on_participant(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.DELETE and name != "master":
+            with self._lock:
+                self._points.pop(name, None)  # gone: acts on nothing more
+                self._points_cond.notify_all()
 
     def _on_ros_twist(self, vx: float, vy: float, omega: float) -> None:
         """A ROS 2 cmd_vel (body frame), into the same command path and watchdog as cmd/twist."""
@@ -331,10 +364,33 @@ class Master:
             self.ros.publish(now_ns, stamp, msg, joints)
             self.ros_step_ns = time.perf_counter_ns() - t0
 
+    def _await_others(self, now_ns: int) -> None:
+        """Lockstep (with the lock held): what another participant (a path follower) sends when it
+        acts, it sends before its ack, on the same link; and the simulator passed its tick only
+        after that ack (or after it left). So a participant whose known next tick is behind this
+        step has acted and its ack is on the way, and with it its twist; but the clock came from
+        the simulator, and it can overtake both. The step waits until that ack is in (or the
+        participant is gone), so it never runs on the twist before: else the trajectory would
+        depend on the machine's load. At most PARTICIPANT_WAIT_S of wall time; a participant still
+        behind then is taken for gone until it acks again (counted in waits_in_vain)."""
+        if not self._lockstep:
+            return
+
+        def behind() -> list[str]:
+            return [p for p, t in self._points.items() if t < now_ns]
+        if not behind():
+            return
+        if not self._points_cond.wait_for(lambda: not behind(), timeout=PARTICIPANT_WAIT_S):
+            self.waits_in_vain += 1
+            for p in behind():
+                del self._points[p]
+
     def step(self, now_ns: int, dt_ns: int) -> None:
         """One control period (called by ``run`` on the master's clock)."""
         t0 = time.perf_counter_ns()
         with self._lock:
+            self._await_others(now_ns)
+            self.sup.settle(now_ns)
             for number, event in self.sup.check(now_ns):
                 self._wheel_event(number, event)
             self._push_configs()

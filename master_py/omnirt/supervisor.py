@@ -14,6 +14,8 @@ from .messages import FAULT_ENCODER_STALL, FAULT_HAL, FAULT_WATCHDOG_DISABLE, Wh
 
 __all__ = ["WheelHealth", "Supervisor", "SERIOUS_FAULTS"]
 
+# Lockstep: states kept per wheel until their period (a wheel reports once per period or two).
+AHEAD_MAX = 8
 # Faults that make a wheel unhealthy. The watchdog ramp is a transient, not a fault of the wheel.
 SERIOUS_FAULTS = FAULT_WATCHDOG_DISABLE | FAULT_ENCODER_STALL | FAULT_HAL
 
@@ -28,13 +30,16 @@ class WheelHealth:
     lost: bool = True  # until the first state arrives
     was_up: bool = False
     states: int = field(default=0)
+    ahead: list[WheelState] = field(default_factory=list)  # lockstep: stamped at or after the period
 
 
 class Supervisor:
     """Tracks every wheel; ``check`` returns the status changes as human-readable events."""
 
-    def __init__(self, cfg: RobotConfig) -> None:
+    def __init__(self, cfg: RobotConfig, lockstep: bool = False) -> None:
+        """lockstep: states take effect at ``settle``, by their stamps (see there)."""
         self.wheels = [WheelHealth(w.number, w.name) for w in cfg.wheels]
+        self.lockstep = lockstep
         # Lost after wheel_lost_periods of the wheel's own report period (set per board).
         self._timeout_ns = [cfg.timeouts.wheel_lost_periods * 1_000_000_000 // cfg.report_hz_of(w.number)
                             for w in cfg.wheels]
@@ -44,10 +49,29 @@ class Supervisor:
         if not 1 <= msg.wheel <= len(self.wheels):
             return False
         w = self.wheels[msg.wheel - 1]
-        w.state = msg
+        if self.lockstep:
+            if len(w.ahead) >= AHEAD_MAX:
+                del w.ahead[0]
+            w.ahead.append(msg)
+        else:
+            w.state = msg
         w.last_rx_ns = now_ns
         w.states += 1
         return True
+
+    def settle(self, now_ns: int) -> None:
+        """Lockstep: the period at ``now_ns`` sees, per wheel, its newest state stamped before
+        ``now_ns``; later ones wait for the next period. A slave reports on the tick the master
+        steps on, and whether that report beats the simulator's clock to the master is a race
+        between processes: without this the trajectory would depend on the machine's load, not
+        only on the inputs. (No-op on a real clock: there every state counts on arrival.)"""
+        for w in self.wheels:
+            if not w.ahead:
+                continue
+            due = [m for m in w.ahead if m.stamp_ns < now_ns]
+            if due:
+                w.state = due[-1]
+                w.ahead = [m for m in w.ahead if m.stamp_ns >= now_ns]
 
     def on_token(self, number: int, alive: bool) -> None:
         if 1 <= number <= len(self.wheels):
