@@ -58,6 +58,46 @@ class Summary:
         ])
 
 
+# Lockstep: how long the drive waits for the master's ack of a step it must have made (wall time)
+# before it takes the master for gone (until it acks again).
+MASTER_WAIT_S = 1.0
+
+
+class _Point:
+    """The tick a lockstep participant acts on next, from its acks on ``key``."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.value: int | None = None  # None: no ack seen (no participant, or taken for gone)
+        self._cond = threading.Condition()
+        self._sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        try:
+            ack = M.Clock.decode(sample.payload.to_bytes())
+        except M.DecodeError:
+            return
+        with self._cond:
+            self.value = ack.stamp_ns
+            self._cond.notify_all()
+
+    def wait_for(self, latest: "_Latest", stamped_from: int, timeout_s: float) -> M.Odometry | None:
+        """``latest``'s value once it is stamped at ``stamped_from`` or later: what the participant
+        sent at its tick ``stamped_from``. Not waited for when it acks no more (never joined, or
+        taken for gone); after ``timeout_s`` of wall time without it, it is taken for gone (dead)
+        until it acks again, and the value is whatever there is."""
+        with self._cond:
+            if self.value is None:
+                return latest.value
+        got = latest.wait(timeout_s, stamped_from)
+        if got is None or got.stamp_ns < stamped_from:
+            with self._cond:
+                self.value = None
+        return got
+
+    def close(self) -> None:
+        self._sub.undeclare()  # type: ignore[no-untyped-call]
+
+
 class _Latest:
     """Newest decoded message of one key, written by a Zenoh callback."""
 
@@ -82,9 +122,12 @@ class _Latest:
                 self.history.append(v)
             self._cond.notify_all()
 
-    def wait(self, timeout_s: float) -> M.Odometry | None:
+    def wait(self, timeout_s: float, stamped_from: int | None = None) -> M.Odometry | None:
+        """The newest value, once there is one (stamped at ``stamped_from`` or later, if given);
+        after ``timeout_s`` of wall time whatever there is."""
         with self._cond:
-            self._cond.wait_for(lambda: self.value is not None, timeout=timeout_s)
+            self._cond.wait_for(lambda: self.value is not None and (
+                stamped_from is None or self.value.stamp_ns >= stamped_from), timeout=timeout_s)
             return self.value
 
     def close(self) -> None:
@@ -116,16 +159,14 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
             "name": path.name,
             "points": [[x0 + c * px - s * py, y0 + s * px + c * py] for px, py in path.points]}))
         period = 1_000_000_000 // cfg.rates.control_hz
-        # Half a period after the master's steps: in lockstep the master then always has this
-        # period's twist when it runs, whatever the speed of the machine.
-        t0 = (clock.now_ns() // period + 1) * period + period // 2
+        master = _Point(session, cfg.key("clock", "sync", "master")) if isinstance(clock, SimTime) else None
         clock.join("drive")
+        t0 = _first_period(clock, period, stop, wait_s)
         truth.keep = True
         truth_start = truth.value
         errors: list[float] = []
         seq = 0
         nxt = t0
-        clock.wait_until(t0, stop, max_wall_s=wait_s)
         wall_last_progress = time.monotonic()
         while not stop.is_set():
             if not clock.wait_until(nxt, stop, max_wall_s=0.5):
@@ -138,7 +179,13 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
             t = (now - t0) / 1e9
             if t > path.duration:
                 break
+            # In lockstep the pose is the master's of the period just begun: the master sent it
+            # before its ack, and the simulator passed the master's step only after that ack;
+            # but the clock came from the simulator and can overtake it. So wait for it, while
+            # the master is there (a master that died sends none: see _Point).
             o = odom.value
+            if master is not None:
+                o = master.wait_for(odom, now - period // 2, MASTER_WAIT_S)
             assert o is not None
             rx, ry, rth, rvx, rvy, rw = placed(t)
             errors.append(math.hypot(rx - o.x, ry - o.y))
@@ -172,6 +219,33 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
         pub.undeclare()  # type: ignore[no-untyped-call]
         odom.close()
         truth.close()
+        if master is not None:
+            master.close()
+
+
+def _first_period(clock: TimeSource, period: int, stop: threading.Event, wait_s: float) -> int:
+    """The drive's first period, reached: half a period after the master's steps, so in lockstep
+    the master always has a period's twist when it runs, whatever the speed of the machine.
+
+    In lockstep the simulator counts a participant from its first ack on, and runs flat out until
+    that ack arrives: a start chosen before it could already be past, and the drive would then
+    begin on whatever tick it saw first. So the start is acked, and taken only when the clock
+    stands exactly on it (the simulator holds there for this drive); a start it ran past is
+    chosen again after the tick it holds at instead. The trajectory then depends on the inputs,
+    never on when the drive came in. TimeoutError after ``wait_s`` of wall time without it."""
+    deadline = time.monotonic() + wait_s
+    held = not isinstance(clock, SimTime)  # a real clock holds for nobody
+    while True:
+        t0 = (clock.now_ns() // period + 1) * period + period // 2
+        clock.ack(t0)
+        while not clock.wait_until(t0, stop, max_wall_s=0.5):
+            if stop.is_set():
+                return t0
+            if time.monotonic() > deadline:
+                raise TimeoutError("the robot's clock stopped (is the simulator running?)")
+            clock.ack(t0)  # re-announce: the simulator may have missed it
+        if held or clock.now_ns() == t0:
+            return t0
 
 
 def truth_errors(placed: Callable[[float], tuple[float, ...]], t0: int, duration: float, start: M.Odometry,
