@@ -547,6 +547,7 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test of the suite)")
     ap.add_argument("--skip-firmware", action="store_true")
     ap.add_argument("--skip-step", action="store_true")
+    ap.add_argument("--only", metavar="NAME", help="run only the step NAME (as printed: 'lockstep RTF', ...)")
     args = ap.parse_args()
     q = args.quick
     t0 = time.monotonic()
@@ -571,6 +572,12 @@ def main() -> int:
         steps.append(("serial line load", lambda: _serial.line_load(row, tmp, 2 if q else 5)))
         if not args.skip_step:
             steps.append(("slave step", slave_step))
+        if args.only is not None:
+            names = [name for name, _ in steps]
+            if args.only not in names:
+                print(f"bench/run: --only: no step {args.only!r}; the steps: {', '.join(names)}", file=sys.stderr)
+                return 2
+            steps = [(name, fn) for name, fn in steps if name == args.only]
         for name, fn in steps:
             print(f"bench/run: {name}...", file=sys.stderr, flush=True)
             fn()

@@ -569,7 +569,8 @@ def main(argv: list[str] | None = None) -> int:
             finally:
                 master.stop_wheels()
                 master.close()
-                log.info("stopped: zero setpoints sent")
+                log.info("stopped: zero setpoints sent%s", f"; lockstep participants waited for in vain "
+                         f"{master.waits_in_vain}" if use_sim else "")
     return 0
 
 
