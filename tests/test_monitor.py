@@ -188,8 +188,13 @@ def test_monitor_records_synthetic_robot(router: tuple[zenoh.Session, str], tmp_
         x, y, _ = robot.pose(0.01 * (ROUNDS - 1))
         scale = 1.02 if src == "truth" else 1.0
         assert math.hypot(last[0] - x * scale, last[1] - y * scale) < 0.015  # final pose drawn on stop
+        # The last pose drawn is the robot's at that sample's own stamp (under load the very last
+        # rounds can be dropped on the way, as the counts above allow).
         tx, ty, _ = pose[-1][0]
-        assert math.hypot(tx - x * scale, ty - y * scale) < 1e-3
+        t_last = rows(tab, f"/top/{src}/robot", "robot_time")[-1]
+        assert t_last >= (ROUNDS - 1 - 3) * DT_NS, t_last  # one of the last rounds
+        px, py, _ = robot.pose(t_last / 1e9)
+        assert math.hypot(tx - px * scale, ty - py * scale) < 1e-3
     cmd_vx = [r[0] for r in rows(tab, "/chassis/vx/cmd", "Scalars:scalars")]
     assert near(len(cmd_vx), ROUNDS // 5, 2) and all(abs(v - 0.3) < 1e-6 for v in cmd_vx)
     assert near(len(rows(tab, "/top/cmd", "Arrows3D:vectors")), 60, 3)

@@ -68,6 +68,7 @@ class _Point:
 
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self.value: int | None = None  # None: no ack seen (no participant, or taken for gone)
+        self.rejected = 0
         self._cond = threading.Condition()
         self._sub = session.declare_subscriber(key, self._on)
 
@@ -75,6 +76,7 @@ class _Point:
         try:
             ack = M.Clock.decode(sample.payload.to_bytes())
         except M.DecodeError:
+            self.rejected += 1
             return
         with self._cond:
             self.value = ack.stamp_ns
@@ -213,7 +215,7 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
                        rms_error_truth_m=rms(terr) if terr else None,
                        max_error_truth_m=max(terr) if terr else None,
                        distance_m=dist, odom_error_m=odom_err, odom_drift_pct=drift,
-                       rejected=odom.rejected + truth.rejected)
+                       rejected=odom.rejected + truth.rejected + (master.rejected if master is not None else 0))
     finally:
         clock.leave()
         pub.undeclare()  # type: ignore[no-untyped-call]

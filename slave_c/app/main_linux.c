@@ -620,6 +620,9 @@ int main(int argc, char **argv) {
                    (unsigned)c->flags);
     }
     int64_t period = 1000000000LL / (int64_t)pid_hz;
+    for (uint8_t i = 0; i < n; i++) {
+        app->stepped_ns[i] = INT64_MIN; /* no tick yet (sim time starts at 0) */
+    }
     int64_t next_step = om_hal_now_ns();
     while (!g_stop) {
         const bool realtime = app->args.clock == APP_CLOCK_REALTIME || app->realtime_ticks;

@@ -348,11 +348,18 @@ void test_om_wheel_setpoint_rx_OldStamp_DroppedWithStampCheck(void) {
 
 /* Lockstep: the master's setpoint of period T acts from tick T+1 on, whether it came before or
  * after the slave stepped tick T (two processes race for that). */
-void test_om_wheel_setpoint_apply_HoldAhead_ActsOnTheTickAfterItsStampWhoeverWins(void) {
+/* Lockstep as the slave runs it: stamps checked, setpoints held for their tick, running at 2 rad/s;
+ * returns the last seq sent. */
+static uint32_t lockstep_running(void) {
     om_wheel_set_stamp_check(&w, true);
     om_wheel_set_hold_ahead(&w, true);
     uint32_t seq = 0;
     run(100, &seq, 2.0f, OM_SETPOINT_ENABLE);
+    return seq;
+}
+
+void test_om_wheel_setpoint_apply_HoldAhead_ActsOnTheTickAfterItsStampWhoeverWins(void) {
+    uint32_t seq = lockstep_running();
     /* Early: the slave has stepped T-1 when the setpoint stamped T arrives. */
     om_wheel_setpoint_t sp = {.seq = ++seq, .stamp_ns = now + MS, .omega = 4.0f, .flags = OM_SETPOINT_ENABLE};
     TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
@@ -387,10 +394,7 @@ void test_om_wheel_setpoint_apply_HoldAhead_ActsOnTheTickAfterItsStampWhoeverWin
 
 /* A held setpoint dies with the session, as the applied one does. */
 void test_om_wheel_session_lost_HeldSetpoint_Forgotten(void) {
-    om_wheel_set_stamp_check(&w, true);
-    om_wheel_set_hold_ahead(&w, true);
-    uint32_t seq = 0;
-    run(100, &seq, 2.0f, OM_SETPOINT_ENABLE);
+    uint32_t seq = lockstep_running();
     om_wheel_setpoint_t sp = {.seq = ++seq, .stamp_ns = now + MS, .omega = 4.0f, .flags = OM_SETPOINT_ENABLE};
     TEST_ASSERT_EQUAL_INT(OM_OK, om_wheel_setpoint_apply(&w, now, &sp));
     om_wheel_session_lost(&w);
