@@ -69,3 +69,27 @@ def test_truthErrors_realOffset_measured_inTheOdometryFrame() -> None:
 def test_truthErrors_noTruth_noFigures() -> None:
     start = _odom(0, 0.0, 0.0, 0.0)
     assert truth_errors(lambda t: (0.0, 0.0, 0.0), 0, 1.0, start, start, None, None, []) == ([], None)
+
+
+def test_follow_lockstepNoMaster_timeoutSaysIsTheMasterRunning() -> None:
+    """On sim time with nobody publishing odometry, follow gives up with its own clear error
+    (a regression: the master's ack watcher was set up after the wait, and its clean-up then
+    raised UnboundLocalError instead)."""
+    import threading
+
+    import zenoh
+
+    from omnirt.config import load_robot
+    from omnirt.drive import follow
+    from omnirt.timesource import SimTime
+    from omnirt.zconf import router_config
+    from rig import SEED_SIM, free_port
+
+    cfg = load_robot(SEED_SIM)
+    with zenoh.open(router_config([f"tcp/127.0.0.1:{free_port()}"])) as s:
+        clock = SimTime(s, cfg.key("clock"))
+        try:
+            with pytest.raises(TimeoutError, match="is the master running"):
+                follow(s, cfg, builtin_path("square"), clock, threading.Event(), wait_s=0.2)
+        finally:
+            clock.close()

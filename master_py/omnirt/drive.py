@@ -144,6 +144,7 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
     odom = _Latest(session, cfg.key("odom"), M.Odometry)
     truth = _Latest(session, cfg.key("sim", "truth"), M.Odometry)
     pub = session.declare_publisher(cfg.key("cmd", "twist"), express=True)
+    master = _Point(session, cfg.key("clock", "sync", "master")) if isinstance(clock, SimTime) else None
     try:
         start = odom.wait(wait_s)
         if start is None:
@@ -161,7 +162,6 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
             "name": path.name,
             "points": [[x0 + c * px - s * py, y0 + s * px + c * py] for px, py in path.points]}))
         period = 1_000_000_000 // cfg.rates.control_hz
-        master = _Point(session, cfg.key("clock", "sync", "master")) if isinstance(clock, SimTime) else None
         clock.join("drive")
         t0 = _first_period(clock, period, stop, wait_s)
         truth.keep = True
