@@ -166,6 +166,31 @@ def test_supervisor_lockstep_periodSeesStatesStampedBeforeIt_laterOnesNext() -> 
     assert real.wheels[0].state is not None and real.wheels[0].state.seq == 2
 
 
+def test_supervisor_lockstep_lostByStamps_lateArrivalDelaysNothing() -> None:
+    """Lockstep: a wheel is lost three report periods after its last state's stamp, however late
+    that state arrived (arrival times depend on the machine's load; stamps do not)."""
+    sup = Supervisor(CFG, lockstep=True)
+    for n in range(1, 5):
+        sup.on_state(M.WheelState(wheel=n, stamp_ns=0), 0)
+    sup.settle(10 * MS)
+    assert sorted(sup.check(10 * MS)) == [(1, "up"), (2, "up"), (3, "up"), (4, "up")]
+    for n in (1, 2, 4):
+        sup.on_state(M.WheelState(wheel=n, stamp_ns=30 * MS), 30 * MS)
+    sup.on_state(M.WheelState(wheel=3, stamp_ns=0), 30 * MS)  # an old state, late: no news
+    sup.settle(31 * MS)
+    assert sup.check(31 * MS) == [(3, "lost")]
+    sup.on_state(M.WheelState(wheel=3, stamp_ns=40 * MS), 40 * MS)
+    sup.settle(40 * MS)
+    assert sup.check(40 * MS) == []  # stamped at the period: it counts at the next
+    sup.settle(50 * MS)
+    assert sup.check(50 * MS) == [(3, "back")]
+    for n in range(1, 5):
+        sup.on_state(M.WheelState(wheel=n, stamp_ns=60 * MS), 60 * MS)
+    assert sup.mark_lost(3) is True  # gone: what it sent before counts no more
+    sup.settle(70 * MS)
+    assert sup.check(70 * MS) == [] and sup.lost_mask() == 0b0100
+
+
 def test_supervisor_faultBits_markWheelFaulted() -> None:
     sup = Supervisor(CFG)
     sup.on_state(M.WheelState(wheel=2, faults=M.FAULT_WATCHDOG_RAMP), 0)

@@ -151,7 +151,8 @@ def test_ros2_twistStampedDrivesTheRobot_odometryAgreesWithOmnirts(rig: FaultRig
             rig.clock.wait_until(rig.clock.now + 50 * MS)
         wait_wall(lambda: any(decode_odometry(p)["pose"][0] > 0.2 for p, _ in odom.items()), 30,
                   "ROS odometry past 20 cm")
-        got = [decode_odometry(p) for p, _ in odom.items()]
+        items = odom.items()  # one snapshot: samples keep arriving while the test reads
+        got = [decode_odometry(p) for p, _ in items]
         last = got[-1]
         assert last["frame"] == "odom" and last["child"] == "base_link" and last["size"] == 724
         assert last["pose_cov"][0] == 0.001 and last["pose_cov"][35] == 0.01
@@ -165,8 +166,8 @@ def test_ros2_twistStampedDrivesTheRobot_odometryAgreesWithOmnirts(rig: FaultRig
             assert 2 * math.atan2(g["pose"][5], g["pose"][6]) == pytest.approx(math.remainder(o.theta, math.tau), abs=1e-9)
             assert g["twist"][0] == pytest.approx(o.vx)
         # Attachments on what omnirt publishes: sequence numbers from 1, one 16-byte GID.
-        atts = [struct.unpack("<qqB16s", a) for _, a in odom.items() if a is not None]
-        assert len(atts) == len(odom.items()) and [a[0] for a in atts] == list(range(atts[0][0], atts[0][0] + len(atts)))
+        atts = [struct.unpack("<qqB16s", a) for _, a in items if a is not None]
+        assert len(atts) == len(items) and [a[0] for a in atts] == list(range(atts[0][0], atts[0][0] + len(atts)))
         assert len({a[3] for a in atts}) == 1 and all(a[2] == 16 for a in atts)
         assert joints.items(), "no joint_states"
         # Bad cmd_vel: malformed CDR, and a good one without the attachment, dropped and counted.

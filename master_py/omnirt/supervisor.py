@@ -2,7 +2,8 @@
 
 A wheel is lost when its WheelState has not arrived for ``wheel_lost_periods`` report periods
 (master clock), or at once when its liveliness token vanishes. It is back when states arrive
-again. Times are ns of the master's clock, passed in by the caller.
+again. Times are ns of the master's clock, passed in by the caller. In lockstep "arrived" is
+judged by the states' own stamps, not by when they came (see ``settle``).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ class Supervisor:
             w.ahead.append(msg)
         else:
             w.state = msg
-        w.last_rx_ns = now_ns
+            w.last_rx_ns = now_ns
         w.states += 1
         return True
 
@@ -64,13 +65,16 @@ class Supervisor:
         ``now_ns``; later ones wait for the next period. A slave reports on the tick the master
         steps on, and whether that report beats the simulator's clock to the master is a race
         between processes: without this the trajectory would depend on the machine's load, not
-        only on the inputs. (No-op on a real clock: there every state counts on arrival.)"""
+        only on the inputs. For the same reason a state counts as received at its stamp, not at its
+        arrival: the period at which a silent wheel is lost must not depend on how late its last
+        states came. (No-op on a real clock: there every state counts on arrival.)"""
         for w in self.wheels:
             if not w.ahead:
                 continue
             due = [m for m in w.ahead if m.stamp_ns < now_ns]
             if due:
                 w.state = due[-1]
+                w.last_rx_ns = w.state.stamp_ns
                 w.ahead = [m for m in w.ahead if m.stamp_ns >= now_ns]
 
     def on_token(self, number: int, alive: bool) -> None:
@@ -95,6 +99,7 @@ class Supervisor:
         w = self.wheels[number - 1]
         w.token = False
         w.last_rx_ns = None
+        w.ahead.clear()  # lockstep: what it said before it went counts no more
         if w.lost:
             return False
         w.lost = True
