@@ -7,7 +7,8 @@ Every comparison is against a baseline measured in the same run, on the same mac
      100 Hz, so this includes up to one report period);
   2. master loop period/jitter at 100 Hz and 1 kHz, realtime (monotonic), telemetry on, four real
      C slaves on the realtime sim (Status.loop_period_us / loop_jitter_us);
-  3. lockstep real-time factor, sim + four C slaves, without and with the master participant;
+  3. lockstep real-time factor, sim + four C slaves, without and with the master participant, for
+     each placement of the sim's traffic, and the CPU per tick of each process;
   4. firmware flash/RAM per board file (slave_c/firmware/build-firmware), the QEMU image's
      session open time after reset, setpoint → applied in QEMU (round trip), and instructions per
      control step (bench/slave_step, callgrind);
@@ -242,6 +243,30 @@ def _cpu_s(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _children() -> dict[int, str]:
+    """This process's children that make up a rig, by role: sim, master, slaves (all four)."""
+    me = os.getpid()
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            raw = Path(f"/proc/{d}/stat").read_text()
+            argv = Path(f"/proc/{d}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if int(raw[raw.rindex(")") + 2:].split()[1]) != me:
+            continue
+        words = [a.decode(errors="replace") for a in argv]
+        if any(w.endswith("omnirt-slave") for w in words):
+            out[int(d)] = "slaves"
+        elif "omnisim" in words or "sim" in words:
+            out[int(d)] = "sim"
+        elif "master" in words:
+            out[int(d)] = "master"
+    return out
+
+
 def _tree_cpu(pid: int) -> float:
     """utime+stime of a process and its threads (the /proc stat of the process covers threads)."""
     try:
@@ -287,38 +312,66 @@ def realtime_run(tmp: Path, control_hz: int, seconds: float, cpu: bool) -> None:
 # -- 3. lockstep real-time factor ---------------------------------------------------------------
 
 def lockstep_rtf(tmp: Path, seconds: float) -> None:
-    """Lockstep flat out: sim + four C slaves with no master (the test's Python router), with the
-    master participating and the sim's traffic through the master's router (as before the sim
-    hosted its own), and with the sim's own router (what up --sim does), spread and on one CPU."""
+    """Lockstep flat out: sim + four C slaves with no master (the test's Python router), then with
+    the master participating, for each placement of the sim's encoder and drive traffic: through
+    the master's router (as before the sim hosted its own), the sim's own router, and the slaves
+    joined to the sim's lane itself (what up --sim does), spread and on one CPU; and where each
+    configuration's CPU goes, per tick and per process."""
     from rig import Rig, robot_copy
-    results = {}
+    results: dict[tuple[bool, str, bool], float] = {}
+    costs: dict[tuple[bool, str, bool], tuple[dict[str, float], float]] = {}
     cpus = os.sched_getaffinity(0)
-    configs = ((False, True, False), (True, False, False), (True, True, False), (True, False, True),
-               (True, True, True))  # (with master, sim's own router, one CPU)
-    for with_master, own, one_cpu in configs:
-        work = tmp / f"ls-{with_master}-{own}-{one_cpu}"
+    configs = [(False, "robot", False), (False, "lane", False)] + \
+        [(True, where, one) for where in ("robot", "router", "lane") for one in (False, True)]
+    for with_master, where, one_cpu in configs:
+        work = tmp / f"ls-{with_master}-{where}-{one_cpu}"
         work.mkdir()
         if one_cpu:
             set_affinity({max(cpus)})
         try:
-            with Rig(robot_copy(work), work, with_master=with_master, sim_router=own) as rig:
+            with Rig(robot_copy(work), work, with_master=with_master, sim_router=where != "robot",
+                     sim_lane=where == "lane") as rig:
                 clock = rig.clock
                 clock.wait_until(100_000_000, timeout=60)
+                dep = rig._deployment
+                kids = ({p.pid: "slaves" if p.kind == "slave" else p.kind for p in dep.state.processes}  # type: ignore[attr-defined]
+                        if dep is not None else _children())
+                c0 = {pid: _tree_cpu(pid) for pid in kids}
+                me0 = _tree_cpu(os.getpid())
                 t0, s0 = time.monotonic(), clock.now
                 while time.monotonic() - t0 < seconds:
                     time.sleep(0.1)
-                results[with_master, own, one_cpu] = (clock.now - s0) / 1e9 / (time.monotonic() - t0)
+                wall, sim_ns = time.monotonic() - t0, clock.now - s0
+                results[with_master, where, one_cpu] = sim_ns / 1e9 / wall
+                ticks = sim_ns / (rig.cfg.rates.sim_dt_ms * 1e6)
+                per: dict[str, float] = {"observer": (_tree_cpu(os.getpid()) - me0) / ticks * 1e6}
+                for pid, role in kids.items():
+                    per[role] = per.get(role, 0.0) + (_tree_cpu(pid) - c0[pid]) / ticks * 1e6
+                costs[with_master, where, one_cpu] = (per, wall / ticks * 1e6)
         finally:
             set_affinity(cpus)
-    base = results[False, True, False]
+    base = results[False, "robot", False]
+    labels = {"robot": "sim traffic through the master's router", "router": "the sim's own router",
+              "lane": "slaves on the sim's lane (up --sim)"}
     row("lockstep real-time factor, sim + 4 C slaves (Python test router, no master)",
         f"{base:.2f}× real time", "baseline")
-    for own, label in ((False, "sim traffic through the master's router"), (True, "the sim's own router")):
+    r = results[False, "lane", False]
+    row("lockstep real-time factor, sim + 4 C slaves on the sim's lane (no master)", f"{r:.2f}× real time",
+        f"× {r / base:.2f}")
+    for where, label in labels.items():
         for one_cpu in (False, True):
-            r = results[True, own, one_cpu]
-            where = "every process on one CPU" if one_cpu else "spread"
-            row(f"lockstep real-time factor, + master participant, {label}, {where}",
+            r = results[True, where, one_cpu]
+            place = "every process on one CPU" if one_cpu else "spread"
+            row(f"lockstep real-time factor, + master participant, {label}, {place}",
                 f"{r:.2f}× real time", f"× {r / base:.2f} of no master")
+    # Where a tick's time goes: CPU per tick of each process (all its threads), against the wall
+    # time per tick. Less CPU than wall time on one CPU means the chain waits (wake-ups, timers).
+    for (with_master, where, one_cpu), (per, wall_us) in costs.items():
+        what = labels[where] if with_master else ("Python test router" if where == "robot" else "slaves on the sim's lane")
+        label = f"{'master' if with_master else 'no master'}, {what}, {'one CPU' if one_cpu else 'spread'}"
+        parts = ", ".join(f"{role} {us:.0f}" for role, us in sorted(per.items(), key=lambda x: -x[1]))
+        row(f"lockstep CPU per tick (µs), {label}", f"{parts}; total {sum(per.values()):.0f} in {wall_us:.0f} of wall",
+            "")
 
 
 def _cpu_s(pid: int) -> float:
@@ -333,14 +386,16 @@ def _cpu_s(pid: int) -> float:
 
 def idle_cost(tmp: Path, seconds: float) -> None:
     """The simulated robot standing still at real time (up --sim, --speed 1): CPU of the master
-    and of the sim, with the sim's traffic through the master's router and on the sim's own."""
+    and of the sim, with the sim's traffic through the master's router, on the sim's own router,
+    and with the slaves on the sim's lane (what up --sim does now)."""
     from omnirt import deploy
     from rig import robot_copy
     got = {}
-    for own in (False, True):
-        work = tmp / f"idle-{own}"
+    for where in ("robot", "router", "lane"):
+        work = tmp / f"idle-{where}"
         work.mkdir()
-        dep = deploy.up(robot_copy(work), sim=True, run_dir=work / "run", sim_speed=1.0, sim_router=own)
+        dep = deploy.up(robot_copy(work), sim=True, run_dir=work / "run", sim_speed=1.0,
+                        sim_router=where != "robot", sim_lane=where == "lane")
         try:
             pids = {p.name: p.pid for p in dep.state.processes}
             time.sleep(1.0)  # past start-up: config pushes, first sessions
@@ -349,13 +404,17 @@ def idle_cost(tmp: Path, seconds: float) -> None:
             time.sleep(seconds)  # sampling window of a CPU meter, not a wait for an event
             dt = time.monotonic() - t0
             b = {n: _cpu_s(p) for n, p in pids.items()}
-            got[own] = {n: 100 * (b[n] - a[n]) / dt for n in pids}
+            got[where] = {n: 100 * (b[n] - a[n]) / dt for n in pids}
         finally:
             dep.down()
-    for own, label in ((False, "sim traffic through the master's router (before)"), (True, "the sim's own router")):
-        c = got[own]
+    for where, label in (("robot", "sim traffic through the master's router (before)"),
+                         ("router", "the sim's own router"), ("lane", "slaves on the sim's lane (up --sim)")):
+        c = got[where]
         slaves = sum(v for n, v in c.items() if n.startswith(("slave", "board")))
-        ratio = "baseline" if not own else f"master × {c['master'] / got[False]['master']:.2f}"
+        base = got["robot"]
+        ratio = ("baseline" if where == "robot" else
+                 f"master × {c['master'] / base['master']:.2f}, all × "
+                 f"{sum(c.values()) / sum(base.values()):.2f}")
         row(f"standing still at 1× (up --sim): CPU of master / sim / all slaves, {label}",
             f"{c['master']:.0f} % / {c['sim']:.0f} % / {slaves:.0f} %", ratio)
 

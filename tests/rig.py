@@ -197,9 +197,15 @@ class Rig:
     """Sim + C slaves (+ master) for one robot config; a context manager that always cleans up."""
 
     def __init__(self, cfg_path: Path, work: Path, *, with_master: bool = False,
-                 faults: Sequence[str] = (), slave_args: Sequence[str] = (), sim_router: bool = True) -> None:
+                 faults: Sequence[str] = (), slave_args: Sequence[str] = (), sim_router: bool = True,
+                 sim_lane: bool | None = None) -> None:
         self.cfg_path = cfg_path
         self.sim_router = sim_router  # with_master: the sim hosts its own router (deploy's default)
+        # The slaves' sim HAL joins the sim's lane directly (omnirt sim --lane-listen); None: as
+        # deploy does with the master (when the lane is built), not without it (the test plays
+        # the master and watches the drives on the robot's router).
+        self._sim_lane = sim_lane
+        self.sim_lane = f"tcp/127.0.0.1:{free_port()}" if sim_lane else None
         self.cfg: RobotConfig = load_robot(cfg_path)
         self.work = work
         self.with_master = with_master
@@ -227,12 +233,15 @@ class Rig:
     def slave_argv(self, n: int) -> list[str]:
         return [str(BUILD / "omnirt-slave"), "--robot", self.cfg.name, "--prefix", self.cfg.prefix,
                 "--wheel", str(n), "--connect", self.endpoint, "--hal", "sim",
+                *(("--sim-connect", self.sim_lane) if self.sim_lane else ()),
                 *board_login(self.cfg, self.cfg.board_of(n).name), *self.slave_args]
 
     def sim_argv(self) -> list[str]:
         argv = [sys.executable, "-m", "omnisim", "--robot", str(self.cfg_path), "--endpoint", self.endpoint]
         for f in self.faults:
             argv += ["--fault", f]
+        if self.sim_lane:
+            argv += ["--lane-listen", self.sim_lane]
         return argv
 
     def __enter__(self) -> "Rig":
@@ -240,11 +249,14 @@ class Rig:
             if self.with_master:
                 from omnirt import deploy
                 self._deployment = deploy.up(self.cfg_path, sim=True, run_dir=self.work / "run",
-                                             endpoint=self.endpoint, sim_router=self.sim_router)
+                                             endpoint=self.endpoint, sim_router=self.sim_router,
+                                             sim_lane=self._sim_lane)
                 if self.faults:
                     raise ValueError("faults need with_master=False (deploy starts the sim without them)")
             else:
                 self.router = zenoh.open(robot_router_config(self.cfg, [self.endpoint]))
+                if self.sim_lane:  # the slaves join the sim's lane: the sim first
+                    self.start("sim", self.sim_argv())
                 for b in self.cfg.boards:
                     if b.implied:
                         self.start(f"slave-{b.wheels[0]}", self.slave_argv(b.wheels[0]))
@@ -256,7 +268,8 @@ class Rig:
                     if b.messages == "board":
                         argv += ["--board", b.name]
                     self.start(f"board-{b.name}", argv)
-                self.start("sim", self.sim_argv())
+                if not self.sim_lane:
+                    self.start("sim", self.sim_argv())
             self.session = zenoh.open(part_config(self.cfg, self.role, self.endpoint))
             self.clock = SimClock(self.session, self.cfg.key("clock"))
             self.truth = Series(self.session, self.cfg.key("sim", "truth"), M.Odometry.decode)

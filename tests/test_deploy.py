@@ -130,11 +130,12 @@ def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str
     assert r.returncode == 0, r.stdout + r.stderr
     st = _state(run_dir)
     names = [p["name"] for p in st["processes"]]
-    # the simulator before the slaves: their sim HAL joins its own router
+    # the simulator before the slaves: their sim HAL joins its lane (the C lane is built here)
     assert names == ["master", "sim", "slave-1", "slave-2", "slave-3", "slave-4"]
     assert st["robot"] == "seed" and st["endpoint"] == f"tcp/127.0.0.1:{port}"
     sim_argv = st["processes"][1]["argv"]
-    sim_ep = sim_argv[sim_argv.index("--listen") + 1]
+    assert "--listen" not in sim_argv  # no router of its own: none is needed between them
+    sim_ep = sim_argv[sim_argv.index("--lane-listen") + 1]
     assert all(p["argv"][p["argv"].index("--sim-connect") + 1] == sim_ep for p in st["processes"][2:])
     assert sim_argv[sim_argv.index("--speed") + 1] == "1"  # real time unless told otherwise
     for p in st["processes"]:

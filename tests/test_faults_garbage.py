@@ -106,7 +106,7 @@ def _wheel_field(cls: type, wheel: int) -> Callable[[list[object]], None]:
 
 def test_garbageOnEveryKey_countedNothingCrashesRobotStillDrives(tmp_path: Path) -> None:
     rng = random.Random(10)
-    with FaultRig(tmp_path, client=False) as rig:
+    with FaultRig(tmp_path, client=False, sim_lane=False) as rig:  # forges encoders on the sim's router
         cfg = rig.cfg
         s = rig.session
         assert s is not None

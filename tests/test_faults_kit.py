@@ -47,8 +47,12 @@ def client_mode(port: int) -> Callable[[str], str]:
 class FaultRig:
     """Deployment + recording session; a context manager that always brings everything down."""
 
-    def __init__(self, work: Path, *, client: bool, edit: Callable[[str], str] | None = None) -> None:
+    def __init__(self, work: Path, *, client: bool, edit: Callable[[str], str] | None = None,
+                 sim_lane: bool | None = None) -> None:
+        """sim_lane: as deploy.up's (None: the slaves join the sim's lane when it is built); a test
+        that watches or forges the sim's encoders and drives on a router needs False."""
         self.work = work
+        self.sim_lane = sim_lane
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         edits = [f for f in (client_mode(self.port) if client else None, edit) if f is not None]
@@ -66,7 +70,7 @@ class FaultRig:
     def __enter__(self) -> "FaultRig":
         try:
             self.dep = deploy.up(self.cfg_path, sim=True, run_dir=self.work / "run",
-                                 wait_healthy_s=UP_TIMEOUT_S)
+                                 wait_healthy_s=UP_TIMEOUT_S, sim_lane=self.sim_lane)
             self.open_session()
         except BaseException:
             self.__exit__()
@@ -116,6 +120,8 @@ class FaultRig:
         """Where the simulated motors' and encoders' traffic runs: the sim's own router
         (``omnirt sim --listen``, as ``up --sim`` starts it), else the robot's."""
         argv = self.proc("sim").argv
+        assert "--lane-listen" not in argv, "the slaves are on the sim's lane: no router carries their traffic " \
+            "(FaultRig(sim_lane=False) to watch it)"
         return local_endpoint(argv[argv.index("--listen") + 1]) if "--listen" in argv else self.endpoint
 
     def hal_session(self) -> zenoh.Session:

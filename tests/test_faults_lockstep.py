@@ -25,7 +25,8 @@ SPEED = 0.8  # m/s forward: 11.3 rad/s at every wheel of the seed robot
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FaultRig]:
-    with FaultRig(tmp_path_factory.mktemp("faults"), client=True) as r:
+    # sim_lane=False: the tests watch the sim's drives on its router
+    with FaultRig(tmp_path_factory.mktemp("faults"), client=True, sim_lane=False) as r:
         yield r
 
 

@@ -1,6 +1,7 @@
 """The whole robot in lockstep reproduces a recorded trajectory bit for bit (issue: headless tests
 at speed). Real processes on real Zenoh sessions, as `omnirt-deploy up --sim` starts them (the
-master with its embedded router, four C slaves, the simulator on its own router), and a driver
+master with its embedded router, four C slaves whose sim HAL joins the simulator's lane
+directly), and a driver
 that follows a path on the robot's clock as a lockstep participant. Every float of the
 simulator's ground truth over the drive must equal the one in tests/data/golden_truth.json,
 recorded by this same test (``OMNIRT_RECORD_GOLDEN=1``) before any work on lockstep speed.
@@ -29,10 +30,13 @@ GOLDEN = Path(__file__).parent / "data" / "golden_truth.json"
 FIELDS = ("x", "y", "theta", "vx", "vy", "omega", "distance")
 
 
-def _drive_truth(tmp_path: Path, sim_router: bool) -> list[list[float]]:
+def _drive_truth(tmp_path: Path, placement: str) -> list[list[float]]:
     """The truth samples over one drive of a short figure-eight: [t since the drive's first
-    sample (s), *FIELDS] per sample, floats exactly as the simulator sent them."""
-    with Rig(robot_copy(tmp_path), tmp_path, with_master=True, sim_router=sim_router) as rig:
+    sample (s), *FIELDS] per sample, floats exactly as the simulator sent them. placement: where
+    the simulator's encoder and drive traffic goes: "lane" (the slaves join the sim's lane),
+    "router" (the sim's own router), "robot" (the master's router)."""
+    with Rig(robot_copy(tmp_path), tmp_path, with_master=True, sim_router=placement != "robot",
+             sim_lane=placement == "lane") as rig:
         s = rig.session
         assert s is not None
         truths = Series(s, rig.cfg.key("sim", "truth"), M.Odometry.decode)
@@ -43,6 +47,10 @@ def _drive_truth(tmp_path: Path, sim_router: bool) -> list[list[float]]:
         finally:
             clock.close()
         assert summary.distance_m > 1.0, summary.table()
+    # The placement asked for is the one that ran: the sim's exit line names its direct links.
+    summary_line = [x for x in (tmp_path / "run" / "logs" / "sim.log").read_text().splitlines() if " ticks, " in x]
+    assert summary_line, "no exit line from the simulator"
+    assert ("direct links 4 on " in summary_line[-1]) == (placement == "lane"), summary_line[-1]
     got: list[M.Odometry] = truths.snapshot()  # type: ignore[assignment]
     # The base rests exactly until the drive moves it: the first moving sample starts the record.
     start = next(i for i, x in enumerate(got) if x.distance > 0.0)
@@ -58,7 +66,7 @@ def _drive_truth(tmp_path: Path, sim_router: bool) -> list[list[float]]:
 
 
 def test_lockstep_wholeRobot_followsPath_truthBitForBitAsRecorded(tmp_path: Path) -> None:
-    got = _drive_truth(tmp_path, sim_router=True)
+    got = _drive_truth(tmp_path, "lane")
     if os.environ.get("OMNIRT_RECORD_GOLDEN") == "1":
         GOLDEN.parent.mkdir(exist_ok=True)
         GOLDEN.write_text(json.dumps({"fields": ["t", *FIELDS], "samples": got}, indent=0) + "\n")
@@ -69,6 +77,13 @@ def test_lockstep_wholeRobot_followsPath_truthBitForBitAsRecorded(tmp_path: Path
 
 
 def test_lockstep_simTrafficThroughMastersRouter_sameTruth(tmp_path: Path) -> None:
-    """The other placement of the simulator's traffic: the same trajectory, bit for bit."""
+    """Another placement of the simulator's traffic: the same trajectory, bit for bit."""
     want = json.loads(GOLDEN.read_text())["samples"]
-    assert _drive_truth(tmp_path, sim_router=False) == want
+    assert _drive_truth(tmp_path, "robot") == want
+
+
+def test_lockstep_simTrafficOnSimsOwnRouter_sameTruth(tmp_path: Path) -> None:
+    """The placement before the slaves joined the lane (and without the C lane's listener): the
+    simulator's own router between them. The same trajectory, bit for bit."""
+    want = json.loads(GOLDEN.read_text())["samples"]
+    assert _drive_truth(tmp_path, "router") == want

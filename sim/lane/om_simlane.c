@@ -10,12 +10,27 @@
  * eclipse-zenoh session. Single-threaded: one caller thread owns an om_simlane_t.
  *
  * No heap: the caller allocates om_simlane_size() bytes (Python: a ctypes buffer).
+ *
+ * With om_simlane_listen() the lane also takes zw clients directly (omnirt-slave --sim-connect
+ * to the lane's own locator): a wheel whose slave subscribed to its encoder on such a link gets
+ * it there, one hop instead of two through a router, and its drives come back the same way.
+ * The other wheels' encoders still go to the router. Linux only (poll, accept4), as the sim is.
  */
 
+#define _GNU_SOURCE /* accept4 */
 #include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <string.h>
+
+#include <errno.h>
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+#include <arpa/inet.h>
 
 #include "omni/om_err.h"
 #include "omni/om_msg.h"
@@ -27,10 +42,36 @@
 /* Error codes of this library (beside zw's). */
 #define OMSL_ERR_ARG (-1)
 
+#define OMSL_MAX_LINKS 8     /* direct links (one per slave process) */
+#define OMSL_LINK_SUBS 8      /* subscribers a direct peer may declare */
+#define OMSL_FULL_POLL_MS 50u /* every session's timers (keep-alive, lease) at least this often */
+
 /* Counters, in the order om_simlane_counters() writes them. */
-enum { C_DRIVES, C_STALE, C_BAD_LENGTH, C_BAD_VERSION, C_BAD_VALUE, C_LINK, C_COUNT };
+enum {
+    C_DRIVES,
+    C_STALE,
+    C_BAD_LENGTH,
+    C_BAD_VERSION,
+    C_BAD_VALUE,
+    C_LINK,
+    C_LINKS_ACCEPTED,
+    C_LINKS_REFUSED, /* connections that were not a zw client's handshake, or found no slot */
+    C_COUNT
+};
+
+struct om_simlane;
 
 typedef struct {
+    bool used;
+    struct om_simlane *lane;
+    uint32_t sub_id[OMSL_LINK_SUBS]; /* the peer's subscribers (0: free slot) */
+    uint32_t sub_mask[OMSL_LINK_SUBS]; /* the wheels whose encoder key each one matches */
+    uint32_t wants;                    /* OR of sub_mask */
+    bool held;                         /* puts gathered for this tick's batch */
+    zw_session_t zs;
+} omsl_link_t;
+
+typedef struct om_simlane {
     zw_session_t zs;
     unsigned n;       /* wheels, numbered 1..n */
     size_t base_len;  /* strlen(base) */
@@ -43,6 +84,11 @@ typedef struct {
     float duty[OMSL_MAX_WHEELS];
     uint8_t enabled[OMSL_MAX_WHEELS];
     uint32_t counters[C_COUNT];
+    int listen_fd;    /* -1: no direct links */
+    uint32_t direct;  /* wheels served on a direct link */
+    uint64_t full_poll_ms;
+    char enc_key[OMSL_MAX_WHEELS][ZW_MAX_KEY_LEN + 1];
+    omsl_link_t links[OMSL_MAX_LINKS];
 } om_simlane_t;
 
 _Static_assert(OMSL_MAX_WHEELS <= 32, "answered is a 32-bit mask");
@@ -123,6 +169,7 @@ int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsi
         return OMSL_ERR_ARG;
     }
     memset(l, 0, sizeof *l);
+    l->listen_fd = -1;
     l->base_len = strlen(base);
     if (l->base_len == 0 || l->base_len > OMSL_BASE_CAP) {
         return OMSL_ERR_ARG;
@@ -159,6 +206,7 @@ int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsi
         }
         key[p++] = (char)('0' + (i + 1u) % 10u);
         memcpy(key + p, "/encoder", 9);
+        memcpy(l->enc_key[i], key, p + 9u);
         rc = zw_declare_keyexpr(&l->zs, key, &l->enc_id[i]);
     }
     if (rc < 0) {
@@ -166,6 +214,185 @@ int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsi
         return rc;
     }
     return 0;
+}
+
+/* ---- direct links ---------------------------------------------------------------------- */
+
+static void recount(om_simlane_t *l) {
+    uint32_t d = 0;
+    for (unsigned k = 0; k < OMSL_MAX_LINKS; k++) {
+        if (l->links[k].used) {
+            d |= l->links[k].wants;
+        }
+    }
+    l->direct = d;
+}
+
+/* The peer of a link declared (key != NULL) or undeclared a subscriber. */
+static void on_peer_subscriber(void *ctx, uint32_t id, const char *key, size_t key_len) {
+    omsl_link_t *k = (omsl_link_t *)ctx;
+    om_simlane_t *l = k->lane;
+    unsigned slot = OMSL_LINK_SUBS;
+    for (unsigned j = 0; j < OMSL_LINK_SUBS; j++) {
+        if (k->sub_id[j] == id && id != 0u) {
+            slot = j; /* a re-declaration replaces, an undeclaration frees */
+            break;
+        }
+        if (k->sub_id[j] == 0u && slot == OMSL_LINK_SUBS && key != NULL) {
+            slot = j;
+        }
+    }
+    if (slot == OMSL_LINK_SUBS) {
+        return; /* an undeclaration of nothing, or too many subscribers: those get nothing */
+    }
+    uint32_t mask = 0;
+    for (unsigned i = 0; key != NULL && i < l->n; i++) {
+        if (zw_key_matches(key, key_len, l->enc_key[i], strlen(l->enc_key[i]))) {
+            mask |= 1u << i;
+        }
+    }
+    k->sub_id[slot] = key != NULL ? id : 0u;
+    k->sub_mask[slot] = mask;
+    k->wants = 0;
+    for (unsigned j = 0; j < OMSL_LINK_SUBS; j++) {
+        k->wants |= k->sub_mask[j];
+    }
+    recount(l);
+}
+
+static void link_close(om_simlane_t *l, omsl_link_t *k) {
+    zw_close(&k->zs);
+    k->used = false;
+    k->wants = 0;
+    recount(l);
+}
+
+/* Take every connection waiting on the listener: answer its handshake, subscribe to drives. */
+static void accept_links(om_simlane_t *l) {
+    for (;;) {
+        const int fd = accept4(l->listen_fd, NULL, NULL, SOCK_NONBLOCK | SOCK_CLOEXEC);
+        if (fd < 0) {
+            return; /* EAGAIN: no more (or a transient error: the peer dials again) */
+        }
+        int one = 1;
+        (void)setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+        omsl_link_t *k = NULL;
+        for (unsigned j = 0; j < OMSL_MAX_LINKS && k == NULL; j++) {
+            if (!l->links[j].used) {
+                k = &l->links[j];
+            }
+        }
+        if (k == NULL) {
+            (void)close(fd); /* full: the peer retries, and may find a slot freed by then */
+            l->counters[C_LINKS_REFUSED]++;
+            continue;
+        }
+        memset(k->sub_id, 0, sizeof k->sub_id);
+        memset(k->sub_mask, 0, sizeof k->sub_mask);
+        k->wants = 0;
+        k->held = false;
+        k->lane = l;
+        zw_options_t opts;
+        zw_options_default(&opts);
+        opts.connect_timeout_ms = 500u; /* a peer that dialled and says nothing holds the tick no longer */
+        opts.on_peer_subscriber = on_peer_subscriber;
+        opts.peer_subscriber_ctx = k;
+        if (zw_accept(&k->zs, fd, &opts, zw_plat_now_ms()) < 0) {
+            l->counters[C_LINKS_REFUSED]++; /* zw_accept closed it */
+            continue;
+        }
+        char pattern[ZW_MAX_KEY_LEN + 1];
+        memcpy(pattern, l->base, l->base_len);
+        memcpy(pattern + l->base_len, "/*/drive", 9);
+        uint32_t sub = 0;
+        if (zw_declare_subscriber(&k->zs, pattern, on_drive, l, &sub) < 0) {
+            zw_close(&k->zs);
+            l->counters[C_LINKS_REFUSED]++;
+            continue;
+        }
+        k->used = true;
+        l->counters[C_LINKS_ACCEPTED]++;
+    }
+}
+
+/**
+ * Listen on host:port (IPv4, e.g. "127.0.0.1"; port 0 = any free one) for zw clients that join
+ * the lane directly. Returns the port listened on (> 0), or OMSL_ERR_ARG / a negative errno.
+ */
+int om_simlane_listen(om_simlane_t *l, const char *host, unsigned port) {
+    if (l == NULL || host == NULL || port > 65535u || l->listen_fd >= 0) {
+        return OMSL_ERR_ARG;
+    }
+    struct sockaddr_in a;
+    memset(&a, 0, sizeof a);
+    a.sin_family = AF_INET;
+    a.sin_port = htons((uint16_t)port);
+    if (inet_pton(AF_INET, host, &a.sin_addr) != 1) {
+        return OMSL_ERR_ARG;
+    }
+    const int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    if (fd < 0) {
+        return -errno;
+    }
+    int one = 1;
+    (void)setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    socklen_t len = sizeof a;
+    if (bind(fd, (const struct sockaddr *)&a, sizeof a) != 0 || listen(fd, OMSL_MAX_LINKS) != 0 ||
+        getsockname(fd, (struct sockaddr *)&a, &len) != 0) {
+        const int e = errno;
+        (void)close(fd);
+        return -e;
+    }
+    l->listen_fd = fd;
+    return (int)ntohs(a.sin_port);
+}
+
+/* One receive pass over the router session, every direct link and the listener, waiting at
+ * most timeout_ms for any of them. */
+static void poll_all(om_simlane_t *l, uint32_t timeout_ms) {
+    struct pollfd fds[2 + OMSL_MAX_LINKS];
+    omsl_link_t *who[2 + OMSL_MAX_LINKS];
+    nfds_t n = 0;
+    fds[n].fd = l->listen_fd;
+    fds[n].events = POLLIN;
+    who[n++] = NULL;
+    const bool router_up = zw_is_connected(&l->zs);
+    if (router_up) {
+        fds[n].fd = l->zs.sock.fd;
+        fds[n].events = POLLIN;
+        who[n++] = NULL;
+    }
+    for (unsigned j = 0; j < OMSL_MAX_LINKS; j++) {
+        if (l->links[j].used) {
+            fds[n].fd = l->links[j].zs.sock.fd;
+            fds[n].events = POLLIN;
+            who[n++] = &l->links[j];
+        }
+    }
+    const int ready = poll(fds, n, router_up ? (int)timeout_ms : 0);
+    uint64_t now = zw_plat_now_ms();
+    const bool full = now - l->full_poll_ms >= OMSL_FULL_POLL_MS || !router_up;
+    if (full) {
+        l->full_poll_ms = now;
+    }
+    if (full || (router_up && ready > 0 && fds[1].revents != 0)) {
+        /* a router session that is down reconnects here (blocking as zw_poll does) */
+        if (zw_poll(&l->zs, now, router_up ? 0u : timeout_ms) < 0) {
+            l->counters[C_LINK]++;
+        }
+    }
+    for (nfds_t i = router_up ? 2u : 1u; i < n; i++) {
+        omsl_link_t *k = who[i];
+        if (!full && (ready <= 0 || fds[i].revents == 0)) {
+            continue;
+        }
+        if (zw_poll(&k->zs, now, 0u) < 0 || !zw_is_connected(&k->zs)) {
+            link_close(l, k);
+        }
+    }
+    if (ready > 0 && fds[0].revents != 0) {
+        accept_links(l);
+    }
 }
 
 /**
@@ -241,15 +468,39 @@ int om_simlane_publish(om_simlane_t *l, uint32_t tick, int64_t stamp_ns, const u
         if (len < 0) {
             continue;
         }
+        if (((l->direct >> i) & 1u) != 0u) {
+            for (unsigned j = 0; j < OMSL_MAX_LINKS; j++) {
+                omsl_link_t *k = &l->links[j];
+                if (!k->used || ((k->wants >> i) & 1u) == 0u) {
+                    continue;
+                }
+                zw_hold(&k->zs); /* one batch per link, too */
+                k->held = true;
+                if (zw_put(&k->zs, zw_key_str(l->enc_key[i]), buf, (size_t)len, NULL) < 0) {
+                    l->counters[C_LINK]++;
+                    continue;
+                }
+                sent++;
+            }
+            continue;
+        }
         if (zw_put(&l->zs, zw_key_id(l->enc_id[i]), buf, (size_t)len, NULL) < 0) {
             l->counters[C_LINK]++;
             continue;
         }
         sent++;
     }
+    for (unsigned j = 0; j < OMSL_MAX_LINKS; j++) {
+        omsl_link_t *k = &l->links[j];
+        if (k->used && k->held) {
+            k->held = false;
+            if (zw_flush(&k->zs) < 0) {
+                l->counters[C_LINK]++;
+            }
+        }
+    }
     if (zw_flush(&l->zs) < 0) {
         l->counters[C_LINK]++;
-        return 0;
     }
     return sent;
 }
@@ -269,7 +520,9 @@ uint32_t om_simlane_wait(om_simlane_t *l, uint32_t need, uint32_t timeout_ms) {
             break;
         }
         const uint32_t left = spent >= timeout_ms ? 0u : (uint32_t)(timeout_ms - spent);
-        if (zw_poll(&l->zs, now, left) < 0) {
+        if (l->listen_fd >= 0) {
+            poll_all(l, left);
+        } else if (zw_poll(&l->zs, now, left) < 0) {
             l->counters[C_LINK]++;
         }
         polled = true;
@@ -280,7 +533,9 @@ uint32_t om_simlane_wait(om_simlane_t *l, uint32_t need, uint32_t timeout_ms) {
 
 /** One receive pass, waiting at most timeout_ms: keep-alives, reconnects, stale drives counted. */
 void om_simlane_poll(om_simlane_t *l, uint32_t timeout_ms) {
-    if (zw_poll(&l->zs, zw_plat_now_ms(), timeout_ms) < 0) {
+    if (l->listen_fd >= 0) {
+        poll_all(l, timeout_ms);
+    } else if (zw_poll(&l->zs, zw_plat_now_ms(), timeout_ms) < 0) {
         l->counters[C_LINK]++;
     }
 }
@@ -294,10 +549,25 @@ void om_simlane_drives(const om_simlane_t *l, uint8_t *out) {
     memcpy(out + l->n * sizeof l->duty[0], l->enabled, l->n);
 }
 
-/** Counters: drives, stale, bad length, bad version, bad value, link errors (out[6]). */
+/** Counters: drives, stale, bad length, bad version, bad value, link errors, direct links
+ * accepted, connections refused (out[8]). */
 void om_simlane_counters(const om_simlane_t *l, uint32_t *out) {
     memcpy(out, l->counters, sizeof l->counters);
 }
 
 /** Close the session (CLOSE sent, socket closed). Safe to call twice. */
-void om_simlane_close(om_simlane_t *l) { zw_close(&l->zs); }
+void om_simlane_close(om_simlane_t *l) {
+    for (unsigned j = 0; j < OMSL_MAX_LINKS; j++) {
+        if (l->links[j].used) {
+            link_close(l, &l->links[j]);
+        }
+    }
+    if (l->listen_fd >= 0) {
+        (void)close(l->listen_fd);
+        l->listen_fd = -1;
+    }
+    zw_close(&l->zs);
+}
+
+/** Wheels (bit i = wheel i+1) whose encoders go out on a direct link. */
+uint32_t om_simlane_direct(const om_simlane_t *l) { return l->direct; }

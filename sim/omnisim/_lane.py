@@ -13,7 +13,7 @@ import os
 import struct
 from pathlib import Path
 
-__all__ = ["Lane", "LaneError", "find_library"]
+__all__ = ["Lane", "LaneError", "find_library", "parse_lane_locator"]
 
 _ROOT = Path(__file__).resolve().parents[2]
 _ENV = "OMNISIM_LANE"  # path of the library; "off" = use the eclipse-zenoh path
@@ -31,6 +31,16 @@ def find_library() -> Path | None:
         return None
     path = Path(env) if env else _ROOT / "build" / "libomsimlane.so"
     return path if path.is_file() else None
+
+
+def parse_lane_locator(locator: str) -> tuple[str, int] | None:
+    """(IPv4 host, port) of ``tcp/HOST:PORT`` for ``Lane.listen``; None when it is not one."""
+    host, sep, port = locator.removeprefix("tcp/").rpartition(":")
+    parts = host.split(".")
+    if (not locator.startswith("tcp/") or not sep or not port.isdigit() or int(port) > 65535 or len(parts) != 4
+            or not all(x.isdigit() and int(x) <= 255 for x in parts)):
+        return None
+    return host, int(port)
 
 
 def _load(path: Path) -> ctypes.CDLL:
@@ -52,6 +62,8 @@ def _load(path: Path) -> ctypes.CDLL:
         "om_simlane_drives": (None, [vp, ctypes.c_char_p]),
         "om_simlane_counters": (None, [vp, ctypes.POINTER(u32)]),
         "om_simlane_close": (None, [vp]),
+        "om_simlane_listen": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_uint]),
+        "om_simlane_direct": (u32, [vp]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
@@ -70,7 +82,7 @@ class Lane:
     loop's thread alone uses it.
     """
 
-    COUNTERS = ("drives", "stale", "bad_length", "bad_version", "bad_value", "link")
+    COUNTERS = ("drives", "stale", "bad_length", "bad_version", "bad_value", "link", "links_accepted", "links_refused")
 
     def __init__(self, path: Path, endpoint: str, base: str, n: int, connect_timeout_s: float,
                  user: str | None = None, password: str | None = None) -> None:
@@ -95,6 +107,7 @@ class Lane:
             why = " (refused: are the sim's credentials right?)" if rc == _ZW_ERR_REFUSED else ""
             raise LaneError(f"cannot open the lane to {endpoint} (zw error {rc}){why}")
         self._open = True
+        self.listening: str | None = None  # listen(): the locator the slaves join directly
         # Bound methods and C functions looked up once: the loop calls these every tick.
         self._begin = lib.om_simlane_begin
         self._publish = lib.om_simlane_publish
@@ -146,6 +159,24 @@ class Lane:
     def counters(self) -> dict[str, int]:
         self._lib.om_simlane_counters(self._l, self._ctr)
         return dict(zip(self.COUNTERS, (int(v) for v in self._ctr)))
+
+    def listen(self, locator: str) -> int:
+        """Take the slaves' sim HAL sessions directly on ``locator`` (``tcp/IPv4:PORT``, port 0 =
+        any free one): their wheels' encoders and drives then skip the router. Returns the port."""
+        hp = parse_lane_locator(locator)
+        if hp is None:
+            raise LaneError(f"--lane-listen {locator!r}: want tcp/IPv4:PORT, e.g. tcp/127.0.0.1:7450")
+        host, port = hp
+        rc = int(self._lib.om_simlane_listen(self._l, host.encode(), port))
+        if rc <= 0:
+            why = os.strerror(-rc) if rc < -1 else "already listening"
+            raise LaneError(f"--lane-listen {locator}: cannot listen ({why})")
+        self.listening = f"tcp/{host}:{rc}"
+        return rc
+
+    def direct(self) -> int:
+        """The wheels (bit i = wheel i+1) whose encoders go out on a direct link now."""
+        return int(self._lib.om_simlane_direct(self._l))
 
     def close(self) -> None:
         if self._open:

@@ -14,7 +14,7 @@ from omnirt.config import ConfigError, RobotConfig, check_endpoint, load_robot, 
 from omnirt.security import Credentials, CredentialsError, credentials
 
 from ._faults import FAULT_KINDS, FaultError, parse_faults
-from ._lane import Lane, LaneError, find_library
+from ._lane import Lane, LaneError, find_library, parse_lane_locator
 from ._world import World
 from ._zenoh import client_config
 from .node import SimNode
@@ -37,6 +37,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "HAL (omnirt-slave --sim-connect) and the sim's lane meet on it, so the robot's "
                         "router (the master's) carries none of the 1 kHz motor and encoder traffic; the "
                         "clock and truth still go to --connect")
+    p.add_argument("--lane-listen", metavar="LOCATOR",
+                   help="lockstep: take the slaves' sim HAL sessions (omnirt-slave --sim-connect) on the "
+                        "lane itself, tcp/IPv4:PORT: their encoders and drives then pass no router at "
+                        "all, one hop each way (needs the C lane, build/libomsimlane.so; only zw clients "
+                        "join it, without sign-in: keep it on loopback)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help=f"inject a fault, repeatable: {', '.join(FAULT_KINDS)} (docs/sim.md)")
     p.add_argument("--seed", type=int, help="RNG seed for encoder noise (default: sim.seed)")
@@ -71,6 +76,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.lockstep_timeout_ms is not None and args.lockstep_timeout_ms <= 0:
         print("omnisim: --lockstep-timeout-ms must be > 0", file=sys.stderr)
         return EXIT_USAGE
+    if args.lane_listen:  # before any session: a bad option changes nothing
+        why = ("needs the lockstep clock" if (args.clock or cfg.sim.clock) != "lockstep" else
+               "needs the C lane (build/libomsimlane.so; ./setup.sh builds it)" if find_library() is None else
+               "want tcp/IPv4:PORT, e.g. tcp/127.0.0.1:7450" if parse_lane_locator(args.lane_listen) is None else "")
+        if why:
+            print(f"omnisim: --lane-listen {args.lane_listen}: {why}", file=sys.stderr)
+            return EXIT_USAGE
     endpoint = args.endpoint or cfg.zenoh.slave_endpoint()
     world = World.from_config(cfg, faults=faults, seed=args.seed)
     try:
@@ -126,6 +138,16 @@ def _run(args: argparse.Namespace, cfg: RobotConfig, world: World, session: zeno
             except LaneError as e:
                 print(f"omnisim: {e}", file=sys.stderr)
                 return EXIT_ZENOH
+        if args.lane_listen:
+            try:
+                if lane is None:
+                    raise LaneError(f"--lane-listen {args.lane_listen}: the C lane did not load")
+                lane.listen(args.lane_listen)
+            except LaneError as e:
+                print(f"omnisim: {e}", file=sys.stderr)
+                if lane is not None:
+                    lane.close()
+                return EXIT_USAGE
         if own_router is not None and lane is None:
             # encoders and drives on a session of the simulator's own router (no lane)
             hal_session = zenoh.open(client_config(lane_endpoint, args.connect_timeout, creds))

@@ -652,6 +652,11 @@ class SimNode:
                 continue
             p.undeclare()  # type: ignore[no-untyped-call]
 
+    def _direct_links(self) -> str:
+        assert self._lane is not None
+        c = self._lane.counters()
+        return f"direct links {c['links_accepted']} on {self._lane.listening}, {c['links_refused']} refused; "
+
     def summary(self) -> str:
         """One line for stderr at exit."""
         s = self.stats
@@ -663,4 +668,5 @@ class SimNode:
                 f"drives {s.drives}; bad payloads {s.bad} (length {s.bad_length}, version "
                 f"{s.bad_version}, value {s.bad_value}); stale {s.stale}; overruns {s.overruns}; "
                 + (f"paced at {self.speed:g}x; " if self.speed is not None and self.lockstep else "")
+                + (self._direct_links() if self._lane is not None and self._lane.listening else "")
                 + f"lane {'zw' if self._lane is not None else 'zenoh-python'}")

@@ -328,6 +328,96 @@ zw_result_t zw_dec_open_ack(zw_reader_t *r, uint32_t sn_mask, zw_open_ack_t *ack
     return ZW_OK;
 }
 
+zw_result_t zw_dec_init_syn(zw_reader_t *r, zw_init_syn_t *syn) {
+    uint8_t h;
+    uint8_t flags;
+    memset(syn, 0, sizeof(*syn));
+    ZW_RETURN_IF_ERR(zw_r_u8(r, &h));
+    if (ZW_MID(h) != ZW_T_INIT || (h & ZW_F5) != 0u) {
+        return ZW_ERR_PROTOCOL;
+    }
+    ZW_RETURN_IF_ERR(zw_r_u8(r, &syn->version));
+    ZW_RETURN_IF_ERR(zw_r_u8(r, &flags));
+    syn->whatami = (uint8_t)(flags & 0x03u);
+    if (syn->whatami == 0x03u) {
+        return ZW_ERR_MALFORMED;
+    }
+    ZW_RETURN_IF_ERR(dec_zid_nibble(r, flags, syn->zid, &syn->zid_len));
+    syn->resolution = 0x0Au;
+    syn->batch_size = 0xFFFFu;
+    if ((h & ZW_F6) != 0u) {
+        const uint8_t *bs;
+        ZW_RETURN_IF_ERR(zw_r_u8(r, &syn->resolution));
+        ZW_RETURN_IF_ERR(zw_r_take(r, 2u, &bs));
+        syn->batch_size = (uint16_t)(bs[0] | (uint16_t)(bs[1] << 8));
+    }
+    if ((h & ZW_FZ) != 0u) {
+        bool more = true;
+        while (more) {
+            zw_ext_t e;
+            ZW_RETURN_IF_ERR(zw_r_ext(r, &e, &more));
+            if (e.header == 0x27u) {
+                syn->patch = e.value >= 1u;
+            } else if ((e.header & ZW_EXT_M) != 0u) {
+                return ZW_ERR_UNSUPPORTED;
+            }
+        }
+    }
+    return ZW_OK;
+}
+
+zw_result_t zw_enc_init_ack(zw_writer_t *w, const uint8_t *zid, size_t zid_len, uint8_t resolution,
+                            uint16_t batch_size, const uint8_t *cookie, size_t cookie_len,
+                            bool patch) {
+    if (zid_len < 1u || zid_len > 16u) {
+        return ZW_ERR_ARG;
+    }
+    ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(ZW_T_INIT | ZW_F5 | ZW_F6 | (patch ? ZW_FZ : 0u))));
+    ZW_RETURN_IF_ERR(zw_w_u8(w, ZW_PROTO_VERSION));
+    ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(((zid_len - 1u) << 4) | ZW_WHATAMI_ROUTER)));
+    ZW_RETURN_IF_ERR(zw_w_raw(w, zid, zid_len));
+    ZW_RETURN_IF_ERR(zw_w_u8(w, resolution));
+    ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(batch_size & 0xFFu)));
+    ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(batch_size >> 8)));
+    ZW_RETURN_IF_ERR(zw_w_bytes(w, cookie, cookie_len));
+    if (patch) {
+        ZW_RETURN_IF_ERR(zw_w_u8(w, 0x27u)); /* patch level, z64, last extension */
+        ZW_RETURN_IF_ERR(zw_w_zint(w, 1u));
+    }
+    return ZW_OK;
+}
+
+zw_result_t zw_dec_open_syn(zw_reader_t *r, uint32_t sn_mask, zw_open_syn_t *syn) {
+    uint8_t h;
+    uint64_t lease;
+    memset(syn, 0, sizeof(*syn));
+    ZW_RETURN_IF_ERR(zw_r_u8(r, &h));
+    if (ZW_MID(h) != ZW_T_OPEN || (h & ZW_F5) != 0u) {
+        return ZW_ERR_PROTOCOL;
+    }
+    ZW_RETURN_IF_ERR(zw_r_zint(r, UINT32_MAX, &lease));
+    if ((h & ZW_F6) != 0u) {
+        lease *= 1000u;
+    }
+    syn->lease_ms = lease > UINT32_MAX ? UINT32_MAX : (uint32_t)lease;
+    ZW_RETURN_IF_ERR(zw_r_zint32(r, sn_mask, &syn->initial_sn));
+    ZW_RETURN_IF_ERR(zw_r_bytes(r, 0xFFFFu, &syn->cookie, &syn->cookie_len));
+    if ((h & ZW_FZ) != 0u) {
+        zw_result_t rc = zw_r_skip_exts(r);
+        if (rc < 0) {
+            return rc;
+        }
+    }
+    return ZW_OK;
+}
+
+zw_result_t zw_enc_open_ack(zw_writer_t *w, uint32_t lease_ms, uint32_t initial_sn) {
+    const bool secs = lease_ms % 1000u == 0u;
+    ZW_RETURN_IF_ERR(zw_w_u8(w, (uint8_t)(ZW_T_OPEN | ZW_F5 | (secs ? ZW_F6 : 0u))));
+    ZW_RETURN_IF_ERR(zw_w_zint(w, secs ? lease_ms / 1000u : lease_ms));
+    return zw_w_zint(w, initial_sn);
+}
+
 uint32_t zw_sn_mask_for(uint8_t resolution) {
     switch (resolution & 0x03u) {
     case 0u:

@@ -50,6 +50,7 @@ enum {
 
 #define ZW_PROTO_VERSION 0x09u
 #define ZW_WHATAMI_CLIENT 0x02u
+#define ZW_WHATAMI_ROUTER 0x00u
 
 /* extension header: bits 0-3 id, bit 4 mandatory, bits 5-6 encoding, bit 7 more */
 #define ZW_EXT_ID(h) ((uint8_t)((h) & 0x0Fu))
@@ -153,6 +154,40 @@ typedef struct {
 } zw_open_ack_t;
 
 ZW_MUST_CHECK zw_result_t zw_dec_open_ack(zw_reader_t *r, uint32_t sn_mask, zw_open_ack_t *ack);
+
+/* The answering side of the handshake (zw_accept: a zw client joining a zw listener, such as the
+ * simulator's lane). Only what zw's own InitSyn/OpenSyn carry is understood. */
+
+/** What an InitSyn offers. */
+typedef struct {
+    uint8_t version;
+    uint8_t whatami;
+    uint8_t zid[16];
+    uint8_t zid_len;
+    uint8_t resolution;
+    uint16_t batch_size;
+    bool patch; /* patch level >= 1: fragments carry the first/drop markers */
+} zw_init_syn_t;
+
+ZW_MUST_CHECK zw_result_t zw_dec_init_syn(zw_reader_t *r, zw_init_syn_t *syn);
+
+/** InitAck body: a router's, without QoS, auth or other extensions but the patch level. */
+ZW_MUST_CHECK zw_result_t zw_enc_init_ack(zw_writer_t *w, const uint8_t *zid, size_t zid_len,
+                                          uint8_t resolution, uint16_t batch_size,
+                                          const uint8_t *cookie, size_t cookie_len, bool patch);
+
+typedef struct {
+    uint32_t lease_ms;
+    uint32_t initial_sn;
+    const uint8_t *cookie;
+    size_t cookie_len;
+} zw_open_syn_t;
+
+/** OpenSyn body; its extensions (auth) are skipped: a listener of this kind signs no one in. */
+ZW_MUST_CHECK zw_result_t zw_dec_open_syn(zw_reader_t *r, uint32_t sn_mask, zw_open_syn_t *syn);
+
+/** OpenAck body: lease (in s when a whole number of seconds), initial SN. */
+ZW_MUST_CHECK zw_result_t zw_enc_open_ack(zw_writer_t *w, uint32_t lease_ms, uint32_t initial_sn);
 
 /** SN mask for the frame-SN resolution code (bits 0-1 of the resolution byte). */
 uint32_t zw_sn_mask_for(uint8_t resolution);

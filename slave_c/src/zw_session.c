@@ -46,6 +46,7 @@ const char *zw_strerror(zw_result_t rc) {
 }
 
 void zw_options_default(zw_options_t *opts) {
+    memset(opts, 0, sizeof(*opts)); /* every field added later starts off */
     opts->lease_ms = 10000u;
     opts->connect_timeout_ms = 2000u;
     opts->send_timeout_ms = 200u;
@@ -574,6 +575,94 @@ zw_result_t zw_open(zw_session_t *s, const char *locator, const zw_options_t *op
     return rc;
 }
 
+/* The answering half of handshake(): InitSyn -> InitAck (a cookie), OpenSyn (the cookie back)
+ * -> OpenAck. */
+static zw_result_t answer_handshake(zw_session_t *s) {
+    const uint64_t deadline = zw_plat_now_ms() + s->opts.connect_timeout_ms;
+    const uint8_t *body;
+    size_t n;
+    ZW_RETURN_IF_ERR(read_batch_blocking(s, deadline, &body, &n));
+    zw_init_syn_t syn;
+    zw_reader_t r = zw_reader(body, n);
+    ZW_RETURN_IF_ERR(zw_dec_init_syn(&r, &syn));
+    if (syn.version != ZW_PROTO_VERSION || (syn.resolution & 0x03u) == 0x03u || syn.batch_size < 64u) {
+        return ZW_ERR_PROTOCOL;
+    }
+    rx_consume(s, n + 2u);
+    s->batch_size = syn.batch_size < ZW_BATCH_SIZE ? syn.batch_size : (uint16_t)ZW_BATCH_SIZE;
+    s->sn_mask = zw_sn_mask_for(syn.resolution);
+    s->patch = syn.patch ? 1u : 0u;
+    s->qos = false; /* not offered: one lane, as a router without QoS */
+    s->peer_whatami = syn.whatami;
+    memcpy(s->peer_zid, syn.zid, syn.zid_len);
+    s->peer_zid_len = syn.zid_len;
+    uint8_t cookie[8];
+    ZW_RETURN_IF_ERR(zw_plat_random(cookie, sizeof cookie));
+    zw_writer_t w = zw_writer(s->tx_buf + 2, sizeof(s->tx_buf) - 2u);
+    ZW_RETURN_IF_ERR(zw_enc_init_ack(&w, s->zid, sizeof(s->zid), syn.resolution, s->batch_size, cookie,
+                                     sizeof cookie, syn.patch));
+    ZW_RETURN_IF_ERR(link_write(s, w.len, s->opts.send_timeout_ms));
+
+    ZW_RETURN_IF_ERR(read_batch_blocking(s, deadline, &body, &n));
+    zw_open_syn_t osyn;
+    r = zw_reader(body, n);
+    ZW_RETURN_IF_ERR(zw_dec_open_syn(&r, s->sn_mask, &osyn));
+    if (osyn.cookie_len != sizeof cookie || memcmp(osyn.cookie, cookie, sizeof cookie) != 0) {
+        return ZW_ERR_PROTOCOL;
+    }
+    s->peer_lease_ms = osyn.lease_ms > 0u ? osyn.lease_ms : 10000u;
+    rx_sn_init(s, osyn.initial_sn);
+    rx_consume(s, n + 2u);
+    uint8_t rnd[4];
+    ZW_RETURN_IF_ERR(zw_plat_random(rnd, sizeof(rnd)));
+    const uint32_t isn = ((uint32_t)rnd[0] | ((uint32_t)rnd[1] << 8) | ((uint32_t)rnd[2] << 16) |
+                          ((uint32_t)rnd[3] << 24)) &
+                         s->sn_mask;
+    w = zw_writer(s->tx_buf + 2, sizeof(s->tx_buf) - 2u);
+    ZW_RETURN_IF_ERR(zw_enc_open_ack(&w, s->opts.lease_ms, isn));
+    ZW_RETURN_IF_ERR(link_write(s, w.len, s->opts.send_timeout_ms));
+    s->tx_sn[CH_BE] = s->tx_sn[CH_REL] = isn;
+    return ZW_OK;
+}
+
+zw_result_t zw_accept(zw_session_t *s, int fd, const zw_options_t *opts, uint64_t now_ms) {
+    if (s == NULL || fd < 0) {
+        return ZW_ERR_ARG;
+    }
+    memset(s, 0, sizeof(*s));
+    s->sock.fd = fd;
+    s->sock.kind = ZW_PLAT_TCP;
+    if (opts != NULL) {
+        s->opts = *opts;
+    } else {
+        zw_options_default(&s->opts);
+    }
+    s->opts.reconnect = false; /* the peer dialled: only it can come back */
+    s->opts.auth_user = NULL;
+    if (s->opts.lease_ms < 100u) {
+        s->opts.lease_ms = 100u;
+    }
+    s->next_sub_id = 1u;
+    s->next_token_id = 1u;
+    s->now_ms = now_ms;
+    s->state = ZW_STATE_DISCONNECTED;
+    zw_result_t rc = zw_plat_random(s->zid, sizeof(s->zid));
+    if (rc == ZW_OK) {
+        s->zid[15] |= 1u; /* non-zero */
+        rc = answer_handshake(s);
+    }
+    if (rc < 0) {
+        zw_plat_close(&s->sock);
+        s->state = ZW_STATE_IDLE;
+        return rc;
+    }
+    s->state = ZW_STATE_CONNECTED;
+    s->last_rx_ms = s->last_tx_ms = now_ms;
+    s->counters.connects++;
+    s->was_connected = true;
+    return ZW_OK;
+}
+
 void zw_restart(zw_session_t *s) {
     s->tx_held = 0; /* the link is being dropped: so is what it held */
     if (s->state == ZW_STATE_CONNECTED) {
@@ -714,8 +803,17 @@ static void handle_declare(zw_session_t *s, const zw_declare_t *d) {
                 s->rkeys[i].used = false;
             }
         }
+    } else if (s->opts.on_peer_subscriber != NULL && d->decl_id == ZW_D_SUBSCRIBER) {
+        size_t klen;
+        if (resolve_key(s, d->scope, true, d->suffix, d->suffix_len, &klen) < 0) {
+            s->counters.rx_dropped++;
+            return;
+        }
+        s->opts.on_peer_subscriber(s->opts.peer_subscriber_ctx, d->id, s->rx_key, klen);
+    } else if (s->opts.on_peer_subscriber != NULL && d->decl_id == ZW_U_SUBSCRIBER) {
+        s->opts.on_peer_subscriber(s->opts.peer_subscriber_ctx, d->id, NULL, 0u);
     }
-    /* subscribers/queryables/tokens of others and D_FINAL: nothing to do */
+    /* queryables/tokens of others and D_FINAL: nothing to do */
 }
 
 /* Answer an INTEREST for current declarations with D_FINAL alone: our

@@ -873,6 +873,143 @@ void test_hold_LinkDropped_HeldDiscardedNotResent(void) {
     TEST_ASSERT_EQUAL_size_t(0, g_mock.tx_len);
 }
 
+/* ---- the listening side (zw_accept) ---- */
+
+/* What a zw client sends first: its InitSyn (golden: the client's own encoder). */
+static size_t client_init_syn(uint8_t *b) {
+    const uint8_t zid[16] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16};
+    zw_writer_t w = zw_writer(b, 64);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_init_syn(&w, zid, sizeof zid, 2048, true));
+    return w.len;
+}
+
+/* The InitAck zw_accept sent (first batch of the mock's tx), decoded as the client would. */
+static void sent_init_ack(zw_init_ack_t *a) {
+    const size_t n = (size_t)g_mock.tx[0] | ((size_t)g_mock.tx[1] << 8);
+    zw_reader_t r = zw_reader(g_mock.tx + 2, n);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_dec_init_ack(&r, a));
+}
+
+static uint8_t g_cookie[64];
+static size_t g_cookie_len;
+
+static zw_result_t accept_with_open_syn(uint32_t lease_ms, uint32_t isn, bool good_cookie) {
+    uint8_t b[128];
+    mock_reset();
+    size_t n = client_init_syn(b);
+    mock_rx_batch(b, n);
+    zw_writer_t w = zw_writer(b, sizeof b);
+    uint8_t bad[8] = {0};
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_open_syn(&w, lease_ms, isn, good_cookie ? g_cookie : bad,
+                                                 good_cookie ? g_cookie_len : sizeof bad, NULL, NULL, 0));
+    mock_rx_batch(b, w.len);
+    zw_options_t o;
+    zw_options_default(&o);
+    o.lease_ms = 4000;
+    return zw_accept(&S, 9, &o, g_mock.now_ms);
+}
+
+static uint32_t g_peer_sub_id;
+static char g_peer_sub_key[128];
+static int g_peer_sub_calls;
+static void on_peer_sub(void *ctx, uint32_t id, const char *key, size_t len) {
+    (void)ctx;
+    g_peer_sub_calls++;
+    g_peer_sub_id = id;
+    g_peer_sub_key[0] = '\0';
+    if (key != NULL) {
+        memcpy(g_peer_sub_key, key, len);
+        g_peer_sub_key[len] = '\0';
+    }
+}
+
+void test_accept_ClientHandshake_AnsweredAsARouter_Connected(void) {
+    /* The mock's random bytes repeat after mock_reset: a first run shows the cookie the
+     * listener hands out, the second one brings it back in the OpenSyn. */
+    uint8_t b[128];
+    size_t n = client_init_syn(b);
+    mock_rx_batch(b, n);
+    TEST_ASSERT_TRUE(zw_accept(&S, 9, NULL, 0) < 0); /* no OpenSyn: times out, fd closed */
+    TEST_ASSERT_EQUAL_INT(ZW_STATE_IDLE, zw_state(&S));
+    zw_init_ack_t a;
+    sent_init_ack(&a);
+    TEST_ASSERT_EQUAL_UINT8(0x00, a.whatami); /* a router */
+    TEST_ASSERT_EQUAL_UINT16(2048, a.batch_size);
+    TEST_ASSERT_EQUAL_UINT8(1, a.patch);
+    TEST_ASSERT_FALSE(a.qos);       /* not offered back: one lane */
+    TEST_ASSERT_FALSE(a.has_nonce); /* no sign-in asked, though the client could */
+    TEST_ASSERT_EQUAL_size_t(8, a.cookie_len);
+    memcpy(g_cookie, a.cookie, a.cookie_len);
+    g_cookie_len = a.cookie_len;
+
+    TEST_ASSERT_EQUAL_INT(ZW_OK, accept_with_open_syn(3000, 1234, true));
+    TEST_ASSERT_TRUE(zw_is_connected(&S));
+    TEST_ASSERT_EQUAL_UINT32(3000, S.peer_lease_ms);
+    TEST_ASSERT_EQUAL_UINT32(1233, S.rx_last_sn[ZW_PRIO_DATA][1]);
+    TEST_ASSERT_FALSE(S.opts.reconnect);
+    /* The OpenAck after the InitAck: our lease (4 s, in seconds) and SN, as the client reads it. */
+    const size_t n1 = (size_t)g_mock.tx[0] | ((size_t)g_mock.tx[1] << 8);
+    const uint8_t *oa = g_mock.tx + 2 + n1;
+    const size_t n2 = (size_t)oa[0] | ((size_t)oa[1] << 8);
+    zw_reader_t r = zw_reader(oa + 2, n2);
+    zw_open_ack_t ack;
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_dec_open_ack(&r, S.sn_mask, &ack));
+    TEST_ASSERT_EQUAL_UINT32(4000, ack.lease_ms);
+    TEST_ASSERT_EQUAL_UINT32(S.tx_sn[1], ack.initial_sn);
+    TEST_ASSERT_EQUAL_size_t(2 + n1 + 2 + n2, g_mock.tx_len);
+}
+
+void test_accept_WrongCookieOrNotAnInitSyn_RefusedFdClosed(void) {
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_PROTOCOL, accept_with_open_syn(3000, 1, false));
+    TEST_ASSERT_EQUAL_INT(ZW_STATE_IDLE, zw_state(&S));
+    TEST_ASSERT_EQUAL_UINT(1, g_mock.closes);
+    mock_reset();
+    const uint8_t junk[] = {0x22, 0x00, 0x01, 0x02}; /* a frame, not a handshake */
+    mock_rx_batch(junk, sizeof junk);
+    TEST_ASSERT_TRUE(zw_accept(&S, 9, NULL, 0) < 0);
+    TEST_ASSERT_EQUAL_UINT(1, g_mock.closes);
+    mock_reset();
+    const uint8_t truncated[] = {0x41, 0x09}; /* InitSyn cut short */
+    mock_rx_batch(truncated, sizeof truncated);
+    TEST_ASSERT_TRUE(zw_accept(&S, 9, NULL, 0) < 0);
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_ARG, zw_accept(&S, -1, NULL, 0));
+}
+
+void test_accept_PeerDeclaresSubscriber_Told(void) {
+    attach();
+    S.opts.on_peer_subscriber = on_peer_sub;
+    g_peer_sub_calls = 0;
+    uint8_t batch[128];
+    size_t n = frame(batch, 0x25, 1000);
+    zw_writer_t w = zw_writer(batch + n, sizeof batch - n);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_declare(&w, ZW_D_SUBSCRIBER, 5, "omni/r/sim/wheel/2/encoder", 26));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n + w.len));
+    TEST_ASSERT_EQUAL_INT(1, g_peer_sub_calls);
+    TEST_ASSERT_EQUAL_UINT32(5, g_peer_sub_id);
+    TEST_ASSERT_EQUAL_STRING("omni/r/sim/wheel/2/encoder", g_peer_sub_key);
+    n = frame(batch, 0x25, 1001);
+    w = zw_writer(batch + n, sizeof batch - n);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_undeclare(&w, ZW_U_SUBSCRIBER, 5));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n + w.len));
+    TEST_ASSERT_EQUAL_INT(2, g_peer_sub_calls);
+    TEST_ASSERT_EQUAL_STRING("", g_peer_sub_key);
+    S.opts.on_peer_subscriber = NULL; /* a client's default: not told, nothing called */
+    n = frame(batch, 0x25, 1002);
+    w = zw_writer(batch + n, sizeof batch - n);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_enc_declare(&w, ZW_D_SUBSCRIBER, 6, "x", 1));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw__rx_batch(&S, batch, n + w.len));
+    TEST_ASSERT_EQUAL_INT(2, g_peer_sub_calls);
+}
+
+void test_optionsDefault_EveryHookOff(void) {
+    zw_options_t o;
+    memset(&o, 0xA5, sizeof o); /* stack garbage, as in a caller's frame */
+    zw_options_default(&o);
+    TEST_ASSERT_NULL(o.on_peer_subscriber);
+    TEST_ASSERT_NULL(o.peer_subscriber_ctx);
+    TEST_ASSERT_NULL(o.auth_user);
+}
+
 int main(void) {
     UNITY_BEGIN();
     RUN_TEST(test_open_Golden161Handshake_Connected);
@@ -916,5 +1053,9 @@ int main(void) {
     RUN_TEST(test_hold_PollFlushesAndStopsHolding);
     RUN_TEST(test_hold_CloseDeliversHeldThenCloses);
     RUN_TEST(test_hold_LinkDropped_HeldDiscardedNotResent);
+    RUN_TEST(test_accept_ClientHandshake_AnsweredAsARouter_Connected);
+    RUN_TEST(test_accept_WrongCookieOrNotAnInitSyn_RefusedFdClosed);
+    RUN_TEST(test_accept_PeerDeclaresSubscriber_Told);
+    RUN_TEST(test_optionsDefault_EveryHookOff);
     return UNITY_END();
 }

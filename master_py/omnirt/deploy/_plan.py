@@ -68,7 +68,8 @@ def parse_endpoint(endpoint: str, what: str = "--endpoint") -> tuple[str, int]:
 def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
               endpoint: str | None = None, router: str = "auto",
               external_router_up: bool = False, sim_speed: float | None = None,
-              sim_listen: str | None = None, master: bool = True, sim_faults: Sequence[str] = ()) -> Plan:
+              sim_listen: str | None = None, master: bool = True, sim_faults: Sequence[str] = (),
+              sim_lane_listen: str | None = None) -> Plan:
     """The processes for ``cfg``: [router], master, [serial router], one slave process per Linux
     board (every board with ``sim``: the simulator stands in for the MCU boards too), [sim].
 
@@ -79,7 +80,9 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
 
     sim_listen: with ``sim``, the simulator hosts its own router there (apart from the robot's),
     started before the slaves, and their sim HAL joins it: the robot's router carries none of the
-    simulated motors' and encoders' traffic. sim_speed: the simulator's lockstep pace.
+    simulated motors' and encoders' traffic. sim_lane_listen: with ``sim``, the slaves' sim HAL
+    joins the simulator's lane itself there (``omnirt sim --lane-listen``): no router at all
+    between them. sim_speed: the simulator's lockstep pace.
     sim_faults: ``omnirt sim --fault`` specs (the simulated hardware's faults). master=False:
     everything but the master (calibrate and wheel-test run in its place; in router mode the
     tool is then the robot's router).
@@ -118,20 +121,21 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
             # the file's own listeners (all of them) unless --endpoint overrode them
             *(("--listen", ep) if z.mode == "router" and endpoint is not None else ()),
             *(("--connect", connect) if z.mode == "client" else ()))))
-    serial_links, slaves = board_processes(cfg, cfg_arg, tools, connect, sim=sim,
-                                           sim_connect=local_endpoint(sim_listen) if sim_listen else None)
+    hal = sim_lane_listen or (local_endpoint(sim_listen) if sim_listen else None)
+    serial_links, slaves = board_processes(cfg, cfg_arg, tools, connect, sim=sim, sim_connect=hal)
     if serial_links:
         procs.append(ProcessSpec("serial-router", "router",
                                  serial_router_argv(cfg_arg, tools, serial_links, connect)))
     sims: list[ProcessSpec] = []
     if sim:
         pace = ("--speed", f"{sim_speed:g}") if sim_speed is not None else ()
-        own = ("--listen", sim_listen) if sim_listen else ()
+        own = (("--listen", sim_listen) if sim_listen else ()) + \
+            (("--lane-listen", sim_lane_listen) if sim_lane_listen else ())
         faults = tuple(a for f in sim_faults for a in ("--fault", f))
         sims.append(ProcessSpec("sim", "sim", (str(tools.omnirt), "sim", "--robot", cfg_arg, "--connect", connect,
                                                *own, *pace, *faults)))
     # The simulator first when the slaves' sim HAL joins its router, else last, as before.
-    procs.extend([*sims, *slaves] if sim_listen else [*slaves, *sims])
+    procs.extend([*sims, *slaves] if hal else [*slaves, *sims])
     return Plan(robot=cfg.name, endpoint=ep, connect=connect,
                 owns_port=(z.mode == "router" and master) or start_router, processes=tuple(procs))
 

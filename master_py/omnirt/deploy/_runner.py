@@ -266,17 +266,26 @@ def _monitor_creds(st: DeployState) -> Credentials | None:
         raise DeployError(f"cannot watch {st.robot}'s status: {e}") from None
 
 
+def _lane_built() -> bool:
+    """Whether ``omnirt sim`` finds its C lane (it looks in the same place, OMNISIM_LANE first)."""
+    from omnisim._lane import find_library
+    return find_library() is not None
+
+
 def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None,
        endpoint: str | None = None, wait_healthy_s: float = DEFAULT_WAIT_S, *, router: str = "auto",
        tools: Tools | None = None, grace_s: float = DEFAULT_GRACE_S, log: Log = _quiet,
        sim_speed: float | None = None, sim_router: bool = True, master: bool = True,
-       sim_faults: Sequence[str] = ()) -> Deployment:
+       sim_faults: Sequence[str] = (), sim_lane: bool | None = None) -> Deployment:
     """Validate ``cfg_path``, start its processes detached, wait until every wheel is healthy.
 
     sim: run the simulator (and sim-HAL slaves for every wheel). sim_speed: its lockstep pace
     (sim seconds per wall second; None: flat out, as tests want; the CLI's default is 1).
     sim_router: the simulator hosts its own router for its motors' and encoders' traffic (False:
     that traffic goes through the robot's router, as before; benchmarks compare the two).
+    sim_lane: the slaves' sim HAL joins the simulator's lane directly instead (no router between
+    them at all), and sim_router is moot; None (the default): whenever the sim runs lockstep and
+    its C lane (build/libomsimlane.so) is there.
     master=False: everything but the master (calibrate runs in its place); nothing waits for
     health then, since the master is what reports it. sim_faults: the simulated hardware's faults. endpoint: ``tcp/HOST:PORT``
     replacing the config's router endpoint. router: client-mode configs only, see ``make_plan``.
@@ -298,9 +307,12 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
     try:
         # The simulator's own router, on a port of loopback: its 1 kHz motor and encoder traffic
         # never passes through the master's router (docs/sim.md).
-        sim_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim and sim_router else None
+        if sim_lane is None:
+            sim_lane = sim and sim_router and cfg.sim.clock == "lockstep" and _lane_built()
+        sim_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim and sim_router and not sim_lane else None
+        sim_lane_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim and sim_lane else None
         pre = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router, sim_speed=sim_speed,
-                        sim_listen=sim_listen, master=master, sim_faults=sim_faults)
+                        sim_listen=sim_listen, master=master, sim_faults=sim_faults, sim_lane_listen=sim_lane_listen)
     except ValueError as e:
         raise DeployError(str(e)) from None
     external_up = False
@@ -310,6 +322,7 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
             raise DeployError(f"--router external: no router accepts connections at {pre.connect}")
     plan: Plan = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router,
                            external_router_up=external_up, sim_speed=sim_speed, sim_listen=sim_listen,
+                           sim_lane_listen=sim_lane_listen,
                            master=master, sim_faults=sim_faults)
     problems = tools.missing(need_slave=any(p.kind == "slave" for p in plan.processes))
     if problems:

@@ -148,6 +148,11 @@ typedef struct {
     const char *auth_user;       /**< usrpwd authentication (NULL: none); both strings must
                                       outlive the session; at most ZW_AUTH_MAX bytes each */
     const char *auth_password;
+    /** Told of each subscriber the peer declares (its key) or undeclares (key NULL, length 0),
+     * for a listener's side (zw_accept) that sends a peer only what it subscribed to; NULL: not
+     * told. Called from zw_poll. */
+    void (*on_peer_subscriber)(void *ctx, uint32_t id, const char *key, size_t key_len);
+    void *peer_subscriber_ctx;
 } zw_options_t;
 
 /** A few words on what a zw_result_t means ("connection refused or unreachable", ...). */
@@ -283,6 +288,16 @@ void zw_put_options_default(zw_put_options_t *po);
  */
 ZW_MUST_CHECK zw_result_t zw_open(zw_session_t *s, const char *locator, const zw_options_t *opts,
                                   uint64_t now_ms);
+
+/**
+ * The listening side: initialise *s on fd, a TCP connection just accepted (non-blocking), and
+ * answer a zw client's handshake as a router would (no QoS, no sign-in: for links on loopback
+ * such as the simulator's lane, never for the robot's own network). Blocks at most
+ * opts->connect_timeout_ms. The session never reconnects: once its link is lost it stays
+ * disconnected (zw_poll then returns ZW_ERR_NOT_CONNECTED) and the caller closes it. On an
+ * error fd is closed. opts NULL = defaults.
+ */
+ZW_MUST_CHECK zw_result_t zw_accept(zw_session_t *s, int fd, const zw_options_t *opts, uint64_t now_ms);
 
 /**
  * Drive the session: wait up to timeout_ms (capped at the next keep-alive
