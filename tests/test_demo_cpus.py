@@ -7,8 +7,9 @@ import pytest
 from omnirt.demo import choose_cpus
 
 
-def test_choose_cpus_autoLockstep_lastAllowedCpu() -> None:
-    assert choose_cpus("auto", True, {0, 2, 3}) == {3}
+def test_choose_cpus_autoLockstep_everyAllowedCpu() -> None:
+    """With the slaves on the sim's lane, lockstep is faster spread (bench/run's lockstep rows)."""
+    assert choose_cpus("auto", True, {0, 2, 3}) == {0, 2, 3}
 
 
 def test_choose_cpus_autoRealtime_everyAllowedCpu() -> None:

@@ -4,10 +4,10 @@ its embedded router, in lockstep) drives a figure-eight, headless, and prints a 
     omnirt demo [--robot deploy/robots/seed-sim.toml] [--path figure8] [--save demo.rrd]
 
 The processes are started and stopped through the deploy code (``omnirt.deploy.up``), exactly
-as ``deploy/omnirt-deploy up --sim`` does. In lockstep the whole set (this process and every one
-it starts) runs on one CPU by default: a lockstep tick is a serial chain of hops between the
-processes, and on one core none of them pays a cross-CPU wake-up (bench/sim: about twice as fast
-on two cores).
+as ``deploy/omnirt-deploy up --sim`` does. The set runs on every CPU this process may use, unless
+``--cpu N`` pins it to one: with the slaves on the simulator's lane, lockstep is faster spread
+over two cores than on one (bench/run: 3.5-3.9x against 2.7-2.9x real time; the demo 4.9-6.2 s
+against 6.8-7.4 s); through a router it was the other way round.
 """
 
 from __future__ import annotations
@@ -38,10 +38,11 @@ DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "deploy" / "robots" / "see
 
 
 def choose_cpus(arg: str, lockstep: bool, allowed: set[int]) -> set[int]:
-    """The CPUs for the demo's processes from ``--cpu``: "auto" (the last allowed CPU in
-    lockstep, all of them in realtime), "all", or one allowed CPU number. ValueError otherwise."""
+    """The CPUs for the demo's processes from ``--cpu``: "auto" and "all" (every allowed CPU,
+    whichever the clock: ``lockstep`` is kept for the callers), or one allowed CPU number.
+    ValueError otherwise."""
     if arg == "auto":
-        return {max(allowed)} if lockstep else set(allowed)
+        return set(allowed)
     if arg == "all":
         return set(allowed)
     if arg.isdigit() and int(arg) in allowed:
@@ -62,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "a run that met its targets)")
     ap.add_argument("--keep-logs", action="store_true", help="keep the temporary log folder even when all went well")
     ap.add_argument("--cpu", default="auto", metavar="N|all",
-                    help="CPU for the whole set (auto: one CPU in lockstep, all in realtime)")
+                    help="CPU for the whole set (auto: every CPU this process may use; N: that one alone)")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     from . import deploy  # the launcher pulls in more; only the demo needs it
