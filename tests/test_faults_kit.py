@@ -24,6 +24,7 @@ from omnirt import deploy
 from omnirt import messages as M
 from omnirt.config import RobotConfig, load_robot, local_endpoint
 from omnirt.deploy._keys import make_keys
+from omnirt.timesource import SimTime
 from omnirt.zconf import part_config
 from conftest import Procs
 from rig import MS, SEED_SIM, Pacer, Series, SimClock, free_port, robot_copy
@@ -86,7 +87,7 @@ class FaultRig:
         self.status = Series(s, k("status"), M.Status.decode)
         self.setpoints = [Series(s, k("wheel", i, "setpoint"), M.WheelSetpoint.decode) for i in range(1, n + 1)]
         self.states = [Series(s, k("wheel", i, "state"), M.WheelState.decode) for i in range(1, n + 1)]
-        self._twist = s.declare_publisher(k("cmd", "twist"))
+        self._twist = s.declare_publisher(k("cmd", "twist"), express=True)  # as omnirt drive's: with its acks
         self._cmd_seq = 0
 
     def __exit__(self, *exc: object) -> None:
@@ -227,15 +228,54 @@ class TeleopStream:
 
 class Commander:
     """Publishes a twist every 50 ms of sim time from a thread until stopped (keeps the command
-    watchdog fed while the test waits on something else)."""
+    watchdog fed while the test waits on something else).
+
+    In lockstep it is a lockstep participant, as ``omnirt drive`` is: its commands fall half a
+    control period after the master's steps, and the simulator holds each one's tick until it is
+    sent, so the master has it at its next step whatever the machine's load. (Sending on the
+    sim's clock alone, a busy machine let sim time run on between a tick and the command: a
+    resume measured in sim time then depended on scheduling.)"""
 
     def __init__(self, rig: FaultRig, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> None:
         self.rig, self.twist = rig, (vx, vy, omega)
         self.stop = threading.Event()
         self.sent: list[int] = []  # sim time of every command
         self._t = threading.Thread(target=self._run, daemon=True)
+        assert rig.session is not None
+        self._time = SimTime(rig.session, rig.cfg.key("clock")) if rig.cfg.sim.clock == "lockstep" else None
+
+    def _first(self, period: int) -> int:
+        """Join the barrier on a tick the simulator holds for us (as omnirt drive's first period)."""
+        st = self._time
+        assert st is not None
+        st.join("drive")  # the key this session's role may ack on (security: default-deny)
+        while not self.stop.is_set():
+            t0 = (st.now_ns() // period + 1) * period + period // 2
+            st.ack(t0)
+            while not st.wait_until(t0, self.stop, 0.5) and not self.stop.is_set():
+                st.ack(t0)  # re-announce: the simulator may have missed it
+            if st.now_ns() == t0:
+                return t0
+        return 0
 
     def _run(self) -> None:
+        if self._time is None:
+            self._run_on_clock()
+            return
+        st = self._time
+        t = self._first(1_000_000_000 // self.rig.cfg.rates.control_hz)
+        while not self.stop.is_set():
+            try:
+                self.rig.command(*self.twist)
+            except Exception:  # noqa: BLE001 - the session may be reconnecting
+                pass
+            self.sent.append(t)
+            t += 50 * MS
+            st.ack(t)
+            while not st.wait_until(t, self.stop, 0.5) and not self.stop.is_set():
+                st.ack(t)
+
+    def _run_on_clock(self) -> None:
         clock = self.rig.clock
         t = clock.now
         while not self.stop.is_set():
@@ -257,6 +297,8 @@ class Commander:
         with self.rig.clock._cond:  # noqa: SLF001
             self.rig.clock._cond.notify_all()
         self._t.join(5)
+        if self._time is not None:
+            self._time.close()  # leaves the barrier: the simulator waits for it no more
 
 
 def kill_leftovers(run_dir: Path) -> None:

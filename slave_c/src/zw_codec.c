@@ -222,29 +222,48 @@ static zw_result_t dec_zid_nibble(zw_reader_t *r, uint8_t flags, uint8_t *zid, u
     return ZW_OK;
 }
 
-zw_result_t zw_dec_init_ack(zw_reader_t *r, zw_init_ack_t *ack) {
+/* What InitSyn and InitAck share: the header (A set in an ack, clear in a syn), version, whatami,
+ * zid and, with S, resolution and batch size. */
+typedef struct {
     uint8_t h;
+    uint8_t *version;
+    uint8_t *whatami;
+    uint8_t *zid;
+    uint8_t *zid_len;
+    uint8_t *resolution;
+    uint16_t *batch_size;
+} init_head_t;
+
+static zw_result_t dec_init_head(zw_reader_t *r, bool ack, init_head_t *o) {
     uint8_t flags;
-    memset(ack, 0, sizeof(*ack));
-    ZW_RETURN_IF_ERR(zw_r_u8(r, &h));
-    if (ZW_MID(h) != ZW_T_INIT || (h & ZW_F5) == 0u) {
+    ZW_RETURN_IF_ERR(zw_r_u8(r, &o->h));
+    if (ZW_MID(o->h) != ZW_T_INIT || ((o->h & ZW_F5) != 0u) != ack) {
         return ZW_ERR_PROTOCOL;
     }
-    ZW_RETURN_IF_ERR(zw_r_u8(r, &ack->version));
+    ZW_RETURN_IF_ERR(zw_r_u8(r, o->version));
     ZW_RETURN_IF_ERR(zw_r_u8(r, &flags));
-    ack->whatami = (uint8_t)(flags & 0x03u);
-    if (ack->whatami == 0x03u) {
+    *o->whatami = (uint8_t)(flags & 0x03u);
+    if (*o->whatami == 0x03u) {
         return ZW_ERR_MALFORMED;
     }
-    ZW_RETURN_IF_ERR(dec_zid_nibble(r, flags, ack->zid, &ack->zid_len));
-    ack->resolution = 0x0Au;
-    ack->batch_size = 0xFFFFu;
-    if ((h & ZW_F6) != 0u) {
+    ZW_RETURN_IF_ERR(dec_zid_nibble(r, flags, o->zid, o->zid_len));
+    *o->resolution = 0x0Au;
+    *o->batch_size = 0xFFFFu;
+    if ((o->h & ZW_F6) != 0u) {
         const uint8_t *bs;
-        ZW_RETURN_IF_ERR(zw_r_u8(r, &ack->resolution));
+        ZW_RETURN_IF_ERR(zw_r_u8(r, o->resolution));
         ZW_RETURN_IF_ERR(zw_r_take(r, 2u, &bs));
-        ack->batch_size = (uint16_t)(bs[0] | (uint16_t)(bs[1] << 8));
+        *o->batch_size = (uint16_t)(bs[0] | (uint16_t)(bs[1] << 8));
     }
+    return ZW_OK;
+}
+
+zw_result_t zw_dec_init_ack(zw_reader_t *r, zw_init_ack_t *ack) {
+    memset(ack, 0, sizeof(*ack));
+    init_head_t hd = {0, &ack->version, &ack->whatami, ack->zid, &ack->zid_len, &ack->resolution,
+                      &ack->batch_size};
+    ZW_RETURN_IF_ERR(dec_init_head(r, true, &hd));
+    const uint8_t h = hd.h;
     ZW_RETURN_IF_ERR(zw_r_bytes(r, 0xFFFFu, &ack->cookie, &ack->cookie_len));
     if ((h & ZW_FZ) != 0u) {
         bool more = true;
@@ -329,29 +348,11 @@ zw_result_t zw_dec_open_ack(zw_reader_t *r, uint32_t sn_mask, zw_open_ack_t *ack
 }
 
 zw_result_t zw_dec_init_syn(zw_reader_t *r, zw_init_syn_t *syn) {
-    uint8_t h;
-    uint8_t flags;
     memset(syn, 0, sizeof(*syn));
-    ZW_RETURN_IF_ERR(zw_r_u8(r, &h));
-    if (ZW_MID(h) != ZW_T_INIT || (h & ZW_F5) != 0u) {
-        return ZW_ERR_PROTOCOL;
-    }
-    ZW_RETURN_IF_ERR(zw_r_u8(r, &syn->version));
-    ZW_RETURN_IF_ERR(zw_r_u8(r, &flags));
-    syn->whatami = (uint8_t)(flags & 0x03u);
-    if (syn->whatami == 0x03u) {
-        return ZW_ERR_MALFORMED;
-    }
-    ZW_RETURN_IF_ERR(dec_zid_nibble(r, flags, syn->zid, &syn->zid_len));
-    syn->resolution = 0x0Au;
-    syn->batch_size = 0xFFFFu;
-    if ((h & ZW_F6) != 0u) {
-        const uint8_t *bs;
-        ZW_RETURN_IF_ERR(zw_r_u8(r, &syn->resolution));
-        ZW_RETURN_IF_ERR(zw_r_take(r, 2u, &bs));
-        syn->batch_size = (uint16_t)(bs[0] | (uint16_t)(bs[1] << 8));
-    }
-    if ((h & ZW_FZ) != 0u) {
+    init_head_t hd = {0, &syn->version, &syn->whatami, syn->zid, &syn->zid_len, &syn->resolution,
+                      &syn->batch_size};
+    ZW_RETURN_IF_ERR(dec_init_head(r, false, &hd));
+    if ((hd.h & ZW_FZ) != 0u) {
         bool more = true;
         while (more) {
             zw_ext_t e;
