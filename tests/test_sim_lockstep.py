@@ -277,7 +277,9 @@ def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zeno
     master whose predecessor's ack is still on record) gets that clock again: no deadlock."""
     session, ep = router
     standins = slaves(ep, (1, 3, 4))  # the sim stalls at tick 0 for wheel 2
-    sim = Sim(ep, "--duration", "0.05", "--on-missing", "exit", "--lockstep-timeout-ms", "2000", lane=lane)
+    # The timeout is a safety net (a deadlock exits instead of hanging): it runs from tick 0, before
+    # the test has even seen that tick, and covers opening wheel 2's stand-in; 2 s was tight under load.
+    sim = Sim(ep, "--duration", "0.05", "--on-missing", "exit", "--lockstep-timeout-ms", "30000", lane=lane)
     key = CFG.key("clock", "sync", "late")
     seen: list[int] = []
     got_clock = threading.Event()
