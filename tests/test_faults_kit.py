@@ -24,6 +24,7 @@ from omnirt import deploy
 from omnirt import messages as M
 from omnirt.config import RobotConfig, load_robot, local_endpoint
 from omnirt.deploy._keys import make_keys
+from omnirt.drive import _first_period
 from omnirt.timesource import SimTime
 from omnirt.zconf import part_config
 from conftest import Procs
@@ -245,18 +246,10 @@ class Commander:
         self._time = SimTime(rig.session, rig.cfg.key("clock")) if rig.cfg.sim.clock == "lockstep" else None
 
     def _first(self, period: int) -> int:
-        """Join the barrier on a tick the simulator holds for us (as omnirt drive's first period)."""
-        st = self._time
-        assert st is not None
-        st.join("drive")  # the key this session's role may ack on (security: default-deny)
-        while not self.stop.is_set():
-            t0 = (st.now_ns() // period + 1) * period + period // 2
-            st.ack(t0)
-            while not st.wait_until(t0, self.stop, 0.5) and not self.stop.is_set():
-                st.ack(t0)  # re-announce: the simulator may have missed it
-            if st.now_ns() == t0:
-                return t0
-        return 0
+        """Join the barrier on a tick the simulator holds for us: omnirt drive's first period."""
+        assert self._time is not None
+        self._time.join("drive")  # the key this session's role may ack on (security: default-deny)
+        return _first_period(self._time, period, self.stop, wait_s=60.0)
 
     def _run(self) -> None:
         if self._time is None:

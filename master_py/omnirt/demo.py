@@ -37,13 +37,10 @@ __all__ = ["main", "choose_cpus"]
 DEFAULT_ROBOT = Path(__file__).resolve().parents[2] / "deploy" / "robots" / "seed-sim.toml"
 
 
-def choose_cpus(arg: str, lockstep: bool, allowed: set[int]) -> set[int]:
-    """The CPUs for the demo's processes from ``--cpu``: "auto" and "all" (every allowed CPU,
-    whichever the clock: ``lockstep`` is kept for the callers), or one allowed CPU number.
-    ValueError otherwise."""
-    if arg == "auto":
-        return set(allowed)
-    if arg == "all":
+def choose_cpus(arg: str, allowed: set[int]) -> set[int]:
+    """The CPUs for the demo's processes from ``--cpu``: "auto" or "all" (every allowed CPU,
+    whichever the clock), or one allowed CPU number. ValueError otherwise."""
+    if arg in ("auto", "all"):
         return set(allowed)
     if arg.isdigit() and int(arg) in allowed:
         return {int(arg)}
@@ -76,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"omnirt demo: {e}", file=sys.stderr)
         return 2
     try:
-        cpus = choose_cpus(args.cpu, cfg.sim.clock == "lockstep", os.sched_getaffinity(0))
+        cpus = choose_cpus(args.cpu, os.sched_getaffinity(0))
     except ValueError as e:
         print(f"omnirt demo: {e}", file=sys.stderr)
         return 2

@@ -88,6 +88,7 @@ typedef struct om_simlane {
     uint32_t direct;  /* wheels served on a direct link */
     uint64_t full_poll_ms;
     char enc_key[OMSL_MAX_WHEELS][ZW_MAX_KEY_LEN + 1];
+    char drive_pattern[ZW_MAX_KEY_LEN + 1]; /* base + "/(any)/drive": every session subscribes to it */
     omsl_link_t links[OMSL_MAX_LINKS];
 } om_simlane_t;
 
@@ -176,12 +177,11 @@ int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsi
     }
     memcpy(l->base, base, l->base_len + 1u);
     l->n = n;
-    char pattern[ZW_MAX_KEY_LEN + 1];
     if (l->base_len + 11u > ZW_MAX_KEY_LEN) { /* "/<nn>/encoder" */
         return OMSL_ERR_ARG;
     }
-    memcpy(pattern, base, l->base_len);
-    memcpy(pattern + l->base_len, "/*/drive", 9);
+    memcpy(l->drive_pattern, base, l->base_len);
+    memcpy(l->drive_pattern + l->base_len, "/*/drive", 9);
     zw_options_t opts;
     zw_options_default(&opts);
     opts.connect_timeout_ms = connect_timeout_ms;
@@ -193,11 +193,11 @@ int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsi
         zw_close(&l->zs);
         return rc;
     }
-    rc = zw_declare_subscriber(&l->zs, pattern, on_drive, l, &l->sub_id);
+    rc = zw_declare_subscriber(&l->zs, l->drive_pattern, on_drive, l, &l->sub_id);
     /* Declared key expressions: a PUSH then names a resource the router has resolved and cached
      * its routes for, instead of a key string it must match against its tables every time. */
     for (unsigned i = 0; i < n && rc >= 0; i++) {
-        char key[ZW_MAX_KEY_LEN + 1];
+        char *key = l->enc_key[i]; /* kept: a direct link's puts name it in full */
         memcpy(key, base, l->base_len);
         size_t p = l->base_len;
         key[p++] = '/';
@@ -206,7 +206,6 @@ int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsi
         }
         key[p++] = (char)('0' + (i + 1u) % 10u);
         memcpy(key + p, "/encoder", 9);
-        memcpy(l->enc_key[i], key, p + 9u);
         rc = zw_declare_keyexpr(&l->zs, key, &l->enc_id[i]);
     }
     if (rc < 0) {
@@ -301,11 +300,8 @@ static void accept_links(om_simlane_t *l) {
             l->counters[C_LINKS_REFUSED]++; /* zw_accept closed it */
             continue;
         }
-        char pattern[ZW_MAX_KEY_LEN + 1];
-        memcpy(pattern, l->base, l->base_len);
-        memcpy(pattern + l->base_len, "/*/drive", 9);
         uint32_t sub = 0;
-        if (zw_declare_subscriber(&k->zs, pattern, on_drive, l, &sub) < 0) {
+        if (zw_declare_subscriber(&k->zs, l->drive_pattern, on_drive, l, &sub) < 0) {
             zw_close(&k->zs);
             l->counters[C_LINKS_REFUSED]++;
             continue;
@@ -568,6 +564,3 @@ void om_simlane_close(om_simlane_t *l) {
     }
     zw_close(&l->zs);
 }
-
-/** Wheels (bit i = wheel i+1) whose encoders go out on a direct link. */
-uint32_t om_simlane_direct(const om_simlane_t *l) { return l->direct; }

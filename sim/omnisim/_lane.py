@@ -63,7 +63,6 @@ def _load(path: Path) -> ctypes.CDLL:
         "om_simlane_counters": (None, [vp, ctypes.POINTER(u32)]),
         "om_simlane_close": (None, [vp]),
         "om_simlane_listen": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_uint]),
-        "om_simlane_direct": (u32, [vp]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
@@ -173,10 +172,6 @@ class Lane:
             raise LaneError(f"--lane-listen {locator}: cannot listen ({why})")
         self.listening = f"tcp/{host}:{rc}"
         return rc
-
-    def direct(self) -> int:
-        """The wheels (bit i = wheel i+1) whose encoders go out on a direct link now."""
-        return int(self._lib.om_simlane_direct(self._l))
 
     def close(self) -> None:
         if self._open:

@@ -305,8 +305,8 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
             log(f"security: made credentials for {', '.join(keys.created)} in {keys.folder} "
                 "(omnirt-deploy keys ROBOT.toml --rotate replaces them)")
     try:
-        # The simulator's own router, on a port of loopback: its 1 kHz motor and encoder traffic
-        # never passes through the master's router (docs/sim.md).
+        # The slaves on the sim's lane, or else the sim's own router, on a port of loopback: the
+        # 1 kHz motor and encoder traffic never passes through the master's router (docs/sim.md).
         if sim_lane is None:
             sim_lane = sim and sim_router and cfg.sim.clock == "lockstep" and _lane_built()
         sim_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim and sim_router and not sim_lane else None
