@@ -21,6 +21,9 @@ def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSet
             rig.clock.wait_until(rig.clock.now + 600 * MS)
             for st in rig.states:  # a wheel that has just (re)joined may need a few more periods
                 st.wait(lambda xs: bool(xs) and xs[-1].mode == M.MODE_RUNNING, UP_TIMEOUT_S, "every wheel running")  # type: ignore[attr-defined]
+            # The old master's Status line is read below: have one (600 ms of sim time is only
+            # about 150 ms of wall time with the slaves on the sim's lane).
+            rig.status.wait(lambda xs: bool(xs), UP_TIMEOUT_S, "a Status from the master")  # type: ignore[attr-defined]
             before = [rig.states[j].last for j in range(len(cfg.wheels))]
             assert all(b is not None and b.mode == M.MODE_RUNNING for b in before)  # type: ignore[attr-defined]
             opens_before = [len(slave_log_events(rig.log(f"slave-{w.number}"), "session open")) for w in cfg.wheels]

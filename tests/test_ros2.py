@@ -171,6 +171,7 @@ def test_ros2_twistStampedDrivesTheRobot_odometryAgreesWithOmnirts(rig: FaultRig
         assert len({a[3] for a in atts}) == 1 and all(a[2] == 16 for a in atts)
         assert joints.items(), "no joint_states"
         # Bad cmd_vel: malformed CDR, and a good one without the attachment, dropped and counted.
+        rig.status.wait(lambda xs: bool(xs), 30, "a Status from the master")  # type: ignore[attr-defined]
         st0 = rig.status.last.rx_rejected  # type: ignore[union-attr]
         cmd.put(b"\x00\x01\x00\x00garbage", attachment=attachment(seq + 1, 0, gid))
         cmd.put(cdr_twist_stamped(1.0, 0.0, 0.0))
