@@ -24,6 +24,7 @@ from omnirt import messages as M
 from omnirt.boards import subscribe_wheel_states
 from omnirt.config import RobotConfig, load_robot
 from omnirt.master import wheel_config_message
+from omnirt.drive import _first_period
 from omnirt.timesource import SimTime
 from omnirt.deploy._keys import keys_dir, make_keys
 from omnirt.security import user_of
@@ -162,13 +163,20 @@ class Pacer:
     def __init__(self, session: zenoh.Session, cfg: RobotConfig, name: str) -> None:
         self._time = SimTime(session, cfg.key("clock"))
         self._name = name
+        self._period = 1_000_000_000 // cfg.rates.control_hz
         self._stop = threading.Event()
 
     def start(self, clock: SimClock) -> int:
-        """Wait for the simulator's first tick and join the barrier; the sim time now."""
+        """Wait for the simulator's first tick and join the barrier; the sim time then. As the
+        master, at once; as any other participant, on a tick half a control period after the
+        master's steps that the simulator holds for it (``omnirt drive``'s first period): a
+        command sent on a step's own tick could reach the master before or after that step,
+        as the machine's load decides."""
         t = clock.wait_until(0)
         self._time.join(self._name)
-        return t
+        if self._name == "master":
+            return t
+        return _first_period(self._time, self._period, self._stop, wait_s=60.0)
 
     def advance(self, t_ns: int, timeout: float = 60.0) -> int:
         """Done for now; act next at ``t_ns``: block until sim time reaches it; the sim time then."""
@@ -407,8 +415,8 @@ class MotionResult:
 def measure_motion(rig: Rig, clock: SimClock, truth: Series, vx: float, vy: float, omega: float,
                    duration_s: float = 2.0) -> MotionResult:
     """Command a constant body twist; compare the true motion over the steady part (after 1 s)."""
-    t0 = clock.wait_until(0)
     end = hold(rig, clock, duration_s, vx, vy, omega)
+    t0 = end - int(duration_s * 1e9)  # the first command (hold starts on a tick it is held at)
     xs: list[M.Odometry] = truth.snapshot()  # type: ignore[assignment]
     a, b = nearest(xs, t0 + 1000 * MS), nearest(xs, end - 50 * MS)
     dt = (b.stamp_ns - a.stamp_ns) / 1e9

@@ -21,6 +21,7 @@ from omnirt import messages as M
 from omnirt.config import load_robot
 from omnirt.kinematics import ChassisSpeeds
 from omnirt.master import Master
+from omnirt.timesource import SimTime
 from omnirt.zconf import peer_config
 
 ROBOT = ROOT / "deploy" / "robots" / "seed-sim.toml"
@@ -167,3 +168,56 @@ def test_twist_restartedSlave_noJumpInPose() -> None:
         master.close()
     assert rec.msgs[-1].x == pytest.approx(0.0, abs=1e-9)
     assert all(o.vx == 0.0 for o in rec.msgs)
+
+
+class _LockstepTime(ScriptedTime, SimTime):
+    """A scripted clock the master takes for the simulator's (lockstep: it orders by acks)."""
+
+    def __init__(self) -> None:  # noqa: D107 - no session: the test sets the time
+        ScriptedTime.__init__(self)
+
+
+class _Setpoints:
+    """Stands in for a wheel's setpoint publisher."""
+
+    def __init__(self) -> None:
+        self.omegas: list[float] = []
+
+    def put(self, data: bytes) -> None:
+        self.omegas.append(M.WheelSetpoint.decode(data).omega)
+
+
+def test_lockstep_twistSentBeforeAck_usedByTheStepTheAckReleases(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A path follower acts half a period before the master's step, sends its twist, then acks.
+    The step waits for that ack, and must then run on that twist, however long the twist took
+    to decode: the two are taken in the order they came. (With a thread per subscriber, the ack
+    overtook a twist that was slow to decode and the step ran on the command before it.)"""
+    clock = _LockstepTime()
+    t = 50 * PERIOD_NS
+    with zenoh.open(peer_config([])) as session:
+        master = Master(CFG, session, clock)
+        sps = [_Setpoints() for _ in CFG.wheels]
+        master._pub_sp = sps  # type: ignore[assignment]
+        for w in CFG.wheels:  # every wheel seen, at rest: the master does not hold
+            st = M.WheelState(wheel=w.number, seq=1, stamp_ns=t - PERIOD_NS, mode=1)
+            master._on_state(_Sample(CFG.key("wheel", w.number, "state"), _Payload(st.encode())))  # type: ignore[arg-type]
+        master._points["drive"] = t - PERIOD_NS // 2  # the follower's previous ack
+        clock.t = t - PERIOD_NS
+        master.step(clock.t, PERIOD_NS)  # the step before, at rest (the limiter counts from it)
+        decode = M.Twist.decode
+
+        def slow(data: bytes) -> M.Twist:
+            threading.Event().wait(0.3)  # a busy machine: this decode is descheduled
+            return decode(data)
+
+        monkeypatch.setattr(M.Twist, "decode", staticmethod(slow))
+        clock.t = t - PERIOD_NS // 2
+        session.put(CFG.key("cmd", "twist"), M.Twist(seq=1, stamp_ns=clock.t, vx=0.5).encode())
+        session.put(CFG.key("clock", "sync", "drive"),
+                    M.Clock(tick=0, stamp_ns=t + PERIOD_NS // 2, dt_ns=1_000_000).encode())
+        clock.t = t
+        master.step(t, PERIOD_NS)
+        master.close()
+    assert master.waits_in_vain == 0
+    assert all(len(s.omegas) == 2 and s.omegas[0] == 0.0 for s in sps)
+    assert any(s.omegas[1] != 0.0 for s in sps), "the step ran on no command: the ack overtook the twist"

@@ -65,6 +65,13 @@ def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
     return msg
 
 
+def _direct(fn: Any) -> Any:
+    """A subscriber handler that runs ``fn`` on the Zenoh thread reading the link, in arrival
+    order across subscribers (zenoh-python's default gives each subscriber a thread of its own).
+    ``fn`` must not wait for anything the control loop holds."""
+    return zenoh.handlers.Callback(fn, indirect=False)
+
+
 class _LoopStats:
     """Control-period statistics over one status interval, on the master's clock."""
 
@@ -128,7 +135,13 @@ class Master:
         # Lockstep: the tick each other participant acts on next, from its acks (see _await_others).
         self._lockstep = isinstance(clock, SimTime)
         self._points: dict[str, int] = {}
-        self._points_cond = threading.Condition(self._lock)
+        # Commands and acks are taken on the Zenoh thread that reads their link, in the order
+        # they came (direct callbacks), into this inbox; the step applies them. Through
+        # zenoh-python's default callbacks each subscriber has a thread of its own, and a
+        # participant's ack could then be seen before the twist it sent first. _rx guards only
+        # the inbox and _points and is never held across a Zenoh call or a wait.
+        self._rx = threading.Condition()
+        self._inbox: list[tuple[str, Any, int]] = []
         self.waits_in_vain = 0
         self._config_mtime = self._mtime()
         self._config_checked = time.monotonic()
@@ -145,15 +158,16 @@ class Master:
         self._pub_odom = session.declare_publisher(k("odom"))
         self._pub_status = session.declare_publisher(k("status"))
         self._subs = [
-            session.declare_subscriber(k("cmd", "twist"), self._on_twist),
-            session.declare_subscriber(k("cmd", "polar"), self._on_polar),
+            session.declare_subscriber(k("cmd", "twist"), _direct(self._on_twist)),
+            session.declare_subscriber(k("cmd", "polar"), _direct(self._on_polar)),
             session.declare_subscriber(k("wheel", "*", "state"), self._on_state),
             session.declare_subscriber(k("board", "*", "state"), self._on_board_state),
             session.liveliness().declare_subscriber(k("wheel", "*", "alive"), self._on_token, history=True),
         ]
         if self._lockstep:
-            self._subs += [session.declare_subscriber(k("clock", "sync", "*"), self._on_ack),
-                           session.liveliness().declare_subscriber(k("clock", "sync", "*"), self._on_participant)]
+            self._subs += [session.declare_subscriber(k("clock", "sync", "*"), _direct(self._on_ack)),
+                           session.liveliness().declare_subscriber(k("clock", "sync", "*"),
+                                                                   _direct(self._on_participant))]
         self.ros: Any = None
         self.ros_step_ns = 0  # time the ROS face took in the newest control step
         if cfg.ros2.enabled:
@@ -165,19 +179,42 @@ class Master:
 
     def _reject(self, what: str, err: Exception) -> None:
         with self._lock:
-            self.rejected += 1
-            n = self.rejected
+            self._reject_locked(what, err)
+
+    def _reject_locked(self, what: str, err: Exception) -> None:
+        self.rejected += 1
+        n = self.rejected
         if n <= 10 or n % 1000 == 0:
             log.warning("dropped %s: %s (%d rejected so far)", what, err, n)
+
+    def _command(self, kind: str, msg: Any) -> None:
+        """Queue a command (or, kind "reject", a (what, error) to count) as it arrives; called
+        on Zenoh threads, so it never waits for the control loop."""
+        with self._rx:
+            self._inbox.append((kind, msg, self.clock.now_ns()))
+
+    def _take_commands(self) -> None:
+        """Apply the queued commands in arrival order (with the lock held)."""
+        with self._rx:
+            inbox, self._inbox = self._inbox, []
+        for kind, msg, at in inbox:
+            if kind == "reject":
+                self._reject_locked(*msg)
+            elif kind == "polar":
+                try:
+                    self.core.command_polar(msg, at)
+                except ValueError as e:  # out of [-full_scale, full_scale]: the previous one stays
+                    self._reject_locked("cmd/polar", e)
+            else:
+                self.core.command_twist(msg, at)
 
     def _on_twist(self, sample: zenoh.Sample) -> None:
         try:
             msg = M.Twist.decode(sample.payload.to_bytes())
         except M.DecodeError as e:
-            self._reject("cmd/twist", e)
+            self._command("reject", ("cmd/twist", e))
             return
-        with self._lock:
-            self.core.command_twist(msg, self.clock.now_ns())
+        self._command("twist", msg)
 
     def _on_ack(self, sample: zenoh.Sample) -> None:
         """Another lockstep participant's ack: the tick it acts on next."""
@@ -187,33 +224,34 @@ class Master:
         try:
             ack = M.Clock.decode(sample.payload.to_bytes())
         except M.DecodeError as e:
-            self._reject("clock/sync", e)
+            self._command("reject", ("clock/sync", e))
             return
-        with self._lock:
+        with self._rx:
             self._points[name] = ack.stamp_ns
-            self._points_cond.notify_all()
+            self._rx.notify_all()
 
     def _on_participant(self, sample: zenoh.Sample) -> None:
         name = str(sample.key_expr).rsplit("/", 1)[-1]
         if sample.kind == zenoh.SampleKind.DELETE and name != "master":
-            with self._lock:
+            with self._rx:
                 self._points.pop(name, None)  # gone: acts on nothing more
-                self._points_cond.notify_all()
+                self._rx.notify_all()
 
     def _on_ros_twist(self, vx: float, vy: float, omega: float) -> None:
         """A ROS 2 cmd_vel (body frame), into the same command path and watchdog as cmd/twist."""
-        with self._lock:
+        with self._rx:
             self._ros_seq = (self._ros_seq + 1) & 0xFFFFFFFF
-            now = self.clock.now_ns()
-            self.core.command_twist(M.Twist(seq=self._ros_seq, stamp_ns=now, frame=0, vx=vx, vy=vy, omega=omega), now)
+            seq = self._ros_seq
+        now = self.clock.now_ns()
+        self._command("twist", M.Twist(seq=seq, stamp_ns=now, frame=0, vx=vx, vy=vy, omega=omega))
 
     def _on_polar(self, sample: zenoh.Sample) -> None:
         try:
             msg = M.Polar.decode(sample.payload.to_bytes())
-            with self._lock:
-                self.core.command_polar(msg, self.clock.now_ns())
-        except ValueError as e:  # DecodeError or out of [-full_scale, full_scale]
-            self._reject("cmd/polar", e)
+        except M.DecodeError as e:
+            self._command("reject", ("cmd/polar", e))
+            return
+        self._command("polar", msg)  # its range is checked where it is applied
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -370,26 +408,29 @@ class Master:
         after that ack (or after it left). So a participant whose known next tick is behind this
         step has acted and its ack is on the way, and with it its twist; but the clock came from
         the simulator, and it can overtake both. The step waits until that ack is in (or the
-        participant is gone), so it never runs on the twist before: else the trajectory would
-        depend on the machine's load. At most PARTICIPANT_WAIT_S of wall time; a participant still
-        behind then is taken for gone until it acks again (counted in waits_in_vain)."""
+        participant is gone); the twist is then in the inbox before it (both are taken in link
+        order), so the step never runs on the twist before: else the trajectory would depend on
+        the machine's load. At most PARTICIPANT_WAIT_S of wall time; a participant still behind
+        then is taken for gone until it acks again (counted in waits_in_vain)."""
         if not self._lockstep:
             return
 
         def behind() -> list[str]:
             return [p for p, t in self._points.items() if t < now_ns]
-        if not behind():
-            return
-        if not self._points_cond.wait_for(lambda: not behind(), timeout=PARTICIPANT_WAIT_S):
-            self.waits_in_vain += 1
-            for p in behind():
-                del self._points[p]
+        with self._rx:
+            if not behind():
+                return
+            if not self._rx.wait_for(lambda: not behind(), timeout=PARTICIPANT_WAIT_S):
+                self.waits_in_vain += 1
+                for p in behind():
+                    del self._points[p]
 
     def step(self, now_ns: int, dt_ns: int) -> None:
         """One control period (called by ``run`` on the master's clock)."""
         t0 = time.perf_counter_ns()
         with self._lock:
             self._await_others(now_ns)
+            self._take_commands()
             self.sup.settle(now_ns)
             for number, event in self.sup.check(now_ns):
                 self._wheel_event(number, event)
@@ -417,6 +458,7 @@ class Master:
 
     def status(self, now_ns: int) -> M.Status:
         with self._lock:
+            self._take_commands()  # also while sim time stands still: count what came
             refused = configured = 0
             for i, w in enumerate(self.sup.wheels):
                 if w.state is not None and w.state.config_refused_id == self._configs[i].config_id:
