@@ -76,13 +76,43 @@ def test_echo_badPayload_shownAndCounted_notFatal(robot: Rig) -> None:
     assert any("Twist seq=" in x and "vx=0.1" in x for x in lines), r.stdout
 
 
-def test_echo_rate_printsHz(robot: Rig) -> None:
-    r = run(robot, "echo", "clock", "--rate", "--seconds", "2.5")
-    assert r.returncode == 0, r.stderr
-    rates = [line for line in r.stdout.splitlines() if line.startswith("clock: ")]
-    assert rates, r.stdout
-    hz = int(rates[-1].split()[1])
-    assert hz > 50  # lockstep runs the 1 kHz clock flat out; any live stream shows well above this
+def test_echo_rate_countsWhatCame(robot: Rig) -> None:
+    """--rate counts each message that came, whatever the machine's speed: 30 put at once show as
+    30 in all, and the once-a-second rate is at most those 30 (a rate in wall-clock Hz of a
+    lockstep stream would depend on how fast the machine runs the simulator)."""
+    s = robot.session
+    assert s is not None
+    key = "odom"  # no master here: only these 30 are on it (and the test's role may put it)
+    p = subprocess.Popen([*OMNIRT, "echo", key, "--rate", "--seconds", "60", "--robot", str(robot.cfg_path),
+                          "--connect", robot.endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         cwd=ROOT)
+    try:
+        pub = s.declare_publisher(robot.cfg.key(key), congestion_control=zenoh.CongestionControl.BLOCK)
+        for _ in range(3000):  # until the router routes to echo's subscriber (an event, polled)
+            if pub.matching_status.matching:
+                break
+            threading.Event().wait(0.01)
+        assert pub.matching_status.matching, "echo's subscriber never matched"
+        for i in range(30):
+            pub.put(M.Odometry(seq=i + 1, x=0.01 * i).encode())
+        assert p.stdout is not None
+        seen = []
+        for line in p.stdout:
+            seen.append(line)
+            if " in all" in line and line.startswith(f"{key}: "):
+                if int(line.split(", ")[-1].split()[0]) == 30:
+                    break
+        else:
+            raise AssertionError(f"no line counting 30 in all: {seen}")
+        hz = int(line.split()[1])
+        assert 1 <= hz <= 30, line
+        pub.undeclare()  # type: ignore[no-untyped-call]
+    finally:
+        p.terminate()
+        p.wait(10)
+        assert p.stdout is not None and p.stderr is not None
+        p.stdout.close()
+        p.stderr.close()
 
 
 def test_topics_listsTheRobotsKeysWithTypes(robot: Rig) -> None:
