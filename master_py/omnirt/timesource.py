@@ -80,7 +80,9 @@ class SimTime:
         self._key = key
         self._ack_pub: zenoh.Publisher | None = None
         self._token: zenoh.LivelinessToken | None = None
-        self._sub = session.declare_subscriber(key, self._on_clock)
+        # On the Zenoh thread that reads the link (no hop to a thread of its own): the clock is
+        # on every participant's critical path, and the callback only stores under a short lock.
+        self._sub = session.declare_subscriber(key, zenoh.handlers.Callback(self._on_clock, indirect=False))
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
         try:

@@ -163,7 +163,10 @@ class SimNode:
                           for key, i in self._drive_keys.items()]
         self._tokens = session.liveliness().declare_subscriber(cfg.key("wheel", "*", "alive"), self._on_token,
                                                                history=True)
-        self._sync_sub = session.declare_subscriber(cfg.key("clock", "sync", "*"), self._on_sync)
+        # Acks on the Zenoh thread that reads their link: a tick with a participant waits for
+        # its ack, and a thread of the callback's own would add a wake-up to every such tick.
+        self._sync_sub = session.declare_subscriber(cfg.key("clock", "sync", "*"),
+                                                    zenoh.handlers.Callback(self._on_sync, indirect=False))
         self._sync_tokens = session.liveliness().declare_subscriber(cfg.key("clock", "sync", "*"),
                                                                     self._on_sync_token, history=True)
 
