@@ -317,20 +317,23 @@ def lockstep_rtf(tmp: Path, seconds: float) -> None:
     the master's router (as before the sim hosted its own), the sim's own router, and the slaves
     joined to the sim's lane itself (what up --sim does), spread and on one CPU; and where each
     configuration's CPU goes, per tick and per process."""
-    from rig import Rig, robot_copy
+    from rig import Rig, free_port, robot_copy
     results: dict[tuple[bool, str, bool], float] = {}
     costs: dict[tuple[bool, str, bool], tuple[dict[str, float], float]] = {}
     cpus = os.sched_getaffinity(0)
     configs = [(False, "robot", False), (False, "lane", False)] + \
-        [(True, where, one) for where in ("robot", "router", "lane") for one in (False, True)]
+        [(True, where, one) for where in ("robot", "router", "lane-tcp", "lane") for one in (False, True)]
     for with_master, where, one_cpu in configs:
         work = tmp / f"ls-{with_master}-{where}-{one_cpu}"
         work.mkdir()
         if one_cpu:
             set_affinity({max(cpus)})
         try:
+            lane: bool | str = (f"tcp/127.0.0.1:{free_port()}" if where == "lane-tcp" else
+                                "unixsock-stream/" + str(work / "lane.sock") if where == "lane" and not with_master else
+                                where == "lane")
             with Rig(robot_copy(work), work, with_master=with_master, sim_router=where != "robot",
-                     sim_lane=where == "lane") as rig:
+                     sim_lane=lane) as rig:
                 clock = rig.clock
                 clock.wait_until(100_000_000, timeout=60)
                 dep = rig._deployment
@@ -352,11 +355,12 @@ def lockstep_rtf(tmp: Path, seconds: float) -> None:
             set_affinity(cpus)
     base = results[False, "robot", False]
     labels = {"robot": "sim traffic through the master's router", "router": "the sim's own router",
-              "lane": "slaves on the sim's lane (up --sim)"}
+              "lane-tcp": "slaves on the sim's lane over TCP",
+              "lane": "slaves on the sim's lane over a Unix socket (up --sim)"}
     row("lockstep real-time factor, sim + 4 C slaves (Python test router, no master)",
         f"{base:.2f}× real time", "baseline")
     r = results[False, "lane", False]
-    row("lockstep real-time factor, sim + 4 C slaves on the sim's lane (no master)", f"{r:.2f}× real time",
+    row("lockstep real-time factor, sim + 4 C slaves on the sim's lane, Unix socket (no master)", f"{r:.2f}× real time",
         f"× {r / base:.2f}")
     for where, label in labels.items():
         for one_cpu in (False, True):
@@ -367,7 +371,7 @@ def lockstep_rtf(tmp: Path, seconds: float) -> None:
     # Where a tick's time goes: CPU per tick of each process (all its threads), against the wall
     # time per tick. Less CPU than wall time on one CPU means the chain waits (wake-ups, timers).
     for (with_master, where, one_cpu), (per, wall_us) in costs.items():
-        what = labels[where] if with_master else ("Python test router" if where == "robot" else "slaves on the sim's lane")
+        what = labels[where] if with_master else ("Python test router" if where == "robot" else "slaves on the sim's lane, Unix socket")
         label = f"{'master' if with_master else 'no master'}, {what}, {'one CPU' if one_cpu else 'spread'}"
         parts = ", ".join(f"{role} {us:.0f}" for role, us in sorted(per.items(), key=lambda x: -x[1]))
         row(f"lockstep CPU per tick (µs), {label}", f"{parts}; total {sum(per.values()):.0f} in {wall_us:.0f} of wall",

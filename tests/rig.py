@@ -206,14 +206,16 @@ class Rig:
 
     def __init__(self, cfg_path: Path, work: Path, *, with_master: bool = False,
                  faults: Sequence[str] = (), slave_args: Sequence[str] = (), sim_router: bool = True,
-                 sim_lane: bool | None = None) -> None:
+                 sim_lane: bool | str | None = None) -> None:
         self.cfg_path = cfg_path
         self.sim_router = sim_router  # with_master: the sim hosts its own router (deploy's default)
         # The slaves' sim HAL joins the sim's lane directly (omnirt sim --lane-listen); None: as
         # deploy does with the master (when the lane is built), not without it (the test plays
-        # the master and watches the drives on the robot's router).
+        # the master and watches the drives on the robot's router). True: on TCP (with the
+        # master: where deploy puts it, a Unix socket); a string: that locator.
         self._sim_lane = sim_lane
-        self.sim_lane = f"tcp/127.0.0.1:{free_port()}" if sim_lane else None
+        self.sim_lane = (sim_lane if isinstance(sim_lane, str) else
+                         f"tcp/127.0.0.1:{free_port()}" if sim_lane else None)
         self.cfg: RobotConfig = load_robot(cfg_path)
         self.work = work
         self.with_master = with_master

@@ -8,6 +8,7 @@ import json
 import os
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import threading
@@ -143,8 +144,10 @@ def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str
         assert (run_dir / "logs" / f"{p['name']}.log").is_file()
         assert p["argv"][0].startswith("/")
     assert not _port_free(port)
-    sim_port = int(sim_ep.rsplit(":", 1)[1])
-    assert not _port_free(sim_port)
+    # The lane listens on a Unix socket in the run folder, a file only this user may open.
+    sock = (run_dir / "sim-lane.sock").resolve()
+    assert sim_ep == f"unixsock-stream/{sock}"
+    assert stat.S_ISSOCK(sock.stat().st_mode) and stat.S_IMODE(sock.stat().st_mode) == 0o600
 
     r = _cli("status", "--run-dir", run_dir)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -166,7 +169,7 @@ def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str
     for p in st["processes"]:
         assert not _alive(p["pid"], p["start_ticks"]), p["name"]
         assert _group(p["pgid"]) == [], p  # nothing left in its process group either
-    assert _port_free(port) and _port_free(sim_port)
+    assert _port_free(port) and not sock.exists()
     assert not (run_dir / "deploy.json").exists()
     master_log = (run_dir / "logs" / "master.log").read_text()
     assert "zero setpoints" in master_log  # SIGTERM reached the master while slaves still ran

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import socket
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -26,19 +27,33 @@ def _sim_exit_line(rig: Rig) -> str:
     return lines[-1]
 
 
-def test_laneListen_fourSlavesJoin_junkSilentAndClosedPeersRefused_ticksGoOn(tmp_path: Path) -> None:
-    with Rig(robot_copy(tmp_path), tmp_path, sim_lane=True) as rig:
+def _dial(locator: str) -> socket.socket:
+    """A plain stream socket to the lane (TCP or Unix)."""
+    if locator.startswith("unixsock-stream/"):
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.settimeout(5)
+        s.connect(locator.removeprefix("unixsock-stream/"))
+        return s
+    host, port = locator.removeprefix("tcp/").rsplit(":", 1)
+    return socket.create_connection((host, int(port)), timeout=5)
+
+
+@pytest.mark.parametrize("kind", ["tcp", "unix"])
+def test_laneListen_fourSlavesJoin_junkSilentAndClosedPeersRefused_ticksGoOn(tmp_path: Path, kind: str) -> None:
+    sock = tmp_path / "lane.sock"
+    with Rig(robot_copy(tmp_path), tmp_path, sim_lane=True if kind == "tcp" else f"unixsock-stream/{sock}") as rig:
         assert rig.sim_lane is not None
         rig.clock.wait_until(200 * MS, timeout=30)  # every slave answers on the lane: ticks go
-        host, port = rig.sim_lane.removeprefix("tcp/").rsplit(":", 1)
+        if kind == "unix":  # a socket file only this user may open
+            assert stat.S_ISSOCK(sock.stat().st_mode) and stat.S_IMODE(sock.stat().st_mode) == 0o600
         peers = []
         try:
-            junk = socket.create_connection((host, int(port)), timeout=5)
+            junk = _dial(rig.sim_lane)
             junk.sendall(b"\x05\x00hello")  # a batch that is no InitSyn
-            big = socket.create_connection((host, int(port)), timeout=5)
+            big = _dial(rig.sim_lane)
             big.sendall(b"\xff\xff" + b"x" * 100)  # a 64 KiB batch announced: beyond the lane's
-            silent = socket.create_connection((host, int(port)), timeout=5)  # says nothing
-            gone = socket.create_connection((host, int(port)), timeout=5)
+            silent = _dial(rig.sim_lane)  # says nothing
+            gone = _dial(rig.sim_lane)
             gone.close()  # closes before a word
             peers += [junk, big, silent]
             t = rig.clock.now
@@ -48,8 +63,10 @@ def test_laneListen_fourSlavesJoin_junkSilentAndClosedPeersRefused_ticksGoOn(tmp
             for p in peers:
                 p.close()
     line = _sim_exit_line(rig)
-    m = re.search(r"(\d+) ticks,.*drives (\d+);.*direct links (\d+) on tcp/[\d.]+:\d+, (\d+) refused; lane zw$", line)
+    where = r"tcp/[\d.]+:\d+" if kind == "tcp" else re.escape(f"unixsock-stream/{sock}")
+    m = re.search(rf"(\d+) ticks,.*drives (\d+);.*direct links (\d+) on {where}, (\d+) refused; lane zw$", line)
     assert m, line
+    assert not sock.exists(), "the sim removes its socket file at exit"
     ticks, drives, links, refused = map(int, m.groups())
     assert links == 4 and refused == 4, line
     assert drives >= 4 * reached, line  # every tick, every wheel: the drive came back on the lane
@@ -60,6 +77,8 @@ def test_laneListen_fourSlavesJoin_junkSilentAndClosedPeersRefused_ticksGoOn(tmp
     (["--lane-listen", "127.0.0.1:7450"], "want tcp/IPv4:PORT"),
     (["--lane-listen", "tcp/localhost:7450"], "want tcp/IPv4:PORT"),
     (["--lane-listen", "tcp/127.0.0.1:99999"], "want tcp/IPv4:PORT"),
+    (["--lane-listen", "unixsock-stream/"], "want tcp/IPv4:PORT or unixsock-stream/PATH"),
+    (["--lane-listen", "unixsock-stream/" + "/tmp/" + "x" * 91], "want tcp/IPv4:PORT or unixsock-stream/PATH"),
 ])
 def test_laneListen_badUse_clearErrorBeforeAnySession(tmp_path: Path, args: list[str], why: str) -> None:
     """Refused before the sim opens anything: no router runs here, and the error is about the option."""
@@ -68,6 +87,20 @@ def test_laneListen_badUse_clearErrorBeforeAnySession(tmp_path: Path, args: list
                        text=True, timeout=60)
     assert r.returncode == 2, r.stderr
     assert f"omnisim: --lane-listen {args[-1]}: {why}" in r.stderr, r.stderr
+
+
+def test_laneListen_unixPathTaken_refusedBeforeAnySession_fileUntouched(tmp_path: Path) -> None:
+    """A Unix socket path where another file is, or in no folder: refused, and nothing changed."""
+    cfg = robot_copy(tmp_path)
+    taken = tmp_path / "notes.txt"
+    taken.write_text("keep me")
+    for path, why in [(taken, "a file that is not a socket is in the way"),
+                      (tmp_path / "nosuch" / "lane.sock", f"no folder {tmp_path / 'nosuch'}")]:
+        r = subprocess.run([sys.executable, "-m", "omnisim", "--robot", str(cfg), "--lane-listen",
+                            f"unixsock-stream/{path}"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, r.stderr
+        assert f"omnisim: --lane-listen unixsock-stream/{path}: {why}" in r.stderr, r.stderr
+    assert taken.read_text() == "keep me"
 
 
 def _wait_log(rig: Rig, name: str, text: str, timeout_s: float = 30.0) -> None:

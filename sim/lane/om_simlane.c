@@ -29,6 +29,8 @@
 #include <netinet/tcp.h>
 #include <poll.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
 #include <unistd.h>
 #include <arpa/inet.h>
 
@@ -85,6 +87,7 @@ typedef struct om_simlane {
     uint8_t enabled[OMSL_MAX_WHEELS];
     uint32_t counters[C_COUNT];
     int listen_fd;    /* -1: no direct links */
+    char listen_path[sizeof(((struct sockaddr_un *)0)->sun_path)]; /* a Unix listener's, removed at close */
     uint32_t direct;  /* wheels served on a direct link */
     uint64_t full_poll_ms;
     char enc_key[OMSL_MAX_WHEELS][ZW_MAX_KEY_LEN + 1];
@@ -343,6 +346,49 @@ int om_simlane_listen(om_simlane_t *l, const char *host, unsigned port) {
     return (int)ntohs(a.sin_port);
 }
 
+/**
+ * Listen on the Unix-domain socket at path (an absolute or relative file system path), made
+ * readable and writable by this user only (the lane signs no one in), for zw clients that join
+ * the lane directly. A socket file already there (a simulator that was killed) is replaced;
+ * any other file is not. Returns 0, or OMSL_ERR_ARG / a negative errno (-EEXIST: a file that
+ * is not a socket is in the way).
+ */
+int om_simlane_listen_unix(om_simlane_t *l, const char *path) {
+    struct sockaddr_un a;
+    if (l == NULL || path == NULL || l->listen_fd >= 0 || path[0] == '\0' || strlen(path) >= sizeof a.sun_path) {
+        return OMSL_ERR_ARG;
+    }
+    memset(&a, 0, sizeof a);
+    a.sun_family = AF_UNIX;
+    memcpy(a.sun_path, path, strlen(path) + 1u);
+    struct stat st;
+    if (lstat(path, &st) == 0) {
+        if (!S_ISSOCK(st.st_mode)) {
+            return -EEXIST;
+        }
+        (void)unlink(path);
+    }
+    const int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    if (fd < 0) {
+        return -errno;
+    }
+    if (bind(fd, (const struct sockaddr *)&a, sizeof a) != 0) {
+        const int e = errno;
+        (void)close(fd);
+        return -e;
+    }
+    /* This user only, before anyone can connect (nothing is accepted before listen()). */
+    if (chmod(path, 0600) != 0 || listen(fd, OMSL_MAX_LINKS) != 0) {
+        const int e = errno;
+        (void)close(fd);
+        (void)unlink(path);
+        return -e;
+    }
+    memcpy(l->listen_path, a.sun_path, sizeof l->listen_path);
+    l->listen_fd = fd;
+    return 0;
+}
+
 /* One receive pass over the router session, every direct link and the listener, waiting at
  * most timeout_ms for any of them. */
 static void poll_all(om_simlane_t *l, uint32_t timeout_ms) {
@@ -561,6 +607,10 @@ void om_simlane_close(om_simlane_t *l) {
     if (l->listen_fd >= 0) {
         (void)close(l->listen_fd);
         l->listen_fd = -1;
+    }
+    if (l->listen_path[0] != '\0') {
+        (void)unlink(l->listen_path);
+        l->listen_path[0] = '\0';
     }
     zw_close(&l->zs);
 }

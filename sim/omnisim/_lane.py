@@ -9,11 +9,12 @@ is there and falls back to its eclipse-zenoh path otherwise.
 from __future__ import annotations
 
 import ctypes
+import errno
 import os
 import struct
 from pathlib import Path
 
-__all__ = ["Lane", "LaneError", "find_library", "parse_lane_locator"]
+__all__ = ["LANE_LOCATORS", "UNIX_PATH_MAX", "Lane", "LaneError", "find_library", "parse_lane_locator"]
 
 _ROOT = Path(__file__).resolve().parents[2]
 _ENV = "OMNISIM_LANE"  # path of the library; "off" = use the eclipse-zenoh path
@@ -33,14 +34,25 @@ def find_library() -> Path | None:
     return path if path.is_file() else None
 
 
-def parse_lane_locator(locator: str) -> tuple[str, int] | None:
-    """(IPv4 host, port) of ``tcp/HOST:PORT`` for ``Lane.listen``; None when it is not one."""
+# The longest Unix socket path a zw client can dial (its locator buffer; the kernel's is 107).
+UNIX_PATH_MAX = 95
+LANE_LOCATORS = "tcp/IPv4:PORT or unixsock-stream/PATH"
+
+
+def parse_lane_locator(locator: str) -> tuple[str, str, int] | None:
+    """For ``Lane.listen``: ("tcp", IPv4 host, port) of ``tcp/HOST:PORT``, ("unix", path, 0) of
+    ``unixsock-stream/PATH`` (at most UNIX_PATH_MAX bytes, no '#'); None when it is neither."""
+    if locator.startswith("unixsock-stream/"):
+        path = locator.removeprefix("unixsock-stream/")
+        if not path or "#" in path or "\0" in path or len(path.encode()) > UNIX_PATH_MAX:
+            return None
+        return "unix", path, 0
     host, sep, port = locator.removeprefix("tcp/").rpartition(":")
     parts = host.split(".")
     if (not locator.startswith("tcp/") or not sep or not port.isdigit() or int(port) > 65535 or len(parts) != 4
             or not all(x.isdigit() and int(x) <= 255 for x in parts)):
         return None
-    return host, int(port)
+    return "tcp", host, int(port)
 
 
 def _load(path: Path) -> ctypes.CDLL:
@@ -63,6 +75,7 @@ def _load(path: Path) -> ctypes.CDLL:
         "om_simlane_counters": (None, [vp, ctypes.POINTER(u32)]),
         "om_simlane_close": (None, [vp]),
         "om_simlane_listen": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_uint]),
+        "om_simlane_listen_unix": (ctypes.c_int, [vp, ctypes.c_char_p]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
@@ -160,17 +173,27 @@ class Lane:
         return dict(zip(self.COUNTERS, (int(v) for v in self._ctr)))
 
     def listen(self, locator: str) -> int:
-        """Take the slaves' sim HAL sessions directly on ``locator`` (``tcp/IPv4:PORT``, port 0 =
-        any free one): their wheels' encoders and drives then skip the router. Returns the port."""
-        hp = parse_lane_locator(locator)
-        if hp is None:
-            raise LaneError(f"--lane-listen {locator!r}: want tcp/IPv4:PORT, e.g. tcp/127.0.0.1:7450")
-        host, port = hp
-        rc = int(self._lib.om_simlane_listen(self._l, host.encode(), port))
+        """Take the slaves' sim HAL sessions directly on ``locator``: ``tcp/IPv4:PORT`` (port 0 =
+        any free one) or ``unixsock-stream/PATH`` (a socket file only this user may use, removed
+        at close): their wheels' encoders and drives then skip the router. Returns the TCP port
+        (0 for a Unix socket)."""
+        parsed = parse_lane_locator(locator)
+        if parsed is None:
+            raise LaneError(f"--lane-listen {locator!r}: want {LANE_LOCATORS}, e.g. tcp/127.0.0.1:7450")
+        kind, where, port = parsed
+        if kind == "unix":
+            rc = int(self._lib.om_simlane_listen_unix(self._l, os.fsencode(where)))
+            if rc < 0:
+                why = ("a file that is not a socket is in the way" if rc == -errno.EEXIST else
+                       os.strerror(-rc) if rc < -1 else "already listening")
+                raise LaneError(f"--lane-listen {locator}: cannot listen ({why})")
+            self.listening = locator
+            return 0
+        rc = int(self._lib.om_simlane_listen(self._l, where.encode(), port))
         if rc <= 0:
             why = os.strerror(-rc) if rc < -1 else "already listening"
             raise LaneError(f"--lane-listen {locator}: cannot listen ({why})")
-        self.listening = f"tcp/{host}:{rc}"
+        self.listening = f"tcp/{where}:{rc}"
         return rc
 
     def close(self) -> None:

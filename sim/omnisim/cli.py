@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import signal
+import stat
 import sys
+from pathlib import Path
 from types import FrameType
 
 import zenoh
@@ -14,7 +16,7 @@ from omnirt.config import ConfigError, RobotConfig, check_endpoint, load_robot, 
 from omnirt.security import Credentials, CredentialsError, credentials
 
 from ._faults import FAULT_KINDS, FaultError, parse_faults
-from ._lane import Lane, LaneError, find_library, parse_lane_locator
+from ._lane import LANE_LOCATORS, Lane, LaneError, find_library, parse_lane_locator
 from ._world import World
 from ._zenoh import client_config
 from .node import SimNode
@@ -39,9 +41,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "clock and truth still go to --connect")
     p.add_argument("--lane-listen", metavar="LOCATOR",
                    help="lockstep: take the slaves' sim HAL sessions (omnirt-slave --sim-connect) on the "
-                        "lane itself, tcp/IPv4:PORT: their encoders and drives then pass no router at "
-                        "all, one hop each way (needs the C lane, build/libomsimlane.so; only zw clients "
-                        "join it, without sign-in: keep it on loopback)")
+                        "lane itself, tcp/IPv4:PORT or unixsock-stream/PATH (what deploy uses: one "
+                        "kernel hop, a socket file only this user may open): their encoders and drives "
+                        "then pass no router at all, one hop each way (needs the C lane, "
+                        "build/libomsimlane.so; only zw clients join it, without sign-in: keep a TCP "
+                        "one on loopback)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help=f"inject a fault, repeatable: {', '.join(FAULT_KINDS)} (docs/sim.md)")
     p.add_argument("--seed", type=int, help="RNG seed for encoder noise (default: sim.seed)")
@@ -58,6 +62,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "or watching it; 0.5 half speed); max (default) runs flat out, as tests do")
     p.add_argument("--quiet", action="store_true", help="no summary line at exit")
     return p
+
+
+def _unix_path_problem(path: str) -> str:
+    """Why the lane cannot listen at this Unix socket path ("" when it can try)."""
+    p = Path(path)
+    if not p.parent.is_dir():
+        return f"no folder {p.parent}"
+    if p.is_symlink() or (p.exists() and not stat.S_ISSOCK(p.stat().st_mode)):
+        return "a file that is not a socket is in the way (a socket left by a killed simulator is replaced)"
+    return ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,9 +91,11 @@ def main(argv: list[str] | None = None) -> int:
         print("omnisim: --lockstep-timeout-ms must be > 0", file=sys.stderr)
         return EXIT_USAGE
     if args.lane_listen:  # before any session: a bad option changes nothing
+        parsed = parse_lane_locator(args.lane_listen)
         why = ("needs the lockstep clock" if (args.clock or cfg.sim.clock) != "lockstep" else
                "needs the C lane (build/libomsimlane.so; ./setup.sh builds it)" if find_library() is None else
-               "want tcp/IPv4:PORT, e.g. tcp/127.0.0.1:7450" if parse_lane_locator(args.lane_listen) is None else "")
+               f"want {LANE_LOCATORS}, e.g. tcp/127.0.0.1:7450" if parsed is None else
+               _unix_path_problem(parsed[1]) if parsed[0] == "unix" else "")
         if why:
             print(f"omnisim: --lane-listen {args.lane_listen}: {why}", file=sys.stderr)
             return EXIT_USAGE

@@ -7,9 +7,10 @@
  *                [--silence-ms MS] [--board NAME] [--user NAME --password-file FILE]
  *                [--log-level error|warn|info|debug]
  *
- * LOCATOR: tcp/HOST:PORT or serial/DEVICE#baudrate=N. Every wheel of the board shares the
- * session to --connect; the sim HAL's traffic goes on its own session to --sim-connect (required
- * with a serial --connect: only a board's real traffic crosses its line), else on the board's.
+ * LOCATOR: tcp/HOST:PORT, serial/DEVICE#baudrate=N or unixsock-stream/PATH. Every wheel of the
+ * board shares the session to --connect; the sim HAL's traffic goes on its own session to
+ * --sim-connect (required with a serial --connect: only a board's real traffic crosses its
+ * line), else on the board's.
  * --board NAME: the wheels take one BoardSetpoint and send one BoardState per period on
  * board/NAME/... (om_boardmsg.h), for links too slow for a message per wheel.
  *
@@ -94,7 +95,8 @@ static void usage(FILE *f) {
                   "                    [--stamp-check auto|on|off] [--silence-ms MS] [--board NAME]\n"
                   "                    [--user NAME --password-file FILE] [--print-config]\n"
                   "                    [--log-level error|warn|info|debug]\n"
-                  "  LOCATOR: tcp/HOST:PORT, or serial/DEVICE#baudrate=N (e.g. serial//dev/ttyACM0#baudrate=921600)\n"
+                  "  LOCATOR: tcp/HOST:PORT, serial/DEVICE#baudrate=N (e.g. serial//dev/ttyACM0#baudrate=921600)\n"
+                  "  or unixsock-stream/PATH (a Unix socket: the simulator's lane, omnirt sim --lane-listen)\n"
                   "  --wheels: the board's wheels (1 to %u), all on one session; the sim HAL goes on\n"
                   "  --sim-connect's session (required with a serial --connect), else on the board's.\n"
                   "  --board: one BoardSetpoint/BoardState per period on board/NAME/... for all the wheels.\n",
@@ -270,7 +272,7 @@ static int parse_args(int argc, char **argv, app_args_t *a) {
         return -1;
     }
     if (strncmp(a->connect, "serial/", 7u) == 0 && a->sim_connect == NULL) {
-        (void)fprintf(stderr, "omnirt-slave: a serial --connect needs --sim-connect tcp/HOST:PORT for the "
+        (void)fprintf(stderr, "omnirt-slave: a serial --connect needs --sim-connect LOCATOR (tcp/ or unixsock-stream/) for the "
                               "sim HAL (only the board's own traffic crosses its line)\n");
         return -1;
     }
@@ -554,8 +556,8 @@ int main(int argc, char **argv) {
         int rc = 0;
         const om_err_t orc = om_slave_open(&g_slave[i], &params, zw_plat_now_ms(), &rc);
         if (orc != OM_OK) {
-            om_hal_log(OM_LOG_ERROR, "cannot start wheel %u (error %d; is %s a tcp/HOST:PORT or "
-                       "serial/DEVICE#baudrate=N locator, are the keys shorter than %d bytes?)",
+            om_hal_log(OM_LOG_ERROR, "cannot start wheel %u (error %d; is %s a tcp/HOST:PORT, "
+                       "serial/DEVICE#baudrate=N or unixsock-stream/PATH locator, are the keys shorter than %d bytes?)",
                        (unsigned)app->args.wheels[i], orc, app->args.connect, ZW_MAX_KEY_LEN);
             return 2;
         }

@@ -120,6 +120,21 @@ bool zw_key_valid(const char *key, size_t len) {
     return true;
 }
 
+zw_result_t zw_parse_unix_locator(const char *locator, char *path, size_t path_cap) {
+    static const char prefix[] = "unixsock-stream/";
+    if (locator == NULL || path == NULL || path_cap == 0u) {
+        return ZW_ERR_ARG;
+    }
+    const size_t len = strlen(locator);
+    const size_t pre = sizeof(prefix) - 1u;
+    if (len <= pre || memcmp(locator, prefix, pre) != 0 || len - pre >= path_cap ||
+        memchr(locator + pre, '#', len - pre) != NULL) {
+        return ZW_ERR_ARG;
+    }
+    memcpy(path, locator + pre, len - pre + 1u);
+    return ZW_OK;
+}
+
 zw_result_t zw_parse_locator(const char *locator, char *host, size_t host_cap, uint16_t *port) {
     static const char prefix[] = "tcp/";
     if (locator == NULL || host == NULL || host_cap == 0u || port == NULL) {

@@ -473,6 +473,9 @@ static zw_result_t ser_link_open(zw_session_t *s, uint64_t deadline) {
 
 /* Open the link: a TCP connection, or the serial port and its z-serial link. */
 static zw_result_t link_open(zw_session_t *s) {
+    if (s->unix_sock) {
+        return zw_plat_unix_connect(&s->sock, s->host, s->opts.connect_timeout_ms);
+    }
     if (!s->serial) {
         return zw_plat_tcp_connect(&s->sock, s->host, s->port, s->opts.connect_timeout_ms);
     }
@@ -558,6 +561,9 @@ zw_result_t zw_open(zw_session_t *s, const char *locator, const zw_options_t *op
             return ZW_ERR_UNSUPPORTED; /* a whole serial frame must fit the receive buffer */
         }
         s->serial = true;
+    } else if (locator != NULL && strncmp(locator, "unixsock-stream/", 16u) == 0) {
+        ZW_RETURN_IF_ERR(zw_parse_unix_locator(locator, s->host, sizeof(s->host)));
+        s->unix_sock = true;
     } else {
         ZW_RETURN_IF_ERR(zw_parse_locator(locator, s->host, sizeof(s->host), &s->port));
     }

@@ -79,6 +79,24 @@ void test_parseLocator_Bad_Arg(void) {
     TEST_ASSERT_EQUAL_INT(ZW_ERR_ARG, zw_parse_locator("tcp/h:5x", host, sizeof(host), &port));
 }
 
+void test_parseUnixLocator_Path_Taken(void) {
+    char path[32];
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_parse_unix_locator("unixsock-stream//tmp/run/lane.sock", path, sizeof(path)));
+    TEST_ASSERT_EQUAL_STRING("/tmp/run/lane.sock", path);
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_parse_unix_locator("unixsock-stream/lane.sock", path, sizeof(path)));
+    TEST_ASSERT_EQUAL_STRING("lane.sock", path);
+}
+
+void test_parseUnixLocator_Bad_Arg(void) {
+    char path[8];
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_ARG, zw_parse_unix_locator("unixsock-stream/", path, sizeof(path)));
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_ARG, zw_parse_unix_locator("unixsock-stream/a#b", path, sizeof(path)));
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_ARG, zw_parse_unix_locator("unixsock-stream/12345678", path, sizeof(path)));
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_ARG, zw_parse_unix_locator("unix/a", path, sizeof(path)));
+    TEST_ASSERT_EQUAL_INT(ZW_ERR_ARG, zw_parse_unix_locator("tcp/1.2.3.4:5", path, sizeof(path)));
+    TEST_ASSERT_EQUAL_INT(ZW_OK, zw_parse_unix_locator("unixsock-stream/1234567", path, sizeof(path)));
+}
+
 void test_snAccept_NextAndGap_Accepted(void) {
     const uint32_t m28 = 0x0FFFFFFFu;
     TEST_ASSERT_TRUE(zw_sn_accept(100, 101, m28));
@@ -110,6 +128,8 @@ int main(void) {
     RUN_TEST(test_keyValid_Canonical);
     RUN_TEST(test_parseLocator_Forms);
     RUN_TEST(test_parseLocator_Bad_Arg);
+    RUN_TEST(test_parseUnixLocator_Path_Taken);
+    RUN_TEST(test_parseUnixLocator_Bad_Arg);
     RUN_TEST(test_snAccept_NextAndGap_Accepted);
     RUN_TEST(test_snAccept_RepeatOrOld_Rejected);
     RUN_TEST(test_snAccept_Wrap8Bit_Accepted);

@@ -34,6 +34,15 @@ zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host, uint16_t
     return g_mock.connect_rc;
 }
 
+zw_result_t zw_plat_unix_connect(zw_plat_sock_t *sock, const char *path, uint32_t timeout_ms) {
+    (void)path;
+    (void)timeout_ms;
+    g_mock.connects++;
+    sock->kind = ZW_PLAT_UNIX;
+    sock->fd = g_mock.connect_rc == ZW_OK ? 7 : -1;
+    return g_mock.connect_rc;
+}
+
 zw_result_t zw_plat_serial_open(zw_plat_sock_t *sock, const char *device, uint32_t baudrate) {
     (void)device;
     (void)baudrate;

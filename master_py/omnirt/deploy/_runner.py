@@ -272,11 +272,25 @@ def _lane_built() -> bool:
     return find_library() is not None
 
 
+# The longest Unix socket path the slaves' zw client can dial (omnisim._lane.UNIX_PATH_MAX).
+_LANE_UNIX_MAX = 95
+
+
+def _lane_locator(rdir: Path) -> str:
+    """Where the sim's lane listens for the slaves: a Unix socket in the run folder (one kernel
+    hop, a file only this user may open; the sim removes it at exit), or TCP on loopback when
+    the folder's path is too long for a zw locator."""
+    sock = rdir.resolve() / "sim-lane.sock"
+    if len(str(sock).encode()) <= _LANE_UNIX_MAX:
+        return f"unixsock-stream/{sock}"
+    return f"tcp/127.0.0.1:{_proc.free_port()}"
+
+
 def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None,
        endpoint: str | None = None, wait_healthy_s: float = DEFAULT_WAIT_S, *, router: str = "auto",
        tools: Tools | None = None, grace_s: float = DEFAULT_GRACE_S, log: Log = _quiet,
        sim_speed: float | None = None, sim_router: bool = True, master: bool = True,
-       sim_faults: Sequence[str] = (), sim_lane: bool | None = None) -> Deployment:
+       sim_faults: Sequence[str] = (), sim_lane: bool | str | None = None) -> Deployment:
     """Validate ``cfg_path``, start its processes detached, wait until every wheel is healthy.
 
     sim: run the simulator (and sim-HAL slaves for every wheel). sim_speed: its lockstep pace
@@ -285,7 +299,8 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
     that traffic goes through the robot's router, as before; benchmarks compare the two).
     sim_lane: the slaves' sim HAL joins the simulator's lane directly instead (no router between
     them at all), and sim_router is moot; None (the default): whenever the sim runs lockstep and
-    its C lane (build/libomsimlane.so) is there.
+    its C lane (build/libomsimlane.so) is there; a string: the lane listens on that locator
+    (default: a Unix socket in the run folder, see ``_lane_locator``; benchmarks compare TCP).
     master=False: everything but the master (calibrate runs in its place); nothing waits for
     health then, since the master is what reports it. sim_faults: the simulated hardware's faults. endpoint: ``tcp/HOST:PORT``
     replacing the config's router endpoint. router: client-mode configs only, see ``make_plan``.
@@ -310,7 +325,7 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
         if sim_lane is None:
             sim_lane = sim and sim_router and cfg.sim.clock == "lockstep" and _lane_built()
         sim_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim and sim_router and not sim_lane else None
-        sim_lane_listen = f"tcp/127.0.0.1:{_proc.free_port()}" if sim and sim_lane else None
+        sim_lane_listen = (sim_lane if isinstance(sim_lane, str) else _lane_locator(rdir)) if sim and sim_lane else None
         pre = make_plan(cfg, cfg_file, tools, sim=sim, endpoint=endpoint, router=router, sim_speed=sim_speed,
                         sim_listen=sim_listen, master=master, sim_faults=sim_faults, sim_lane_listen=sim_lane_listen)
     except ValueError as e:

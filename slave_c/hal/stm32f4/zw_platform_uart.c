@@ -20,6 +20,13 @@ zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host, uint16_t
     return ZW_ERR_UNSUPPORTED; /* boards reach the SBC over a serial line */
 }
 
+zw_result_t zw_plat_unix_connect(zw_plat_sock_t *sock, const char *path, uint32_t timeout_ms) {
+    (void)path;
+    (void)timeout_ms;
+    sock->fd = -1;
+    return ZW_ERR_UNSUPPORTED; /* boards have no Unix-domain sockets */
+}
+
 zw_result_t zw_plat_serial_open(zw_plat_sock_t *sock, const char *device, uint32_t baudrate) {
     sock->fd = -1;
     sock->kind = ZW_PLAT_SERIAL;

@@ -209,9 +209,10 @@ typedef struct {
     zw_state_t state;
     zw_plat_sock_t sock;
     zw_options_t opts;
-    char host[ZW_MAX_LOCATOR_LEN + 1]; /* TCP host, or the serial device */
+    char host[ZW_MAX_LOCATOR_LEN + 1]; /* TCP host, the serial device or the Unix socket's path */
     uint16_t port;
     bool serial;   /* the locator is serial/...: z-serial frames, one batch each */
+    bool unix_sock; /* the locator is unixsock-stream/PATH: as TCP, on a Unix-domain socket */
     uint32_t baud; /* serial only */
 
     /* negotiated on the current link */
@@ -399,6 +400,10 @@ bool zw_key_valid(const char *key, size_t len);
  *  parameters, which eclipse-zenoh's endpoints may carry, are ignored). */
 ZW_MUST_CHECK zw_result_t zw_parse_serial_locator(const char *locator, char *device, size_t device_cap,
                                                   uint32_t *baud);
+
+/** Parse "unixsock-stream/PATH" (eclipse-zenoh's spelling) into path: non-empty, no '#', and
+ *  shorter than path_cap. */
+ZW_MUST_CHECK zw_result_t zw_parse_unix_locator(const char *locator, char *path, size_t path_cap);
 
 /** Parse "tcp/HOST:PORT" into host (NUL-terminated, brackets removed) and port. */
 ZW_MUST_CHECK zw_result_t zw_parse_locator(const char *locator, char *host, size_t host_cap,

@@ -65,12 +65,13 @@ typedef int zw_result_t;
 /** Link kinds a zw_plat_sock_t can hold. */
 #define ZW_PLAT_TCP 0u
 #define ZW_PLAT_SERIAL 1u
+#define ZW_PLAT_UNIX 2u
 
-/** A link: a connected TCP socket or an open serial port (UART). fd < 0 means "none".
+/** A link: a connected TCP or Unix-domain socket or an open serial port (UART). fd < 0 means "none".
  *  lwIP sockets are ints too; on an MCU a serial "fd" is the port's number. */
 typedef struct {
     int fd;
-    uint8_t kind; /**< ZW_PLAT_TCP or ZW_PLAT_SERIAL */
+    uint8_t kind; /**< ZW_PLAT_TCP, ZW_PLAT_SERIAL or ZW_PLAT_UNIX */
 } zw_plat_sock_t;
 
 /**
@@ -81,6 +82,16 @@ typedef struct {
  */
 ZW_MUST_CHECK zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host,
                                               uint16_t port, uint32_t timeout_ms);
+
+/**
+ * Connect a stream socket to the Unix-domain socket at path (a file system path) and make it
+ * non-blocking: a byte stream as TCP's, for processes on one machine (one hop of the kernel,
+ * no TCP stack). Blocks at most timeout_ms. Returns ZW_OK and sets sock->fd and sock->kind =
+ * ZW_PLAT_UNIX, ZW_ERR_CONNECT (nothing listens there) or ZW_ERR_ARG (path too long for the
+ * system); a port without Unix-domain sockets (an MCU) returns ZW_ERR_UNSUPPORTED.
+ */
+ZW_MUST_CHECK zw_result_t zw_plat_unix_connect(zw_plat_sock_t *sock, const char *path,
+                                               uint32_t timeout_ms);
 
 /**
  * Open the serial port device (a UART: "/dev/ttyACM0" on Linux, a port name on

@@ -4,7 +4,9 @@
  * socket, connect, send, recv, poll, close, setsockopt, fcntl), so an lwIP
  * port is this file with lwip_ prefixes. A serial port is a termios tty (a
  * USB CDC or UART adapter, or a pseudo-terminal in the tests), moved with
- * read/write. errno is translated to ZW_ERR_* here.
+ * read/write. A Unix-domain socket (a simulator's lane on the same machine) is the one call
+ * lwIP has not: an lwIP port says ZW_ERR_UNSUPPORTED for it. errno is translated to ZW_ERR_*
+ * here.
  */
 #define _POSIX_C_SOURCE 200809L
 #define _DEFAULT_SOURCE /* B460800 and up, on glibc */
@@ -19,6 +21,7 @@
 #include <string.h>
 #include <sys/socket.h>
 #include <sys/types.h>
+#include <sys/un.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -144,6 +147,43 @@ zw_result_t zw_plat_tcp_connect(zw_plat_sock_t *sock, const char *host, uint16_t
     }
     freeaddrinfo(res);
     return rc;
+}
+
+zw_result_t zw_plat_unix_connect(zw_plat_sock_t *sock, const char *path, uint32_t timeout_ms) {
+    struct sockaddr_un a;
+    sock->fd = -1;
+    sock->kind = ZW_PLAT_UNIX;
+    const size_t n = strlen(path);
+    if (n == 0u || n >= sizeof(a.sun_path)) {
+        return ZW_ERR_ARG;
+    }
+    memset(&a, 0, sizeof(a));
+    a.sun_family = AF_UNIX;
+    memcpy(a.sun_path, path, n + 1u);
+    const int fd = socket(AF_UNIX, SOCK_STREAM, 0);
+    if (fd < 0) {
+        return ZW_ERR_PLATFORM;
+    }
+    const int fl = fcntl(fd, F_GETFL, 0);
+    if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) < 0 || fcntl(fd, F_SETFD, FD_CLOEXEC) < 0) {
+        close(fd);
+        return ZW_ERR_PLATFORM;
+    }
+    const uint64_t deadline = now_ms_raw() + timeout_ms;
+    /* A full backlog says EAGAIN (a Unix socket does not connect in the background): retry. */
+    while (connect(fd, (const struct sockaddr *)&a, sizeof(a)) != 0) {
+        if (errno == EINTR) {
+            continue;
+        }
+        const uint64_t now = now_ms_raw();
+        if (errno != EAGAIN || now >= deadline) {
+            close(fd);
+            return errno == EAGAIN ? ZW_ERR_TIMEOUT : ZW_ERR_CONNECT;
+        }
+        zw_plat_sleep_ms(1u);
+    }
+    sock->fd = fd;
+    return ZW_OK;
 }
 
 /* termios speed constant for a baud rate; 0 when the system has none for it. */
