@@ -136,7 +136,9 @@ class SimClock:
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self.now = -1
         self._cond = threading.Condition()
-        self._sub = session.declare_subscriber(key, self._on)
+        # On the link's Zenoh thread (no thread of its own to wake each period): the callback
+        # only stores under a lock that no one holds for long.
+        self._sub = session.declare_subscriber(key, zenoh.handlers.Callback(self._on, indirect=False))
 
     def _on(self, sample: zenoh.Sample) -> None:
         try:

@@ -20,7 +20,7 @@ from conftest import ROOT
 from omnirt import messages as M
 from omnirt.config import load_robot
 from omnirt.kinematics import ChassisSpeeds
-from omnirt.master import Master
+from omnirt.master import INBOX_MAX, Master
 from omnirt.timesource import SimTime
 from omnirt.zconf import peer_config
 
@@ -221,3 +221,17 @@ def test_lockstep_twistSentBeforeAck_usedByTheStepTheAckReleases(monkeypatch: py
     assert master.waits_in_vain == 0
     assert all(len(s.omegas) == 2 and s.omegas[0] == 0.0 for s in sps)
     assert any(s.omegas[1] != 0.0 for s in sps), "the step ran on no command: the ack overtook the twist"
+
+
+def test_inbox_floodBeyondItsBound_droppedAndCounted() -> None:
+    """Commands and states wait for the next step in a bounded queue: a flood beyond it between
+    two steps is dropped and counted as rejected, and what came first is kept."""
+    clock = ScriptedTime()
+    with zenoh.open(peer_config([])) as session:
+        master = Master(CFG, session, clock)
+        for i in range(INBOX_MAX + 25):
+            master._command("twist", M.Twist(seq=i + 1, stamp_ns=0, vx=0.2 if i < INBOX_MAX else 0.9))
+        master.step(PERIOD_NS, PERIOD_NS)
+        master.close()
+    assert master.rejected == 25
+    assert master.core._cmd is not None and master.core._cmd.chassis.vx == pytest.approx(0.2)

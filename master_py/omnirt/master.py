@@ -39,6 +39,7 @@ __all__ = ["wheel_config_message", "Master", "main"]
 
 log = logging.getLogger("omnirt.master")
 
+INBOX_MAX = 10_000  # commands and states queued between two control steps, at most
 CONFIG_RESEND_S = 0.5  # re-push a config the slave has not echoed yet (it may start later)
 
 
@@ -142,6 +143,7 @@ class Master:
         # the inbox and _points and is never held across a Zenoh call or a wait.
         self._rx = threading.Condition()
         self._inbox: list[tuple[str, Any, int]] = []
+        self._inbox_dropped = 0
         self.waits_in_vain = 0
         self._config_mtime = self._mtime()
         self._config_checked = time.monotonic()
@@ -188,17 +190,32 @@ class Master:
             log.warning("dropped %s: %s (%d rejected so far)", what, err, n)
 
     def _command(self, kind: str, msg: Any) -> None:
-        """Queue a command (or, kind "reject", a (what, error) to count) as it arrives; called
-        on Zenoh threads, so it never waits for the control loop."""
+        """Queue a command, a wheel state (or, kind "reject", a (what, error) to count) as it
+        arrives; called on Zenoh threads, so it never waits for the control loop. A flood
+        beyond INBOX_MAX before the loop takes them is dropped and counted as rejected."""
         with self._rx:
+            if len(self._inbox) >= INBOX_MAX:
+                self._inbox_dropped += 1
+                return
             self._inbox.append((kind, msg, self.clock.now_ns()))
 
     def _take_commands(self) -> None:
-        """Apply the queued commands in arrival order (with the lock held)."""
+        """Apply the queued commands and wheel states in arrival order (with the lock held)."""
         with self._rx:
             inbox, self._inbox = self._inbox, []
+            dropped, self._inbox_dropped = self._inbox_dropped, 0
+        if dropped:
+            self._reject_locked("samples", OverflowError(f"{dropped} beyond the {INBOX_MAX} queued for one period"))
+            self.rejected += dropped - 1
         for kind, msg, at in inbox:
-            if kind == "reject":
+            if kind == "state":
+                if msg.wheel in self._boards.wheels:
+                    self._boards.slow(msg)  # its fast fields come in the board's BoardState
+                    continue
+                if not self.sup.on_state(msg, at):
+                    self.rejected += 1
+                self._state_count += 1
+            elif kind == "reject":
                 self._reject_locked(*msg)
             elif kind == "polar":
                 try:
@@ -254,23 +271,19 @@ class Master:
         self._command("polar", msg)  # its range is checked where it is applied
 
     def _on_state(self, sample: zenoh.Sample) -> None:
+        """A wheel's state, queued for the loop. (On the subscriber's own thread: taken on the
+        link's Zenoh thread, each would wait there for the interpreter while the loop steps,
+        and bench/run measured lockstep 15 % slower so.)"""
         try:
             msg = M.WheelState.decode(sample.payload.to_bytes())
             number = int(str(sample.key_expr).split("/")[-2])
         except (M.DecodeError, ValueError) as e:
-            self._reject("wheel state", e)
+            self._command("reject", ("wheel state", e))
             return
         if msg.wheel != number:
-            self._reject("wheel state", ValueError(f"wheel field {msg.wheel} on the key of wheel {number}"))
+            self._command("reject", ("wheel state", ValueError(f"wheel field {msg.wheel} on the key of wheel {number}")))
             return
-        if number in self._boards.wheels:
-            with self._lock:
-                self._boards.slow(msg)  # its fast fields come in the board's BoardState
-            return
-        with self._lock:
-            if not self.sup.on_state(msg, self.clock.now_ns()):
-                self.rejected += 1
-            self._state_count += 1
+        self._command("state", msg)
 
     def _on_board_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -527,6 +540,7 @@ class Master:
                 if time.monotonic() - last_wall_status >= 1.0 / self.cfg.rates.status_hz:
                     with self._lock:
                         now = self.clock.now_ns()
+                        self._take_commands()  # the states that came while sim time stood still
                         for number, event in self.sup.check(now):
                             self._wheel_event(number, event)
                     self.publish_status(self.clock.now_ns())
