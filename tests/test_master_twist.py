@@ -235,3 +235,35 @@ def test_inbox_floodBeyondItsBound_droppedAndCounted() -> None:
         master.close()
     assert master.rejected == 25
     assert master.core._cmd is not None and master.core._cmd.chassis.vx == pytest.approx(0.2)
+
+
+def test_lockstep_reportDueBeforeTheStep_stepWaitsForIt(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each wheel reports every report period of sim time; the step at T runs on the newest report
+    stamped before T. When that report is late (it comes on the slave's own link, the clock on
+    the simulator's), the step waits for it rather than run on the one before."""
+    import omnirt.master as master_mod
+    monkeypatch.setattr(master_mod, "PARTICIPANT_WAIT_S", 60.0)  # the wait ends on the event
+    clock = _LockstepTime()
+    report = 1_000_000_000 // CFG.rates.report_hz
+    t = 50 * PERIOD_NS
+    with zenoh.open(peer_config([])) as session:
+        master = Master(CFG, session, clock)
+        rec = _Recorder()
+        master._pub_odom = rec  # type: ignore[assignment]
+
+        def deliver(stamp: int, seq: int, pos: int) -> None:
+            for w in CFG.wheels:
+                st = M.WheelState(wheel=w.number, seq=seq, stamp_ns=stamp, position=pos, mode=1,
+                                  config_id=master._configs[w.number - 1].config_id)
+                master._on_state(_Sample(CFG.key("wheel", w.number, "state"), _Payload(st.encode())))  # type: ignore[arg-type]
+        deliver(t - PERIOD_NS - report // 2, 1, 0)  # configured wheels, at rest
+        clock.t = t - PERIOD_NS
+        master.step(clock.t, PERIOD_NS)
+        late = threading.Timer(0.2, deliver, (t - report // 2, 2, 1000))  # due before t, late
+        late.start()
+        clock.t = t
+        master.step(t, PERIOD_NS)
+        late.join()
+        master.close()
+    assert master.waits_in_vain == 0
+    assert rec.msgs[-1].distance > 0.0, "the step ran on the report before the one due"

@@ -144,6 +144,12 @@ class Master:
         self._rx = threading.Condition()
         self._inbox: list[tuple[str, Any, int]] = []
         self._inbox_dropped = 0
+        # Lockstep: each wheel's newest state stamp received, whether its token is up, and the
+        # stamp at which a wait for its next report was given up (see _await_states).
+        self._seen: list[int | None] = [None] * self._n
+        self._alive = [True] * self._n
+        self._vain: list[int | None] = [None] * self._n
+        self._report_ns = [1_000_000_000 // cfg.report_hz_of(w.number) for w in cfg.wheels]
         self.waits_in_vain = 0
         self._config_mtime = self._mtime()
         self._config_checked = time.monotonic()
@@ -284,6 +290,12 @@ class Master:
             self._command("reject", ("wheel state", ValueError(f"wheel field {msg.wheel} on the key of wheel {number}")))
             return
         self._command("state", msg)
+        if 1 <= number <= self._n:
+            with self._rx:
+                seen = self._seen[number - 1]
+                if seen is None or msg.stamp_ns > seen:
+                    self._seen[number - 1] = msg.stamp_ns
+                    self._rx.notify_all()
 
     def _on_board_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -308,6 +320,12 @@ class Master:
         if not 1 <= number <= self._n:
             return
         alive = sample.kind == zenoh.SampleKind.PUT
+        with self._rx:  # first: a step waiting for this wheel's report stops waiting
+            self._alive[number - 1] = alive
+            # Gone or back (a restart, a router that came back): its reports are waited for
+            # again once it has sent one, not by the schedule of before.
+            self._vain[number - 1] = self._seen[number - 1]
+            self._rx.notify_all()
         with self._lock:
             if alive:
                 self.sup.on_token(number, True)
@@ -438,11 +456,46 @@ class Master:
                 for p in behind():
                     del self._points[p]
 
+    def _await_states(self, now_ns: int) -> None:
+        """Lockstep (with the lock held): the step at T runs on each wheel's newest state stamped
+        before T (``Supervisor.settle``), and a slave reports every report period of sim time, so
+        the report due before T exists: the slave sent it before its drive of that tick, and the
+        simulator stepped on. But it comes on the slave's own link, and the clock that started
+        this step on the simulator's: it can be late, and the step would then run on the report
+        before. So the step waits for it, for every configured wheel that is not lost, whose
+        token is up and that is not a board's, once it has reported since its token last came or
+        went. At most PARTICIPANT_WAIT_S of wall time; a wheel still silent then is not waited for
+        again until it reports (counted in waits_in_vain)."""
+        if not self._lockstep:
+            return
+        due = [i for i, w in enumerate(self.sup.wheels)
+               if not w.lost and w.state is not None and w.state.config_id == self._configs[i].config_id
+               and i + 1 not in self._boards.wheels]
+        if not due:
+            return
+
+        def missing() -> list[int]:
+            out = []
+            for i in due:
+                seen, vain = self._seen[i], self._vain[i]
+                if (seen is not None and self._alive[i] and (vain is None or seen > vain)
+                        and seen + self._report_ns[i] < now_ns):
+                    out.append(i)
+            return out
+        with self._rx:
+            if not missing():
+                return
+            if not self._rx.wait_for(lambda: not missing(), timeout=PARTICIPANT_WAIT_S):
+                self.waits_in_vain += 1
+                for i in missing():
+                    self._vain[i] = self._seen[i]
+
     def step(self, now_ns: int, dt_ns: int) -> None:
         """One control period (called by ``run`` on the master's clock)."""
         t0 = time.perf_counter_ns()
         with self._lock:
             self._await_others(now_ns)
+            self._await_states(now_ns)
             self._take_commands()
             self.sup.settle(now_ns)
             for number, event in self.sup.check(now_ns):
