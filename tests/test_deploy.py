@@ -144,10 +144,14 @@ def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str
         assert (run_dir / "logs" / f"{p['name']}.log").is_file()
         assert p["argv"][0].startswith("/")
     assert not _port_free(port)
-    # The lane listens on a Unix socket in the run folder, a file only this user may open.
+    # The lane listens on a Unix socket in the run folder, a file only this user may open (on
+    # loopback TCP when that path is too long for a zw locator: test_laneLocator_... has both).
     sock = (run_dir / "sim-lane.sock").resolve()
-    assert sim_ep == f"unixsock-stream/{sock}"
-    assert stat.S_ISSOCK(sock.stat().st_mode) and stat.S_IMODE(sock.stat().st_mode) == 0o600
+    if len(str(sock).encode()) <= 95:
+        assert sim_ep == f"unixsock-stream/{sock}"
+        assert stat.S_ISSOCK(sock.stat().st_mode) and stat.S_IMODE(sock.stat().st_mode) == 0o600
+    else:
+        assert sim_ep.startswith("tcp/127.0.0.1:") and not _port_free(int(sim_ep.rsplit(":", 1)[1]))
 
     r = _cli("status", "--run-dir", run_dir)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -170,9 +174,21 @@ def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str
         assert not _alive(p["pid"], p["start_ticks"]), p["name"]
         assert _group(p["pgid"]) == [], p  # nothing left in its process group either
     assert _port_free(port) and not sock.exists()
+    assert not sim_ep.startswith("tcp/") or _port_free(int(sim_ep.rsplit(":", 1)[1]))
     assert not (run_dir / "deploy.json").exists()
     master_log = (run_dir / "logs" / "master.log").read_text()
     assert "zero setpoints" in master_log  # SIGTERM reached the master while slaves still ran
+
+
+def test_laneLocator_unixSocketInTheRunFolder_tcpWhenThePathIsTooLong(tmp_path: Path) -> None:
+    from omnirt.deploy._runner import _lane_locator
+    from omnisim._lane import UNIX_PATH_MAX, parse_lane_locator
+    short = tmp_path / "r"
+    assert _lane_locator(short) == f"unixsock-stream/{short.resolve()}/sim-lane.sock"
+    deep = tmp_path / ("d" * (UNIX_PATH_MAX - len(str(tmp_path.resolve())) - len("/sim-lane.sock") + 1))
+    got = _lane_locator(deep)
+    assert got.startswith("tcp/127.0.0.1:"), got
+    assert parse_lane_locator(got) is not None and parse_lane_locator(_lane_locator(short)) is not None
 
 
 def test_killedBehindItsBack_showsDown_restartBringsItBack(run_dirs: Callable[[str], Path],

@@ -9,11 +9,17 @@ import signal
 import time
 from pathlib import Path
 
+import pytest
+
 from omnirt import messages as M
 from rig import MS
 from test_faults_kit import UP_TIMEOUT_S, Commander, FaultRig, Report, master_log_events, slave_log_events, wait_wall
 
 
+# Its bound is 2 s of wall time from the restart, and the new master's own start (an interpreter and
+# its imports) is in it: on a machine shared with other work (xdist's second worker) it measured
+# 2.13 s. A real-time bound: run and reported apart (see tests/soak/under-load).
+@pytest.mark.realtime
 def test_masterWithEmbeddedRouterRestarted_slavesBackWithinTwoSeconds_noStaleSetpoint(tmp_path: Path) -> None:
     with FaultRig(tmp_path, client=False) as rig:
         cfg = rig.cfg

@@ -144,16 +144,24 @@ class FaultRig:
         self._cmd_seq += 1
         self._twist.put(M.Twist(seq=self._cmd_seq, stamp_ns=self.clock.now, vx=vx, vy=vy, omega=omega).encode())
 
-    def hold(self, duration_s: float, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0) -> int:
-        """A body twist every 50 ms of sim time for ``duration_s``; returns the end time."""
+    def hold(self, duration_s: float, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0, *,
+             until: Callable[[], bool] | None = None, then: Callable[[], None] | None = None,
+             until_max_s: float = 3.0) -> int:
+        """A body twist every 50 ms of sim time for ``duration_s``, and on while ``until()`` is
+        false (at most ``until_max_s`` more); ``then()`` runs while the simulator still holds the
+        last tick, so what it does (kill a process) falls on that tick however slow the machine.
+        Returns the end time."""
         assert self.session is not None
         pacer = Pacer(self.session, self.cfg, "drive")  # commands keep pace with sim time
         try:
             t = pacer.start(self.clock)
             end = t + int(duration_s * 1e9)
-            while t < end:
+            last = end + int(until_max_s * 1e9)
+            while t < end or (until is not None and not until() and t < last):
                 self.command(vx, vy, omega)
                 t = pacer.advance(t + 50 * MS)
+            if then is not None:
+                then()
         finally:
             pacer.close()
         return t

@@ -57,14 +57,20 @@ def test_masterKilled_dutyZeroAtRampMsWithinOneControlPeriod_disabledAtDisableMs
     cruise = SPEED * 0.7071 / w0.radius  # rad/s at each wheel of the X
     rows: dict[str, list[float]] = {k: [] for k in ("zero", "ramp", "off", "omega_off", "travel")}
     for trial in range(TRIALS):
-        rig.hold(0.6, vx=SPEED)  # accelerates at 2 m/s² to 0.8 m/s in 0.4 s, then cruises
-        for _ in range(60):  # a just restarted master may take a few periods to pick up commands
-            if all(sp.last is not None and abs(sp.last.omega) > 0.99 * cruise for sp in rig.setpoints):  # type: ignore[attr-defined]
-                break
-            rig.hold(0.05, vx=SPEED)
-        drives = _drives(rig)
-        t_kill = rig.clock.now
-        rig.kill("master")
+        killed: dict[str, object] = {}
+
+        def cruising() -> bool:  # a just restarted master may take a few periods to pick up commands
+            return all(sp.last is not None and abs(sp.last.omega) > 0.99 * cruise for sp in rig.setpoints)  # type: ignore[attr-defined]
+
+        def kill_master() -> None:  # on a tick the simulator holds: the command is fresh, the master cruising
+            killed["drives"] = _drives(rig)
+            killed["t"] = rig.clock.now
+            rig.kill("master")
+        # Accelerates at 2 m/s² to 0.8 m/s in 0.4 s, then cruises. (Killed after the hold, a busy
+        # machine let sim time run on past the command watchdog first: the master was braking.)
+        rig.hold(0.6, vx=SPEED, until=cruising, then=kill_master)
+        drives: list = killed["drives"]  # type: ignore[type-arg, assignment]
+        t_kill: int = killed["t"]  # type: ignore[assignment]
         # The master stopped at the kill: its last setpoint stamp is at or before the kill, per wheel.
         t_end = t_kill + (disable_ms + 200) * MS
         rig.clock.wait_until(t_end)
@@ -193,6 +199,7 @@ def test_slaveKilled_lostWithinThreeReports_othersStop_restartReconfiguresAndRes
             f"{delay:.0f} ms of sim time after its first state (next command)")
 
 
+@pytest.mark.realtime  # 2 s of wall time from the restart to every wheel back at the master
 def test_routerRestarted_slavesBackWithinTwoSeconds_noStaleSetpointDrives(rig: FaultRig) -> None:
     cfg = rig.cfg
     rep = Report([])
