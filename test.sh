@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Run every test: schema freshness, mypy, the C tests (normal and ASan+UBSan builds), a bounded
 # libFuzzer run on the Zenoh receive path, and pytest (unit, cross-language and integration).
+# With arguments, pytest runs once with them, serially (./test.sh -m qemu, ./test.sh tests/test_x.py).
 set -uo pipefail
 cd "$(dirname "$0")"
 export PATH="$PWD/.venv/bin:$PATH"
@@ -25,8 +26,19 @@ if [ -x slave_c/fuzz/run-fuzz ]; then
   step "libFuzzer on the Zenoh receive path (${OMNIRT_FUZZ_SECONDS:-30} s)"
   run slave_c/fuzz/run-fuzz "${OMNIRT_FUZZ_SECONDS:-30}"
 fi
-step "pytest"
-run python -m pytest -q -p no:cacheprovider "$@"
+if [ $# -gt 0 ]; then
+  step "pytest $*"
+  run python -m pytest -q -p no:cacheprovider "$@"
+else
+  # Two passes: everything that runs on the robot's clock (lockstep) or none, in parallel on up
+  # to four CPUs (pytest-xdist, a test file per worker: its module fixtures stay in one process);
+  # then the tests that must keep a wall-clock bound (serial lines, QEMU, reconnect times), alone.
+  jobs="$(nproc)"; [ "$jobs" -gt 4 ] && jobs=4
+  step "pytest: the suite, $jobs in parallel"
+  run python -m pytest -q -p no:cacheprovider -n "$jobs" --dist loadfile -m "not realtime"
+  step "pytest: the real-time tests, one at a time"
+  run python -m pytest -q -p no:cacheprovider -m realtime
+fi
 echo
 if [ $status -eq 0 ]; then echo "ALL TESTS PASSED"; else echo "SOME TESTS FAILED"; fi
 exit $status
