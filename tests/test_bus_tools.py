@@ -78,8 +78,8 @@ def test_echo_badPayload_shownAndCounted_notFatal(robot: Rig) -> None:
 
 def test_echo_rate_countsWhatCame(robot: Rig) -> None:
     """--rate counts each message that came, whatever the machine's speed: 30 put at once show as
-    30 in all, and the once-a-second rate is at most those 30 (a rate in wall-clock Hz of a
-    lockstep stream would depend on how fast the machine runs the simulator)."""
+    30 in all, and the once-a-second rate counts at most those 30 (a rate in wall-clock Hz of a
+    lockstep stream, or of a burst, depends on how fast the machine runs)."""
     s = robot.session
     assert s is not None
     key = "odom"  # no master here: only these 30 are on it (and the test's role may put it)
@@ -104,8 +104,8 @@ def test_echo_rate_countsWhatCame(robot: Rig) -> None:
                     break
         else:
             raise AssertionError(f"no line counting 30 in all: {seen}")
-        hz = int(line.split()[1])
-        assert 1 <= hz <= 30, line
+        hz = int(line.split()[1])  # those of the second before the line: all, some or none of
+        assert 0 <= hz <= 30, line  # the 30, as the machine's load placed the line after them
         pub.undeclare()  # type: ignore[no-untyped-call]
     finally:
         p.terminate()
