@@ -30,12 +30,14 @@ if [ $# -gt 0 ]; then
   step "pytest $*"
   run python -m pytest -q -p no:cacheprovider "$@"
 else
-  # Two passes: everything that runs on the robot's clock (lockstep) or none, in parallel on up
-  # to four CPUs (pytest-xdist, a test file per worker: its module fixtures stay in one process);
-  # then the tests that must keep a wall-clock bound (serial lines, QEMU, reconnect times), alone.
-  jobs="$(nproc)"; [ "$jobs" -gt 4 ] && jobs=4
-  step "pytest: the suite, $jobs in parallel"
-  run python -m pytest -q -p no:cacheprovider -n "$jobs" --dist loadfile -m "not realtime"
+  # Two passes: everything that runs on the robot's clock (lockstep) or on none, in parallel
+  # (pytest-xdist, two workers per CPU, at most eight: much of a test is waiting on other
+  # processes; idle workers take tests from busy ones, and a module's fixture is set up in each
+  # worker that runs one of its tests); then the tests that must keep a wall-clock bound (serial
+  # lines, QEMU, reconnect times), alone.
+  jobs=$(( $(nproc) * 2 )); [ "$jobs" -gt 8 ] && jobs=8
+  step "pytest: the suite, $jobs workers"
+  run python -m pytest -q -p no:cacheprovider -n "$jobs" --dist worksteal -m "not realtime"
   step "pytest: the real-time tests, one at a time"
   run python -m pytest -q -p no:cacheprovider -m realtime
 fi
