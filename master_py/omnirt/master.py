@@ -20,7 +20,7 @@ import time
 import zlib
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import zenoh
 
@@ -448,13 +448,18 @@ class Master:
 
         def behind() -> list[str]:
             return [p for p, t in self._points.items() if t < now_ns]
+        self._wait_rx(behind, lambda p: self._points.pop(p, None))
+
+    def _wait_rx(self, pending: Callable[[], list[Any]], give_up: Callable[[Any], object]) -> None:
+        """Wait until ``pending()`` (read under the rx lock) is empty, at most PARTICIPANT_WAIT_S
+        of wall time; then count a wait in vain and ``give_up`` each one still pending."""
         with self._rx:
-            if not behind():
+            if not pending():
                 return
-            if not self._rx.wait_for(lambda: not behind(), timeout=PARTICIPANT_WAIT_S):
+            if not self._rx.wait_for(lambda: not pending(), timeout=PARTICIPANT_WAIT_S):
                 self.waits_in_vain += 1
-                for p in behind():
-                    del self._points[p]
+                for x in pending():
+                    give_up(x)
 
     def _await_states(self, now_ns: int) -> None:
         """Lockstep (with the lock held): the step at T runs on each wheel's newest state stamped
@@ -482,13 +487,7 @@ class Master:
                         and seen + self._report_ns[i] < now_ns):
                     out.append(i)
             return out
-        with self._rx:
-            if not missing():
-                return
-            if not self._rx.wait_for(lambda: not missing(), timeout=PARTICIPANT_WAIT_S):
-                self.waits_in_vain += 1
-                for i in missing():
-                    self._vain[i] = self._seen[i]
+        self._wait_rx(missing, lambda i: self._vain.__setitem__(i, self._seen[i]))
 
     def step(self, now_ns: int, dt_ns: int) -> None:
         """One control period (called by ``run`` on the master's clock)."""
