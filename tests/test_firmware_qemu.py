@@ -227,14 +227,16 @@ def test_qemuBoard_masterKilled_firmwareWatchdogZeroesEveryDuty(qset: QemuSet) -
             xs = st.wait(lambda xs, n=n: any(x.duty == 0.0 and x.mode != M.MODE_RUNNING for x in xs[n:]), 10,  # type: ignore[attr-defined, misc]
                          "the firmware's watchdog to stop the wheel")
             firsts.append(next(x for x in xs[n:] if x.duty == 0.0 and x.mode != M.MODE_RUNNING))  # type: ignore[attr-defined]
-    ages = [x.setpoint_age_ms for x in firsts]
-    print(f"\nmaster killed: duty 0 at setpoint ages {ages} ms (firmware clock; ramp {ramp_ms} ms, loop {loop_ms:g} ms)")
-    assert all(x.mode == M.MODE_RAMPING for x in firsts), firsts
-    assert all(ramp_ms <= a <= ramp_ms + loop_ms + 1 for a in ages), ages
-    # Back for the tests that follow: a new master, every wheel healthy again.
-    n = len(q.status.snapshot())
-    q.procs.start("master2", [*OMNIRT, "master", "--robot", str(q.path)])
-    q.status.wait(lambda xs: len(xs) > n and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
+    try:
+        ages = [x.setpoint_age_ms for x in firsts]
+        print(f"\nmaster killed: duty 0 at setpoint ages {ages} ms (firmware clock; ramp {ramp_ms} ms, loop {loop_ms:g} ms)")
+        assert all(x.mode == M.MODE_RAMPING for x in firsts), firsts
+        assert all(ramp_ms <= a <= ramp_ms + loop_ms + 1 for a in ages), ages
+    finally:
+        # Back for the tests that follow, pass or fail: a new master, every wheel healthy again.
+        n = len(q.status.snapshot())
+        q.procs.start("master2", [*OMNIRT, "master", "--robot", str(q.path)])
+        q.status.wait(lambda xs: len(xs) > n and xs[-1].wheels_healthy == 0xF, 60, "every wheel healthy")  # type: ignore[attr-defined]
 
 
 def test_qemuBoard_qemuKilledAndStarted_lostWithin3Periods_drivesAgainOnFreshCommand(qset: QemuSet) -> None:

@@ -107,9 +107,13 @@ def test_zwSub_RouterQosOnOrOff_NegotiatedAndEveryPriorityReceived(qos: bool, po
         big = bytes(65 + i % 26 for i in range(5000))
         prios = [zenoh.Priority.REAL_TIME, zenoh.Priority.INTERACTIVE_HIGH, zenoh.Priority.DATA_HIGH,
                  zenoh.Priority.DATA, zenoh.Priority.DATA_LOW, zenoh.Priority.BACKGROUND]
+        # Blocking, not dropping: with both CPUs busy the router's tx task can be late past
+        # zenoh's 1 ms wait before a dropping put gives up on a full lane (the big one's
+        # fragments fill the background lane), and this test is about zw's lanes, not that.
+        block = zenoh.CongestionControl.BLOCK
         for i, prio in enumerate(prios):
-            s.put(f"demo/q/{i}", f"p{i}".encode(), priority=prio)
-        s.put("demo/q/big", big, priority=zenoh.Priority.BACKGROUND)  # fragmented on its lane
+            s.put(f"demo/q/{i}", f"p{i}".encode(), priority=prio, congestion_control=block)
+        s.put("demo/q/big", big, priority=zenoh.Priority.BACKGROUND, congestion_control=block)  # fragmented on its lane
         assert sub.wait(10) == 0, sub.text()
         got = sorted(ln for ln in sub.lines() if ln.startswith("demo/q/"))
         assert got == sorted([f"demo/q/{i} p{i}" for i in range(len(prios))] + ["demo/q/big " + big.decode()])
