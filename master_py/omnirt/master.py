@@ -278,8 +278,8 @@ class Master:
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         """A wheel's state, queued for the loop. (On the subscriber's own thread: taken on the
-        link's Zenoh thread, each would wait there for the interpreter while the loop steps,
-        and bench/run measured lockstep 15 % slower so.)"""
+        link's Zenoh thread, each would wait there for the interpreter while the loop steps;
+        tried so, the master's rx threads took twice the CPU per tick.)"""
         try:
             msg = M.WheelState.decode(sample.payload.to_bytes())
             number = int(str(sample.key_expr).split("/")[-2])
