@@ -79,8 +79,9 @@ def test_zwSub_PythonPutsSmallAndFragmented_Received(master: tuple[Any, int],
     pub = s.declare_publisher("demo/py/a")
     _wait_matching(pub)
     big = bytes(65 + i % 26 for i in range(6000))
-    s.put("demo/py/a", b"small", encoding=zenoh.Encoding.TEXT_PLAIN, attachment=b"meta")
-    s.put("demo/py/big", big)
+    block = zenoh.CongestionControl.BLOCK  # as in the QoS test: a loaded router may drop a fragment
+    s.put("demo/py/a", b"small", encoding=zenoh.Encoding.TEXT_PLAIN, attachment=b"meta", congestion_control=block)
+    s.put("demo/py/big", big, congestion_control=block)
     assert sub.wait(10) == 0
     lines = [ln for ln in sub.lines() if ln.startswith("demo/")]
     assert lines[0] == "demo/py/a small enc=4 att=meta kind=put"
