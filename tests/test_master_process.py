@@ -3,9 +3,11 @@ config push, odometry, status, command watchdog, wheel loss and return, bad inpu
 
 from __future__ import annotations
 
+import itertools
 import math
 import signal
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -95,6 +97,30 @@ def twist(session: zenoh.Session, vx: float = 0.0, vy: float = 0.0, omega: float
     session.put(CFG.key("cmd", "twist"), M.Twist(seq=seq, vx=vx, vy=vy, omega=omega).encode())
 
 
+class Driving:
+    """Twists every 50 ms (six per command watchdog) from a thread, for a ``with`` block; the
+    thread is stopped and joined on the way out, however the block ends."""
+
+    def __init__(self, session: zenoh.Session, seq: Iterator[int], vx: float) -> None:
+        self.s, self.seq, self.vx = session, seq, vx
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while True:
+            twist(self.s, vx=self.vx, seq=next(self.seq))
+            if self.stop.wait(0.05):
+                return
+
+    def __enter__(self) -> Driving:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
 def test_master_drivesFakeWheels_endToEnd(procs: Procs, endpoint: str, client_session) -> None:  # type: ignore[no-untyped-def]
     master = start_master(procs, endpoint)
     s = client_session(endpoint, credentials(CFG, "teleop"))  # commands; teleop may read the bus
@@ -112,32 +138,29 @@ def test_master_drivesFakeWheels_endToEnd(procs: Procs, endpoint: str, client_se
     assert all(w.last_sp() is not None and w.last_sp().omega == 0.0 for w in wheels)  # type: ignore[union-attr]
 
     # Forward: all four seed wheels turn forward at the same speed; odometry moves along +x.
-    stop_cmd = threading.Event()
-
-    def keep_driving() -> None:
-        i = 0
-        while not stop_cmd.wait(0.05):
-            i += 1
-            twist(s, vx=0.3, seq=i)
-
-    driver = threading.Thread(target=keep_driving, daemon=True)
-    driver.start()
-    want = wheel_speed = 0.3 * math.cos(math.pi / 4) / CFG.wheels[0].radius
-    wait_for(lambda: all(abs(w.last_sp().omega - want) < 1e-4 for w in wheels), 10, "forward setpoints")  # type: ignore[union-attr]
-    seqs = [sp.seq for sp in wheels[0].setpoints]
-    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs), "setpoint seq must increase"
-    x0 = odom.last.x  # type: ignore[attr-defined]
-    wait_for(lambda: odom.last.x > x0 + 0.1, 10, "odometry to advance 10 cm")  # type: ignore[attr-defined]
-    o = odom.last
-    assert abs(o.y) < 0.01 and abs(o.theta) < 0.01  # type: ignore[attr-defined]
-    assert o.vx == pytest.approx(0.3, rel=0.05)  # type: ignore[attr-defined]
-    status.wait(lambda xs: xs[-1].state == M.STATUS_RUNNING and xs[-1].cmd_source == 1, 5, "running")  # type: ignore[attr-defined]
+    seq = itertools.count(1)
+    with Driving(s, seq, vx=0.3):
+        want = 0.3 * math.cos(math.pi / 4) / CFG.wheels[0].radius
+        wait_for(lambda: all(abs(w.last_sp().omega - want) < 1e-4 for w in wheels), 10, "forward setpoints")  # type: ignore[union-attr]
+        seqs = [sp.seq for sp in wheels[0].setpoints]
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs), "setpoint seq must increase"
+        n0 = len(odom.snapshot())
+        x0 = odom.last.x  # type: ignore[attr-defined]
+        odom.wait(lambda xs: xs[-1].x > x0 + 0.1, 10, "odometry to advance 10 cm")  # type: ignore[attr-defined]
+        # The measured twist of ideal wheels reaches the command once each wheel has reported
+        # twice at full speed, and never exceeds it: on a loaded machine a wheel may miss its
+        # 30 ms and be lost for a moment (the robot stops; the next twist resumes it), and its
+        # speed then reads short of the command, never beyond it.
+        xs = odom.wait(lambda xs: any(abs(o.vx - 0.3) < 0.003 for o in xs[n0:]), 10,  # type: ignore[attr-defined]
+                       "odometry to measure vx 0.3")[n0:]
+        assert max(o.vx for o in xs) <= 0.3 * 1.01  # type: ignore[attr-defined]
+        o = next(o for o in xs if abs(o.vx - 0.3) < 0.003)  # type: ignore[attr-defined]
+        assert abs(o.vy) < 0.003 and abs(o.omega) < 0.01  # type: ignore[attr-defined]
+        assert o.x > x0 and abs(o.y) < 0.01 and abs(o.theta) < 0.01  # type: ignore[attr-defined]
+        status.wait(lambda xs: xs[-1].state == M.STATUS_RUNNING and xs[-1].cmd_source == 1, 5, "running")  # type: ignore[attr-defined]
 
     # Command watchdog: stop sending -> every wheel decelerates to zero.
-    stop_cmd.set()
-    driver.join()
     wait_for(lambda: all(w.last_sp().omega == 0.0 for w in wheels), 10, "watchdog stop")  # type: ignore[union-attr]
-    assert wheel_speed > 0
 
     # Garbage on cmd/twist is dropped and counted; good traffic still works.
     before = status.last.rx_rejected  # type: ignore[attr-defined]
@@ -148,12 +171,12 @@ def test_master_drivesFakeWheels_endToEnd(procs: Procs, endpoint: str, client_se
     status.wait(lambda xs: xs[-1].rx_rejected >= before + 5, 10, "5 rejected payloads counted")  # type: ignore[attr-defined]
     assert master.poll() is None  # type: ignore[attr-defined]
 
-    # Lose wheel 3: marked lost, the others get zero; no resuming until a fresh command.
-    twist(s, vx=0.3, seq=100)
-    wait_for(lambda: wheels[0].last_sp().omega > 0.5, 10, "moving again")  # type: ignore[union-attr]
-    wheels[2].kill()
-    status.wait(lambda xs: xs[-1].wheels_lost == 0b0100 and xs[-1].state == M.STATUS_FAULT, 10, "wheel 3 lost")  # type: ignore[attr-defined]
-    wait_for(lambda: all(w.last_sp().omega == 0.0 for w in wheels if w.n != 3), 5, "others stopped")  # type: ignore[union-attr]
+    # Lose wheel 3 while twists keep coming: marked lost, the others get zero all the same.
+    with Driving(s, seq, vx=0.3):
+        wait_for(lambda: wheels[0].last_sp().omega > 0.5, 10, "moving again")  # type: ignore[union-attr]
+        wheels[2].kill()
+        status.wait(lambda xs: xs[-1].wheels_lost == 0b0100 and xs[-1].state == M.STATUS_FAULT, 10, "wheel 3 lost")  # type: ignore[attr-defined]
+        wait_for(lambda: all(w.last_sp().omega == 0.0 for w in wheels if w.n != 3), 5, "others stopped")  # type: ignore[union-attr]
     assert "wheel 3 (rear_right) lost" in procs.log("master")
 
     # Wheel 3 returns: it gets its config again; the robot stays still until a fresh command.
@@ -163,8 +186,8 @@ def test_master_drivesFakeWheels_endToEnd(procs: Procs, endpoint: str, client_se
     assert len(wheels[2].configs) >= 1 and n_cfg >= 1
     status.wait(lambda xs: xs[-1].wheels_healthy == 0b1111, 10, "all healthy again")  # type: ignore[attr-defined]
     assert all(w.last_sp().omega == 0.0 for w in wheels)  # type: ignore[union-attr]
-    twist(s, vx=0.3, seq=200)
-    wait_for(lambda: all(w.last_sp().omega > 0.5 for w in wheels), 10, "resumes on a fresh command")  # type: ignore[union-attr]
+    with Driving(s, seq, vx=0.3):
+        wait_for(lambda: all(w.last_sp().omega > 0.5 for w in wheels), 10, "resumes on a fresh command")  # type: ignore[union-attr]
 
     # SIGTERM: zero setpoints with the enable bit cleared, then a clean exit.
     assert procs.stop(master, signal.SIGTERM) == 0  # type: ignore[arg-type]
