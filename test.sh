@@ -31,11 +31,12 @@ if [ $# -gt 0 ]; then
   run python -m pytest -q -p no:cacheprovider "$@"
 else
   # Two passes: everything that runs on the robot's clock (lockstep) or on none, in parallel
-  # (pytest-xdist, two workers per CPU, at most eight: much of a test is waiting on other
-  # processes; idle workers take tests from busy ones, and a module's fixture is set up in each
-  # worker that runs one of its tests); then the tests that must keep a wall-clock bound (serial
-  # lines, QEMU, reconnect times), alone.
-  jobs=$(( $(nproc) * 2 )); [ "$jobs" -gt 8 ] && jobs=8
+  # (pytest-xdist, one worker per CPU and one more, at most eight: much of a test is waiting on
+  # other processes; idle workers take tests from busy ones, and a module's fixture is set up in
+  # each worker that runs one of its tests); then the tests that must keep a wall-clock bound
+  # (serial lines, QEMU, reconnect times), alone. Two workers per CPU were no faster on 2 cores
+  # (167 s either way) and load the machine more than any user's run of one test does.
+  jobs=$(( $(nproc) + 1 )); [ "$jobs" -gt 8 ] && jobs=8
   step "pytest: the suite, $jobs workers"
   run python -m pytest -q -p no:cacheprovider -n "$jobs" --dist worksteal -m "not realtime"
   step "pytest: the real-time tests, one at a time"
