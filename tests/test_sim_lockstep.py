@@ -12,7 +12,7 @@ import socket
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -109,6 +109,11 @@ class Truths:
     def wait_count(self, n: int, timeout: float = DEADLINE) -> list[bytes]:
         with self._cond:
             assert self._cond.wait_for(lambda: len(self.items) >= n, timeout), (len(self.items), n)
+            return list(self.items)
+
+    def wait(self, pred: Callable[[list[bytes]], bool], timeout: float = DEADLINE) -> list[bytes]:
+        with self._cond:
+            assert self._cond.wait_for(lambda: pred(self.items), timeout), len(self.items)
             return list(self.items)
 
 
@@ -337,8 +342,11 @@ def test_realtime_pacedByWallClock_usesLatestDrives(router: tuple[zenoh.Session,
     (line,) = sim.wait_line(r"ticks, 0\.500 s sim in ([\d.]+) s wall")
     wall = float(re.search(r"in ([\d.]+) s wall", line)[1])  # type: ignore[index]
     assert 0.45 <= wall < 5.0  # paced: never faster than real time
-    got = truths.wait_count(51)
+    # In real time the truth is telemetry, put with congestion control DROP (a slow observer must
+    # never hold the physics back), so on a loaded machine one may be lost: what holds is that
+    # they come in order, up to the run's last 100 ms, and show the base moved.
+    got = truths.wait(lambda xs: any(Odometry.decode(x).stamp_ns >= 400_000_000 for x in xs))
     stamps = [Odometry.decode(x).stamp_ns for x in got]
-    assert stamps == sorted(stamps)
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps) and len(got) <= 51
     assert Odometry.decode(got[-1]).distance > 0.0  # drives arrived and moved the base
     assert all(s.answered > 0 for s in standins)
