@@ -59,9 +59,12 @@ class Peer:
 
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
-        self.enc = session.declare_publisher(key("sim", "wheel", WHEEL, "encoder"))
-        self.sp = session.declare_publisher(key("wheel", WHEEL, "setpoint"))
-        self.cfg = session.declare_publisher(key("wheel", WHEEL, "config"))
+        # Blocking, as the lockstep simulator's puts are: a loaded router may drop a put that
+        # would drop, and the test would then wait for a drive the slave never had a tick for.
+        block = zenoh.CongestionControl.BLOCK
+        self.enc = session.declare_publisher(key("sim", "wheel", WHEEL, "encoder"), congestion_control=block)
+        self.sp = session.declare_publisher(key("wheel", WHEEL, "setpoint"), congestion_control=block)
+        self.cfg = session.declare_publisher(key("wheel", WHEEL, "config"), congestion_control=block)
         self.states = Collector(session, key("wheel", WHEEL, "state"), m.WheelState.decode)
         self.drives: dict[int, m.SimDrive] = {}
         self.all_drives: list[m.SimDrive] = []
@@ -266,7 +269,6 @@ def test_slave_watchdog_pidRampFlag_rampsUnderThePidInstead(slave: tuple[Peer, P
     assert not all(d.duty == 0.0 for k, d in stage1.items() if k - last_sp_tick < 230)
     ramping = [s for s in peer.states.items  # type: ignore[attr-defined]
                if s.mode == m.MODE_RAMPING and s.stamp_ns >= start * DT_NS]  # this test's, not earlier ones'
-    print([(x.stamp_ns // DT_NS, x.mode, x.setpoint_age_ms) for x in peer.states.items if x.stamp_ns >= (start + 150) * DT_NS][:12], start, last_sp_tick)  # DEBUG
     assert ramping and ramping[0].omega_target > 0.0  # the target slews to 0 at accel_limit
     assert not drives[max(drives)].enabled  # still disabled at disable_ms
 
