@@ -28,7 +28,7 @@ from omnirt.drive import _first_period
 from omnirt.timesource import SimTime
 from omnirt.deploy._keys import keys_dir, make_keys
 from omnirt.security import user_of
-from omnirt.zconf import part_config, robot_router_config
+from omnirt.zconf import on_link_thread, part_config, robot_router_config
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
@@ -138,7 +138,7 @@ class SimClock:
         self._cond = threading.Condition()
         # On the link's Zenoh thread (no thread of its own to wake each period): the callback
         # only stores under a lock that no one holds for long.
-        self._sub = session.declare_subscriber(key, zenoh.handlers.Callback(self._on, indirect=False))
+        self._sub = session.declare_subscriber(key, on_link_thread(self._on))
 
     def _on(self, sample: zenoh.Sample) -> None:
         try:

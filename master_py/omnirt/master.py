@@ -33,7 +33,7 @@ from .supervisor import Supervisor
 from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
 from .security import CredentialsError, is_loopback
-from .zconf import master_config
+from .zconf import master_config, on_link_thread
 
 __all__ = ["wheel_config_message", "Master", "main"]
 
@@ -64,13 +64,6 @@ def wheel_config_message(cfg: RobotConfig, number: int) -> M.WheelConfig:
     )
     msg.config_id = (zlib.crc32(msg.encode() + bytes([number])) & 0x7FFFFFFF) or 1
     return msg
-
-
-def _direct(fn: Any) -> Any:
-    """A subscriber handler that runs ``fn`` on the Zenoh thread reading the link, in arrival
-    order across subscribers (zenoh-python's default gives each subscriber a thread of its own).
-    ``fn`` must not wait for anything the control loop holds."""
-    return zenoh.handlers.Callback(fn, indirect=False)
 
 
 class _LoopStats:
@@ -166,16 +159,16 @@ class Master:
         self._pub_odom = session.declare_publisher(k("odom"))
         self._pub_status = session.declare_publisher(k("status"))
         self._subs = [
-            session.declare_subscriber(k("cmd", "twist"), _direct(self._on_twist)),
-            session.declare_subscriber(k("cmd", "polar"), _direct(self._on_polar)),
+            session.declare_subscriber(k("cmd", "twist"), on_link_thread(self._on_twist)),
+            session.declare_subscriber(k("cmd", "polar"), on_link_thread(self._on_polar)),
             session.declare_subscriber(k("wheel", "*", "state"), self._on_state),
             session.declare_subscriber(k("board", "*", "state"), self._on_board_state),
             session.liveliness().declare_subscriber(k("wheel", "*", "alive"), self._on_token, history=True),
         ]
         if self._lockstep:
-            self._subs += [session.declare_subscriber(k("clock", "sync", "*"), _direct(self._on_ack)),
+            self._subs += [session.declare_subscriber(k("clock", "sync", "*"), on_link_thread(self._on_ack)),
                            session.liveliness().declare_subscriber(k("clock", "sync", "*"),
-                                                                   _direct(self._on_participant))]
+                                                                   on_link_thread(self._on_participant))]
         self.ros: Any = None
         self.ros_step_ns = 0  # time the ROS face took in the newest control step
         if cfg.ros2.enabled:
@@ -205,7 +198,7 @@ class Master:
                 return
             self._inbox.append((kind, msg, self.clock.now_ns()))
 
-    def _take_commands(self) -> None:
+    def _take_inbox(self) -> None:
         """Apply the queued commands and wheel states in arrival order (with the lock held)."""
         with self._rx:
             inbox, self._inbox = self._inbox, []
@@ -495,7 +488,7 @@ class Master:
         with self._lock:
             self._await_others(now_ns)
             self._await_states(now_ns)
-            self._take_commands()
+            self._take_inbox()
             self.sup.settle(now_ns)
             for number, event in self.sup.check(now_ns):
                 self._wheel_event(number, event)
@@ -523,7 +516,7 @@ class Master:
 
     def status(self, now_ns: int) -> M.Status:
         with self._lock:
-            self._take_commands()  # also while sim time stands still: count what came
+            self._take_inbox()  # also while sim time stands still: count what came
             refused = configured = 0
             for i, w in enumerate(self.sup.wheels):
                 if w.state is not None and w.state.config_refused_id == self._configs[i].config_id:
@@ -592,7 +585,7 @@ class Master:
                 if time.monotonic() - last_wall_status >= 1.0 / self.cfg.rates.status_hz:
                     with self._lock:
                         now = self.clock.now_ns()
-                        self._take_commands()  # the states that came while sim time stood still
+                        self._take_inbox()  # the states that came while sim time stood still
                         for number, event in self.sup.check(now):
                             self._wheel_event(number, event)
                     self.publish_status(self.clock.now_ns())

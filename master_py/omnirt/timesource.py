@@ -13,6 +13,7 @@ from typing import Protocol
 import zenoh
 
 from .messages import Clock, DecodeError
+from .zconf import on_link_thread
 
 __all__ = ["TimeSource", "MonotonicTime", "SimTime"]
 
@@ -82,7 +83,7 @@ class SimTime:
         self._token: zenoh.LivelinessToken | None = None
         # On the Zenoh thread that reads the link (no hop to a thread of its own): the clock is
         # on every participant's critical path, and the callback only stores under a short lock.
-        self._sub = session.declare_subscriber(key, zenoh.handlers.Callback(self._on_clock, indirect=False))
+        self._sub = session.declare_subscriber(key, on_link_thread(self._on_clock))
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
         try:

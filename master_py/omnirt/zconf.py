@@ -17,7 +17,17 @@ from .config import RobotConfig
 from .security import Credentials, CredentialsError, acl_config, credentials, users_file
 
 __all__ = ["router_config", "client_config", "master_config", "peer_config", "part_config",
-           "robot_router_config", "tool_router_config", "use_lean_runtime", "LEAN_RUNTIME", "router_tls"]
+           "robot_router_config", "tool_router_config", "use_lean_runtime", "LEAN_RUNTIME", "router_tls",
+           "on_link_thread"]
+
+def on_link_thread(fn: Any) -> Any:
+    """A subscriber handler that runs ``fn`` on the Zenoh thread reading the link, in arrival
+    order across the session's subscribers (zenoh-python's default gives each subscriber a
+    thread of its own, so two keys sent in one order can be handled in the other). ``fn`` must
+    be short and must never wait for a lock held across a Zenoh call: that thread reads the
+    link for everyone."""
+    return zenoh.handlers.Callback(fn, indirect=False)
+
 
 # Zenoh's runtime (its tokio thread pools) as one worker thread that every pool hands over to.
 # Zenoh reads ZENOH_RUNTIME once, when the first session of the process opens. On a 2-core board

@@ -33,6 +33,7 @@ import zenoh
 
 from omnirt.messages import (SIM_ENCODER_AFTER_PARTICIPANT, SIM_ENCODER_LOCKSTEP, BadLength, BadVersion, Clock,
                              DecodeError, Odometry, SimDrive, SimEncoder)
+from omnirt.zconf import on_link_thread
 
 from ._lane import Lane
 from ._world import World
@@ -166,7 +167,7 @@ class SimNode:
         # Acks on the Zenoh thread that reads their link: a tick with a participant waits for
         # its ack, and a thread of the callback's own would add a wake-up to every such tick.
         self._sync_sub = session.declare_subscriber(cfg.key("clock", "sync", "*"),
-                                                    zenoh.handlers.Callback(self._on_sync, indirect=False))
+                                                    on_link_thread(self._on_sync))
         self._sync_tokens = session.liveliness().declare_subscriber(cfg.key("clock", "sync", "*"),
                                                                     self._on_sync_token, history=True)
 
