@@ -28,6 +28,15 @@ ROOT = Path(__file__).resolve().parent.parent
 _KEYS = tempfile.mkdtemp(prefix="omnirt-test-keys-")
 os.environ["OMNIRT_KEYS"] = _KEYS
 
+# Each pytest-xdist worker picks its listeners' ports from a range of its own (omnirt's free_port
+# reads OMNIRT_PORTS; the processes a test starts inherit it): with the kernel's pick, two workers
+# could both be handed a port between one's check and its listener's bind. Nine blocks of 1400
+# below the kernel's ephemeral ports (32768 up), so no outgoing connection holds one either; the
+# ninth is for a run without workers.
+_worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+_block = min(int(_worker[2:]), 7) if _worker.startswith("gw") and _worker[2:].isdigit() else 8
+os.environ.setdefault("OMNIRT_PORTS", f"{20000 + 1400 * _block}-{20000 + 1400 * _block + 1399}")
+
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     shutil.rmtree(_KEYS, ignore_errors=True)

@@ -26,6 +26,7 @@ from omnirt.config import RobotConfig, load_robot
 from omnirt.master import wheel_config_message
 from omnirt.drive import _first_period
 from omnirt.timesource import SimTime
+from omnirt.deploy import _proc
 from omnirt.deploy._keys import keys_dir, make_keys
 from omnirt.security import user_of
 from omnirt.zconf import on_link_thread, part_config, robot_router_config
@@ -36,10 +37,8 @@ SEED_SIM = ROOT / "deploy" / "robots" / "seed-sim.toml"
 
 
 def free_port() -> int:
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A free loopback TCP port, from this test worker's own range (see conftest)."""
+    return _proc.free_port()
 
 
 def robot_copy(dst_dir: Path, src: Path = SEED_SIM, port: int | None = None,

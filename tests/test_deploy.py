@@ -25,18 +25,13 @@ from omnirt.messages import Odometry, Twist
 from omnirt.config import load_robot
 from omnirt.deploy._keys import make_keys
 from omnirt.zconf import part_config
+from rig import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy" / "omnirt-deploy"
 ROBOTS = ROOT / "deploy" / "robots"
 SEED_SIM = ROBOTS / "seed-sim.toml"
 UP_TIMEOUT_S = 120.0  # generous: a loaded machine runs the lockstep sim slowly, never differently
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _port_free(port: int) -> bool:
@@ -125,7 +120,7 @@ def _realtime_copy(src: Path, dst: Path) -> Path:
 
 def test_upSim_statusDown_everyProcessHealthyNothingLeft(run_dirs: Callable[[str], Path]) -> None:
     run_dir = run_dirs("seed")
-    port = _free_port()
+    port = free_port()
     r = _cli("up", SEED_SIM, "--sim", "--run-dir", run_dir, "--endpoint", f"tcp/127.0.0.1:{port}",
              "--timeout", str(UP_TIMEOUT_S))
     assert r.returncode == 0, r.stdout + r.stderr
@@ -195,7 +190,7 @@ def test_killedBehindItsBack_showsDown_restartBringsItBack(run_dirs: Callable[[s
                                                           tmp_path: Path) -> None:
     cfg = _realtime_copy(SEED_SIM, tmp_path / "seed-rt.toml")
     run_dir = run_dirs("seed")
-    port = _free_port()
+    port = free_port()
     dep = deploy.up(cfg, sim=True, run_dir=run_dir, endpoint=f"tcp/127.0.0.1:{port}",
                     wait_healthy_s=UP_TIMEOUT_S)
     assert dep.status().ok
@@ -265,7 +260,7 @@ def test_fleet_twoRobotsOneRouter_eachFollowsOnlyItsOwnCommand(run_dirs: Callabl
                                                               tmp_path: Path) -> None:
     """A fleet's router (``omnirt router --robot A --robot B``) holds both robots' users and
     access control; each robot's master is its client, each robot driven by its own drive."""
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     # Robot A (mecanum, client mode) and robot B (3-wheel omni, its master switched to client mode).
     a_cfg = ROBOTS / "mecanum-sim.toml"
@@ -307,3 +302,19 @@ def test_fleet_twoRobotsOneRouter_eachFollowsOnlyItsOwnCommand(run_dirs: Callabl
         router.terminate()
         router.wait(10)
     assert _port_free(port)
+
+
+def test_freePort_fromTheWorkersRange_skipsATakenOne_badRangeNamesTheVariable(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a range of three, the first taken by a listener: every pick is one of the other two
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        taken = held.getsockname()[1]
+        monkeypatch.setenv(_proc.PORTS_ENV, f"{taken}-{taken + 2}")
+        picks = {_proc.free_port() for _ in range(6)}
+        assert picks and picks <= {taken + 1, taken + 2}, picks
+    for bad, why in (("20000", "want FIRST-LAST"), ("a-b", "want FIRST-LAST"),
+                     ("30000-20000", "FIRST <= LAST"), ("80-90", "1024 <= FIRST")):
+        monkeypatch.setenv(_proc.PORTS_ENV, bad)
+        with pytest.raises(ValueError, match=f"OMNIRT_PORTS='{bad}': .*{why}"):
+            _proc.free_port()

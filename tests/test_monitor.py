@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -26,17 +25,12 @@ from omnirt.monitor import shape_from_config
 from omnirt.deploy._keys import make_keys
 from omnirt.monitor._synthetic import FakeRobot
 from omnirt.zconf import robot_router_config
+from rig import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = ROOT / "deploy" / "robots" / "seed-sim.toml"
 ROUNDS = 300  # 3 s of robot time at 100 Hz
 DT_NS = 10_000_000
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def wait_for(pred: Callable[[], bool], timeout: float, what: str) -> None:

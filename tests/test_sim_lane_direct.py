@@ -69,7 +69,8 @@ def test_laneListen_fourSlavesJoin_junkSilentAndClosedPeersRefused_ticksGoOn(tmp
     assert not sock.exists(), "the sim removes its socket file at exit"
     ticks, drives, links, refused = map(int, m.groups())
     assert links == 4 and refused == 4, line
-    assert drives >= 4 * reached, rig.log("sim")  # every tick, every wheel: the drive came back on the lane
+    logs = "\n".join(f"--- {p.name}\n{rig.log(p.name)[-1500:]}" for p in rig.procs)
+    assert drives >= 4 * reached, logs  # every tick, every wheel: the drive came back on the lane
 
 
 @pytest.mark.parametrize("args, why", [

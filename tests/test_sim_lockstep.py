@@ -8,7 +8,6 @@ from __future__ import annotations
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -24,18 +23,13 @@ from omnirt.deploy._keys import make_keys
 from omnirt.zconf import robot_router_config
 from omnisim._lane import find_library
 from omnisim.standin import StandInSlave
+from rig import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED_TOML = str(ROOT / "deploy/robots/seed-sim.toml")
 CFG = load_robot(SEED_TOML)
 DEADLINE = 60.0  # s: generous bound on any wait; a healthy run takes well under a second
 LANES = ("zw", "zenoh-python")  # as the sim's summary line names them
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(params=LANES)

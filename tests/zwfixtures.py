@@ -8,7 +8,6 @@ import json
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -17,6 +16,7 @@ from typing import Any, Callable, Iterator
 
 import pytest
 import zenoh
+from rig import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILD = Path(os.environ.get("OMNIRT_BUILD", ROOT / "build"))
@@ -28,12 +28,6 @@ def zw_bin(name: str) -> str:
     if not p.exists():
         pytest.skip(f"{p} not built (set OMNIRT_BUILD)")
     return str(p)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def zenoh_conf(mode: str, port: int, lease_ms: int | None = None) -> zenoh.Config:

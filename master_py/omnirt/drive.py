@@ -143,7 +143,9 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
     tracker = tracker or Tracker()
     odom = _Latest(session, cfg.key("odom"), M.Odometry)
     truth = _Latest(session, cfg.key("sim", "truth"), M.Odometry)
-    pub = session.declare_publisher(cfg.key("cmd", "twist"), express=True)
+    lockstep = isinstance(clock, SimTime)  # then no twist may be lost, as with the master's puts
+    pub = session.declare_publisher(cfg.key("cmd", "twist"), express=True, congestion_control=(
+        zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP))
     master = _Point(session, cfg.key("clock", "sync", "master")) if isinstance(clock, SimTime) else None
     try:
         start = odom.wait(wait_s)

@@ -149,15 +149,23 @@ class Master:
         period_ns = 1_000_000_000 // cfg.rates.control_hz
         self.stats = _LoopStats(period_ns)
         k = cfg.key
-        self._pub_sp = [session.declare_publisher(k("wheel", w.number, "setpoint"), express=True)
+        # In real time a put that finds the link congested is dropped: the next period's is
+        # fresher. In lockstep nothing may be lost, as with the simulator's puts: a lost setpoint
+        # is a slave's tick waiting for it, a lost Status or odometry a hole in a run that must
+        # be the same on every machine; and a blocked put only holds sim time, which waits.
+        cc = zenoh.CongestionControl.BLOCK if self._lockstep else zenoh.CongestionControl.DROP
+        self._pub_sp = [session.declare_publisher(k("wheel", w.number, "setpoint"), express=True,
+                                                  congestion_control=cc)
                         for w in cfg.wheels]
         # Boards on board messages: one BoardSetpoint out and one BoardState in per period.
         self._boards = BoardStates(cfg.boards)
-        self._pub_board_sp = {name: session.declare_publisher(k("board", name, "setpoint"), express=True)
+        self._pub_board_sp = {name: session.declare_publisher(k("board", name, "setpoint"), express=True,
+                                                              congestion_control=cc)
                               for name in self._boards.boards}
-        self._pub_cfg = [session.declare_publisher(k("wheel", w.number, "config")) for w in cfg.wheels]
-        self._pub_odom = session.declare_publisher(k("odom"))
-        self._pub_status = session.declare_publisher(k("status"))
+        self._pub_cfg = [session.declare_publisher(k("wheel", w.number, "config"), congestion_control=cc)
+                         for w in cfg.wheels]
+        self._pub_odom = session.declare_publisher(k("odom"), congestion_control=cc)
+        self._pub_status = session.declare_publisher(k("status"), congestion_control=cc)
         self._subs = [
             session.declare_subscriber(k("cmd", "twist"), on_link_thread(self._on_twist)),
             session.declare_subscriber(k("cmd", "polar"), on_link_thread(self._on_polar)),

@@ -11,6 +11,7 @@ import os
 import signal
 import socket
 import subprocess
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -153,11 +154,53 @@ def stop_group(procs: Sequence[tuple[int, int, int]], grace_s: float) -> list[in
     return killed
 
 
+PORTS_ENV = "OMNIRT_PORTS"
+_next_port: dict[tuple[int, int], int] = {}
+_next_port_lock = threading.Lock()
+
+
+def port_range() -> tuple[int, int] | None:
+    """The range ``free_port`` picks from, from OMNIRT_PORTS=FIRST-LAST (None when unset).
+    Raises ValueError naming the variable when it is not such a range."""
+    raw = os.environ.get(PORTS_ENV, "").strip()
+    if not raw:
+        return None
+    try:
+        lo, hi = (int(x) for x in raw.split("-", 1))
+    except ValueError:
+        raise ValueError(f"{PORTS_ENV}={raw!r}: want FIRST-LAST, e.g. 20000-21399") from None
+    if not 1024 <= lo <= hi <= 65535:
+        raise ValueError(f"{PORTS_ENV}={raw!r}: want 1024 <= FIRST <= LAST <= 65535")
+    return lo, hi
+
+
 def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port nothing listens on now (the kernel's pick), for a listener started next."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+    """A TCP port nothing listens on now, for a listener started next: the kernel's pick, or
+    with OMNIRT_PORTS=FIRST-LAST the next one of that range that is free. Between this check
+    and the listener's bind another process can take the port; processes that run side by
+    side (parallel test workers) each set a range of their own, so they never pick the same one."""
+    rng = port_range()
+    if rng is None:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind((host, 0))
+            return int(s.getsockname()[1])
+    lo, hi = rng
+    size = hi - lo + 1
+    with _next_port_lock:
+        # A process's first pick starts at an offset of its own: a test's child processes
+        # share its range.
+        k = _next_port.get(rng, os.getpid() * 7919 % size)
+        for _ in range(size):
+            port = lo + k % size
+            k += 1
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                try:
+                    s.bind((host, port))  # no SO_REUSEADDR: a port still in TIME_WAIT is skipped
+                except OSError:
+                    continue
+            _next_port[rng] = k
+            return port
+    raise OSError(f"no free TCP port on {host} in {PORTS_ENV}={lo}-{hi}")
 
 
 def port_in_use(host: str, port: int) -> bool:
