@@ -32,10 +32,14 @@ os.environ["OMNIRT_KEYS"] = _KEYS
 # reads OMNIRT_PORTS; the processes a test starts inherit it): with the kernel's pick, two workers
 # could both be handed a port between one's check and its listener's bind. Nine blocks of 1400
 # below the kernel's ephemeral ports (32768 up), so no outgoing connection holds one either; the
-# ninth is for a run without workers.
+# ninth is for a run without workers. A worker sets its own whatever it inherited: the workers
+# are started from the controlling process, which has read this file too.
 _worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-_block = min(int(_worker[2:]), 7) if _worker.startswith("gw") and _worker[2:].isdigit() else 8
-os.environ.setdefault("OMNIRT_PORTS", f"{20000 + 1400 * _block}-{20000 + 1400 * _block + 1399}")
+if _worker.startswith("gw") and _worker[2:].isdigit():
+    _block = min(int(_worker[2:]), 7)
+    os.environ["OMNIRT_PORTS"] = f"{20000 + 1400 * _block}-{20000 + 1400 * _block + 1399}"
+else:
+    os.environ.setdefault("OMNIRT_PORTS", "31200-32599")
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
