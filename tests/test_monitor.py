@@ -80,6 +80,14 @@ class MonitorProc:
             self.proc.communicate()
 
 
+# Wall-clock: the monitor is stopped right after the last put, and what is still on its way
+# from the router then is not recorded (the fresh clone's CI lost 59 of 300 rounds that way with
+# xdist beside it); so these run in the serial pass. The sure fix, not made yet, is a monitor whose
+# stop first takes in everything the router forwarded before it (a round trip to the router on
+# the same link, after which nothing sent earlier can still be on its way).
+_STOPPED_AFTER_THE_LAST_PUT = pytest.mark.realtime
+
+
 def play(robot: FakeRobot, rounds: int = ROUNDS, t0_ns: int = 0, pace_s: float = 0.002, extra: Callable[[int], None] | None = None) -> None:
     """Publish ``rounds`` 100 Hz rounds of robot time at ``pace_s`` wall seconds per round."""
     robot.path()
@@ -138,6 +146,7 @@ def seed() -> Any:
     return load_robot(str(CFG))
 
 
+@_STOPPED_AFTER_THE_LAST_PUT
 def test_monitor_records_synthetic_robot(router: tuple[zenoh.Session, str], tmp_path: Path, seed: Any) -> None:
     session, ep = router
     rrd = tmp_path / "run.rrd"
@@ -232,6 +241,7 @@ def bad_payloads(seed: Any) -> list[tuple[str, bytes]]:
     ]
 
 
+@_STOPPED_AFTER_THE_LAST_PUT
 def test_monitor_counts_bad_payloads_and_keeps_going(router: tuple[zenoh.Session, str], tmp_path: Path, seed: Any) -> None:
     session, ep = router
     rrd = tmp_path / "bad.rrd"
@@ -262,6 +272,7 @@ def test_monitor_counts_bad_payloads_and_keeps_going(router: tuple[zenoh.Session
     assert sum(r[0] for r in rows(tab, "/monitor/bad_payloads", "Scalars:scalars")[-1:]) == len(bad)
 
 
+@_STOPPED_AFTER_THE_LAST_PUT
 def test_record_writes_a_recording_until_the_event(router: tuple[zenoh.Session, str], tmp_path: Path, seed: Any) -> None:
     """The library form the main job uses: record(cfg, path, stop_event) on a thread."""
     import threading
