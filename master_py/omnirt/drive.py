@@ -27,7 +27,7 @@ from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
 from .trajectory import BUILTIN_PATHS, Path, PathError, Reference, Tracker, builtin_path, csv_path
 from .security import CredentialsError
-from .zconf import part_config
+from .zconf import part_config, put_congestion
 
 __all__ = ["Summary", "follow", "run_path", "main"]
 
@@ -143,10 +143,10 @@ def follow(session: zenoh.Session, cfg: RobotConfig, path: Path, clock: TimeSour
     tracker = tracker or Tracker()
     odom = _Latest(session, cfg.key("odom"), M.Odometry)
     truth = _Latest(session, cfg.key("sim", "truth"), M.Odometry)
-    lockstep = isinstance(clock, SimTime)  # then no twist may be lost, as with the master's puts
-    pub = session.declare_publisher(cfg.key("cmd", "twist"), express=True, congestion_control=(
-        zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP))
-    master = _Point(session, cfg.key("clock", "sync", "master")) if isinstance(clock, SimTime) else None
+    lockstep = isinstance(clock, SimTime)
+    pub = session.declare_publisher(cfg.key("cmd", "twist"), express=True,
+                                    congestion_control=put_congestion(lockstep))
+    master = _Point(session, cfg.key("clock", "sync", "master")) if lockstep else None
     try:
         start = odom.wait(wait_s)
         if start is None:

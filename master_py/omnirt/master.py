@@ -33,7 +33,7 @@ from .supervisor import Supervisor
 from ._signals import stop_on_signals
 from .timesource import MonotonicTime, SimTime, TimeSource
 from .security import CredentialsError, is_loopback
-from .zconf import master_config, on_link_thread
+from .zconf import master_config, on_link_thread, put_congestion
 
 __all__ = ["wheel_config_message", "Master", "main"]
 
@@ -149,11 +149,7 @@ class Master:
         period_ns = 1_000_000_000 // cfg.rates.control_hz
         self.stats = _LoopStats(period_ns)
         k = cfg.key
-        # In real time a put that finds the link congested is dropped: the next period's is
-        # fresher. In lockstep nothing may be lost, as with the simulator's puts: a lost setpoint
-        # is a slave's tick waiting for it, a lost Status or odometry a hole in a run that must
-        # be the same on every machine; and a blocked put only holds sim time, which waits.
-        cc = zenoh.CongestionControl.BLOCK if self._lockstep else zenoh.CongestionControl.DROP
+        cc = put_congestion(self._lockstep)
         self._pub_sp = [session.declare_publisher(k("wheel", w.number, "setpoint"), express=True,
                                                   congestion_control=cc)
                         for w in cfg.wheels]

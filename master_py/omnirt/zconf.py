@@ -18,7 +18,8 @@ from .security import Credentials, CredentialsError, acl_config, credentials, us
 
 __all__ = ["router_config", "client_config", "master_config", "peer_config", "part_config",
            "robot_router_config", "tool_router_config", "use_lean_runtime", "LEAN_RUNTIME", "router_tls",
-           "on_link_thread"]
+           "on_link_thread", "put_congestion"]
+
 
 def on_link_thread(fn: Any) -> Any:
     """A subscriber handler that runs ``fn`` on the Zenoh thread reading the link, in arrival
@@ -27,6 +28,14 @@ def on_link_thread(fn: Any) -> Any:
     be short and must never wait for a lock held across a Zenoh call: that thread reads the
     link for everyone."""
     return zenoh.handlers.Callback(fn, indirect=False)
+
+
+def put_congestion(lockstep: bool) -> zenoh.CongestionControl:
+    """How a robot process's puts meet a congested link. In lockstep they block: nothing may be
+    lost from a run that must be the same on every machine (a lost setpoint is a slave's tick
+    waiting for it), and a blocked put only holds sim time, which waits anyway. In real time
+    they drop: the next period's message is fresher than a late one."""
+    return zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
 
 
 # Zenoh's runtime (its tokio thread pools) as one worker thread that every pool hands over to.

@@ -33,7 +33,7 @@ import zenoh
 
 from omnirt.messages import (SIM_ENCODER_AFTER_PARTICIPANT, SIM_ENCODER_LOCKSTEP, BadLength, BadVersion, Clock,
                              DecodeError, Odometry, SimDrive, SimEncoder)
-from omnirt.zconf import on_link_thread
+from omnirt.zconf import on_link_thread, put_congestion
 
 from ._lane import Lane
 from ._world import World
@@ -134,7 +134,7 @@ class SimNode:
         self._truth_seq = 0
         self._lane = lane if self.lockstep else None
         self._lane_clock = self._lane is not None and lane_clock
-        cc = zenoh.CongestionControl.BLOCK if self.lockstep else zenoh.CongestionControl.DROP
+        cc = put_congestion(self.lockstep)
         hal = self._hal = hal_session if hal_session is not None else session
         self._enc_pub = [] if self._lane else [
             hal.declare_publisher(cfg.key("sim", "wheel", i + 1, "encoder"), express=False,
