@@ -35,11 +35,13 @@ os.environ["OMNIRT_KEYS"] = _KEYS
 # ninth is for a run without workers. A worker sets its own whatever it inherited: the workers
 # are started from the controlling process, which has read this file too.
 _worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-if _worker.startswith("gw") and _worker[2:].isdigit():
-    _block = min(int(_worker[2:]), 7)
-    os.environ["OMNIRT_PORTS"] = f"{20000 + 1400 * _block}-{20000 + 1400 * _block + 1399}"
+_is_worker = _worker.startswith("gw") and _worker[2:].isdigit()
+_block = min(int(_worker[2:]), 7) if _is_worker else 8
+_ports = f"{20000 + 1400 * _block}-{20000 + 1400 * _block + 1399}"
+if _is_worker:
+    os.environ["OMNIRT_PORTS"] = _ports
 else:
-    os.environ.setdefault("OMNIRT_PORTS", "31200-32599")
+    os.environ.setdefault("OMNIRT_PORTS", _ports)
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

@@ -100,15 +100,13 @@ class Truths:
             self.items.append(sample.payload.to_bytes())
             self._cond.notify_all()
 
-    def wait_count(self, n: int, timeout: float = DEADLINE) -> list[bytes]:
-        with self._cond:
-            assert self._cond.wait_for(lambda: len(self.items) >= n, timeout), (len(self.items), n)
-            return list(self.items)
-
     def wait(self, pred: Callable[[list[bytes]], bool], timeout: float = DEADLINE) -> list[bytes]:
         with self._cond:
             assert self._cond.wait_for(lambda: pred(self.items), timeout), len(self.items)
             return list(self.items)
+
+    def wait_count(self, n: int, timeout: float = DEADLINE) -> list[bytes]:
+        return self.wait(lambda xs: len(xs) >= n, timeout)
 
 
 def slaves(ep: str, wheels: tuple[int, ...] = (1, 2, 3, 4)) -> list[StandInSlave]:

@@ -16,6 +16,7 @@ from typing import Any, Callable, Iterator
 
 import pytest
 import zenoh
+
 from rig import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
