@@ -230,8 +230,14 @@ def test_qemuBoard_masterKilled_firmwareWatchdogZeroesEveryDuty(qset: QemuSet) -
     try:
         ages = [x.setpoint_age_ms for x in firsts]
         print(f"\nmaster killed: duty 0 at setpoint ages {ages} ms (firmware clock; ramp {ramp_ms} ms, loop {loop_ms:g} ms)")
+        # Stage 1 (ramp), not stage 2 (disable), zeroed every duty, on the firmware's own clock
+        # and no earlier than the ramp age. How soon after the ramp age is not asserted here: under
+        # QEMU the firmware steps when the host's count arrives (see control_tick), so the step
+        # past 200 ms comes when the host answers, and a busy host made it 207 ms (CI of 38cb9e1,
+        # a README run of a0f6244). On a board SysTick paces the steps; that the duty is 0 in the
+        # very step the age reaches the ramp is test_om_wheel's, on an exact clock.
         assert all(x.mode == M.MODE_RAMPING for x in firsts), firsts
-        assert all(ramp_ms <= a <= ramp_ms + loop_ms + 1 for a in ages), ages
+        assert all(ramp_ms <= a < q.cfg.timeouts.setpoint_disable_ms for a in ages), ages
     finally:
         # Back for the tests that follow, pass or fail: a new master, every wheel healthy again.
         n = len(q.status.snapshot())
