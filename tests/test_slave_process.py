@@ -350,13 +350,36 @@ def _start(procs: Procs, endpoint: str, *extra: str) -> object:
 
 def test_slave_connectedButSilent_opensFreshSession(procs: Procs, router: zenoh.Session, endpoint: str) -> None:
     """A link that stays up but carries no data any more (a router's transmission to one client
-    can stall: docs/reliability.md) is replaced by a fresh session, token and all."""
+    can stall: docs/reliability.md) is replaced by a fresh session, token and all; once: the
+    fresh session, which carries nothing either, is kept."""
     events, cond, _sub = _token_events(router)
+    peer = Peer(router)
     p = _start(procs, endpoint, "--silence-ms", "300")
+    assert peer.alive.wait(DEADLINE)
+    peer.run(10, omega=5.0)  # data on the session, then none
     put, delete = zenoh.SampleKind.PUT, zenoh.SampleKind.DELETE
     with cond:
         assert cond.wait_for(lambda: events[:3] == [put, delete, put], timeout=DEADLINE), events
     wait_for(lambda: "opening a fresh session" in procs.log("slave"), DEADLINE, "the slave to say why")
+    # Three more silence periods of wall time: no second restart (what is awaited is an absence).
+    with cond:
+        assert not cond.wait_for(lambda: len(events) > 3, timeout=0.9), events
+    assert procs.log("slave").count("opening a fresh session") == 1, procs.log("slave")
+    procs.stop(p, signal.SIGKILL, timeout=5)  # type: ignore[arg-type]
+
+
+def test_slave_neverAnyData_keepsItsSession(procs: Procs, router: zenoh.Session, endpoint: str) -> None:
+    """No master up (or the encoders on the simulator's own lane, tests/test_sim_lane_direct.py):
+    nothing is due on the session, so its silence is no fault. Restarting it made the wheel's
+    token go and come back every silence period, and a lockstep simulator stops waiting for a
+    wheel whose token went (the lane-listen test's missing drives under load)."""
+    events, cond, _sub = _token_events(router)
+    p = _start(procs, endpoint, "--silence-ms", "300")
+    with cond:
+        assert cond.wait_for(lambda: events == [zenoh.SampleKind.PUT], timeout=DEADLINE), events
+        # Three silence periods of wall time after the token came (an absence is awaited).
+        assert not cond.wait_for(lambda: len(events) > 1, timeout=0.9), events
+    assert "fresh session" not in procs.log("slave")
     procs.stop(p, signal.SIGKILL, timeout=5)  # type: ignore[arg-type]
 
 

@@ -194,6 +194,7 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         om_slave_unlock(s);
         s->sessions_lost++;
         s->link_lost_seen = lost;
+        s->heard = false; /* the next session arms the silence restart with its own first sample */
         om_hal_log(OM_LOG_WARN, "wheel %u: session lost (%d): setpoint forgotten, watchdog stage 1",
                    (unsigned)s->wheel.wheel, rc);
     }
@@ -223,18 +224,25 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
             om_hal_log(OM_LOG_INFO, "session open (qos %s)", zw_has_qos(s->zs) ? "on" : "off");
         }
         s->last_sample_ms = now_ms;
+        s->heard = false;
     }
     s->connected = up;
+    /* The silence restart is for a session that carried data and went deaf. One that never
+     * carried any is not restarted: with no master up, or with the encoders on the simulator's
+     * own lane, nothing is due on it, and a fresh session would only make the wheel's token go
+     * and come back (a lockstep simulator stops waiting for a wheel whose token went). */
     const uint32_t samples = zw_counters(s->zs)->rx_samples;
     if (samples != s->rx_samples_seen) {
         s->rx_samples_seen = samples;
         s->last_sample_ms = now_ms;
-    } else if (s->owner && up && s->silence_ms != 0u && now_ms - s->last_sample_ms >= s->silence_ms) {
+        s->heard = up;
+    } else if (s->owner && up && s->heard && s->silence_ms != 0u && now_ms - s->last_sample_ms >= s->silence_ms) {
         om_hal_log(OM_LOG_WARN, "connected but no data for %u ms: opening a fresh session",
                    (unsigned)(now_ms - s->last_sample_ms));
         zw_restart(s->zs);
         s->silent_restarts++;
         s->last_sample_ms = now_ms;
+        s->heard = false;
     }
     return rc;
 }

@@ -43,10 +43,12 @@ typedef struct {
     const char *auth_user;            /**< usrpwd credentials of this board (open_session only;
                                            NULL: none); must outlive the slave */
     const char *auth_password;
-    uint32_t silence_ms;              /**< connected but no sample (setpoint, config, encoder) for
-                                           this long: open a fresh session (0 = never). A router's
-                                           transmission to one client can stall while the link
-                                           stays up; a new session gets a new transport. */
+    uint32_t silence_ms;              /**< connected, a sample (setpoint, config, encoder) came,
+                                           then none for this long: open a fresh session (0 =
+                                           never). A router's transmission to one client can
+                                           stall while the link stays up; a new session gets a
+                                           new transport. A session that never carried a sample
+                                           is left alone (no master up: nothing is due). */
 } om_slave_params_t;
 
 /** Default om_slave_params_t.silence_ms: ten times the watchdog's disable time. */
@@ -71,6 +73,7 @@ typedef struct {
     uint32_t silence_ms;
     uint32_t rx_samples_seen;
     uint64_t last_sample_ms; /* when rx_samples last moved, or the session came up */
+    bool heard;              /* this session carried a sample: its silence restarts it */
     uint32_t silent_restarts;
     uint32_t auth_refused_seen;
     uint32_t connect_failures_seen;
