@@ -281,6 +281,13 @@ def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zeno
     seen: list[int] = []
     got_clock = threading.Event()
     ack = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+    # The one ack below must find the sim's subscriber at the router. That the stand-ins saw
+    # tick 0 says nothing of it: their encoders come on the lane, the subscription on the sim's
+    # other session (the ack was lost to that race 2 runs in 25 once the sim started faster).
+    matched = threading.Event()
+    listener = ack.declare_matching_listener(lambda st: matched.set() if st.matching else None)
+    if ack.matching_status.matching:
+        matched.set()
 
     def on_clock(sample: zenoh.Sample) -> None:  # acts on every tick: acks the next one
         c = Clock.decode(sample.payload.to_bytes())
@@ -292,6 +299,7 @@ def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zeno
         standins[0].ticks_seen.wait(DEADLINE)  # tick 0's clock has gone out
         sub = session.declare_subscriber(CFG.key("clock"), on_clock)
         token = session.liveliness().declare_token(key)
+        assert matched.wait(DEADLINE), "the sim's subscriber to acks never reached the router"
         ack.put(Clock(0, 0, 1_000_000).encode())  # "I act on tick 0", before any clock reached us
         assert got_clock.wait(DEADLINE), "the stalled tick's clock never came again"
         standins += slaves(ep, (2,))
@@ -299,6 +307,7 @@ def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zeno
         token.undeclare()
         sub.undeclare()
     finally:
+        listener.undeclare()  # type: ignore[no-untyped-call]
         sim.kill()
         for s in standins:
             s.close()
