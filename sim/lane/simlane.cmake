@@ -5,6 +5,7 @@ get_filename_component(OM_SIMLANE_DIR ${CMAKE_CURRENT_LIST_DIR} ABSOLUTE)
 if(TARGET omni_zw)
   add_library(omsimlane SHARED
     ${OM_SIMLANE_DIR}/om_simlane.c
+    ${OM_SIMLANE_DIR}/om_simstep.c
     ${ZW_CORE_SOURCES}
     ${CMAKE_CURRENT_SOURCE_DIR}/platform/posix/zw_platform_posix.c
     ${CMAKE_CURRENT_SOURCE_DIR}/src/om_msg.c)
@@ -14,6 +15,8 @@ if(TARGET omni_zw)
                                                ZW_BATCH_SIZE=${ZW_BATCH_SIZE}
                                                ZW_TX_BUF_SIZE=${ZW_TX_BUF_SIZE})
   target_compile_options(omsimlane PRIVATE ${OM_WARNINGS} -O2)
+  # The physics step must give the Python step's doubles: no fused multiply-adds.
+  set_source_files_properties(${OM_SIMLANE_DIR}/om_simstep.c PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-fno-fast-math")
   target_link_libraries(omsimlane PRIVATE m)
   # build/libomsimlane.so, where omnisim looks for it (or OMNISIM_LANE).
   set_target_properties(omsimlane PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR} C_VISIBILITY_PRESET default)

@@ -26,6 +26,7 @@ from pymunk import Vec2d
 
 from omnirt.config import RobotConfig
 
+from . import _cstep
 from ._encoder import Encoder
 from ._faults import Fault
 from ._motor import MotorModel
@@ -65,7 +66,7 @@ class World:
     """
 
     def __init__(self, cfg: RobotConfig, faults: tuple[Fault, ...] = (), seed: int | None = None,
-                 lifted: bool = False, friction: float | None = None) -> None:
+                 lifted: bool = False, friction: float | None = None, c_step: bool | None = None) -> None:
         self.cfg = cfg
         self.faults = faults
         self.lifted = lifted
@@ -153,16 +154,46 @@ class World:
                 seg.friction = 0.3
                 seg.elasticity = 0.2
                 self.space.add(seg)
+        # The step in C when built (the same doubles; see _cstep): its arrays are the state.
+        lib = _cstep.load() if c_step is not False else None
+        if c_step and lib is None:
+            raise RuntimeError("the C step is not built (build/libomsimlane.so) or is switched off (OMNISIM_STEP)")
+        self._c: _cstep.CStep | None = None
+        if lib is not None:
+            self._c = _cstep.CStep(lib, w, self.substeps, self.body, self.space)
+            self._c_constants()
+            self._omega, self._angle = self._c.omega, self._c.angle  # type: ignore[assignment]
+            self._volts_frac, self._on = self._c.volts, self._c.on  # type: ignore[assignment]
         self._sample_encoders()
+
+    def _c_constants(self) -> None:
+        """The constants of ``step`` for the C step, computed by the same expressions."""
+        assert self._c is not None
+        p = self._c.params
+        m = self.motor
+        p.h, p.jm, p.kt_r, p.ke, p.vsup = self._h, m.inertia, m.kt / m.resistance, m.ke, m.voltage
+        p.b_emf, p.b_visc, p.tc, p.tlim = m.kt * m.ke / m.resistance, m.viscous, m.coulomb, m.torque_limit
+        p.c_slip = 0.0 if self.lifted else self.slip_stiffness
+        p.rc, p.rmax, p.lifted = self._roll_c, self._roll_max, int(self.lifted)
+        for i, g in enumerate(self._geo):
+            p.geo[i].nx, p.geo[i].ny, p.geo[i].pn, p.geo[i].sx, p.geo[i].sy, p.geo[i].ps, p.geo[i].k = g
+            p.fmax[i] = self._fmax[i]
+
+    @property
+    def c_step(self) -> bool:
+        """Whether ``step`` runs in C (build/libomsimlane.so) rather than in Python."""
+        return self._c is not None
 
     @classmethod
     def from_config(cls, cfg: RobotConfig, faults: tuple[Fault, ...] | list[Fault] = (),
                     seed: int | None = None, lifted: bool = False,
-                    friction: float | None = None) -> World:
+                    friction: float | None = None, c_step: bool | None = None) -> World:
         """Build a world for ``cfg``. ``faults``: injected hardware faults; ``seed`` overrides
         ``cfg.sim.seed`` (encoder noise); ``lifted``: wheels off the ground (no traction; the
-        chassis stays put); ``friction`` overrides ``cfg.sim.friction``."""
-        return cls(cfg, tuple(faults), seed, lifted, friction)
+        chassis stays put); ``friction`` overrides ``cfg.sim.friction``; ``c_step``: the step in
+        C (None: when built and not switched off by ``OMNISIM_STEP=python``; both give the same
+        doubles)."""
+        return cls(cfg, tuple(faults), seed, lifted, friction, c_step)
 
     # ---- inputs -------------------------------------------------------------------------------
 
@@ -184,7 +215,11 @@ class World:
     def set_wheel_speed(self, wheel: int, omega: float | None) -> None:
         """Make physical wheel ``wheel`` an ideal speed source at ``omega`` rad/s (``None``: back
         to the motor model)."""
-        self._held[self._check(wheel)] = omega
+        i = self._check(wheel)
+        self._held[i] = omega
+        if self._c is not None:
+            self._c.held[i] = 0.0 if omega is None else omega
+            self._c.held_on[i] = omega is not None
 
     # ---- outputs ------------------------------------------------------------------------------
 
@@ -233,6 +268,15 @@ class World:
     def step(self) -> None:
         """Advance one tick (``dt`` = rates.sim_dt_ms) in ``substeps`` substeps, then sample encoders."""
         h = self._h
+        if self._c is not None:
+            self._c.step()
+            if not self.lifted:
+                v = self._c.chassis_v
+                for j in range(self.substeps):
+                    self.distance += math.hypot(v[2 * j], v[2 * j + 1]) * h
+            self.tick += 1
+            self._sample_encoders()
+            return
         m = self.motor
         jm = m.inertia
         kt_r = m.kt / m.resistance

@@ -1,0 +1,171 @@
+/* om_simstep.c - omnisim's wheel and chassis step (World.step of sim/omnisim/_world.py) in C.
+ *
+ * The same arithmetic as the Python step, operation for operation and in the same order, so a
+ * run gives the same doubles bit for bit: IEEE double throughout, no contraction into fused
+ * multiply-adds (built with -ffp-contract=off), exp/cos/sin from the C library as Python's math
+ * module calls them. The chassis stays pymunk's: the step calls Chipmunk through the function
+ * pointers pymunk's own module exports, on pymunk's body and space, exactly as pymunk's Body and
+ * Space properties do. tests/test_sim_world.py steps both implementations side by side.
+ *
+ * One call advances one tick of `substeps` substeps; the chassis speed at the start of each
+ * substep is handed back for the path length (Python's math.hypot, kept in Python).
+ */
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define OM_SIMSTEP_MAX_WHEELS 16
+
+typedef struct {
+    double x, y;
+} om_cpvect_t; /* Chipmunk's cpVect */
+
+typedef struct {
+    double nx, ny, pn, sx, sy, ps, k;
+} om_simstep_geo_t;
+
+typedef struct {
+    /* Constants of the robot (World.__init__). */
+    double h, jm, kt_r, ke, vsup, b_emf, b_visc, tc, tlim, c_slip, rc, rmax;
+    uint32_t n, substeps, lifted;
+    om_simstep_geo_t geo[OM_SIMSTEP_MAX_WHEELS];
+    double fmax[OM_SIMSTEP_MAX_WHEELS];
+    /* State, owned by World (its ctypes arrays). */
+    double *omega, *angle;
+    const double *volts;
+    const uint8_t *on;
+    const double *held;        /* the ideal speed of a held wheel */
+    const uint8_t *held_on;    /* whether the wheel is held */
+    double *chassis_v;         /* out: 2 doubles per substep, world-frame velocity at its start */
+    /* pymunk's Chipmunk. */
+    void *body, *space;
+    om_cpvect_t (*get_velocity)(const void *body);
+    double (*get_angular_velocity)(const void *body);
+    double (*get_angle)(const void *body);
+    void (*set_force)(void *body, om_cpvect_t f);
+    void (*set_torque)(void *body, double t);
+    void (*space_step)(void *space, double dt);
+} om_simstep_t;
+
+size_t om_simstep_size(void) {
+    return sizeof(om_simstep_t);
+}
+
+unsigned om_simstep_max_wheels(void) {
+    return OM_SIMSTEP_MAX_WHEELS;
+}
+
+/* One wheel's new speed for the frozen contact speed un (the Python step's `else` branch). */
+static double wheel_speed(const om_simstep_t *p, uint32_t i, double om, double un, double *e_out,
+                          double *dd_out) {
+    const double h = p->h, jm = p->jm;
+    double a0, d;
+    if (p->on[i]) {
+        const double te = p->kt_r * (p->volts[i] * p->vsup - p->ke * om);
+        if (-p->tlim <= te && te <= p->tlim) {
+            a0 = p->kt_r * p->volts[i] * p->vsup;
+            d = p->b_emf + p->b_visc;
+        } else {
+            a0 = te > 0.0 ? p->tlim : -p->tlim;
+            d = p->b_visc;
+        }
+    } else {
+        a0 = 0.0;
+        d = p->b_visc;
+    }
+    const double k = p->geo[i].k;
+    const double ck = p->c_slip * k;
+    double dd = d + ck * k;
+    double e, om_new;
+    if (dd > 0.0) {
+        e = exp(-h * dd / jm);
+        om_new = om * e + (a0 + ck * un) * (1.0 - e) / dd;
+    } else {
+        e = 1.0;
+        om_new = om + h * a0 / jm;
+    }
+    double f = p->c_slip * (k * om_new - un);
+    const double fm = p->fmax[i];
+    if (f > fm || f < -fm) {
+        f = f > 0.0 ? fm : -fm;
+        dd = d;
+        if (dd > 0.0) {
+            e = exp(-h * dd / jm);
+            om_new = om * e + (a0 - f * k) * (1.0 - e) / dd;
+        } else {
+            e = 1.0;
+            om_new = om + h * (a0 - f * k) / jm;
+        }
+    }
+    *e_out = e;
+    *dd_out = dd;
+    return om_new;
+}
+
+int om_simstep_step(const om_simstep_t *p) {
+    if (p == NULL || p->n == 0u || p->n > OM_SIMSTEP_MAX_WHEELS) {
+        return -1;
+    }
+    const double h = p->h;
+    for (uint32_t s = 0; s < p->substeps; s++) {
+        const om_cpvect_t vw = p->get_velocity(p->body);
+        const double w = p->get_angular_velocity(p->body);
+        const double a = p->get_angle(p->body);
+        p->chassis_v[2u * s] = vw.x;
+        p->chassis_v[2u * s + 1u] = vw.y;
+        const double ca = cos(a), sa = sin(a);
+        const double vx = ca * vw.x + sa * vw.y;
+        const double vy = -sa * vw.x + ca * vw.y;
+        double fx = 0.0, fy = 0.0, tq = 0.0;
+        for (uint32_t i = 0; i < p->n; i++) {
+            const om_simstep_geo_t *g = &p->geo[i];
+            const double un = g->nx * vx + g->ny * vy + w * g->pn;
+            const double om = p->omega[i];
+            double om_new;
+            if (p->held_on[i]) {
+                om_new = p->held[i];
+            } else {
+                double e, dd;
+                om_new = wheel_speed(p, i, om, un, &e, &dd);
+                /* Coulomb friction opposes motion and holds a wheel that would cross zero. */
+                const double dc = dd > 0.0 ? p->tc * (1.0 - e) / dd : h * p->tc / p->jm;
+                if (om_new > dc) {
+                    om_new -= dc;
+                } else if (om_new < -dc) {
+                    om_new += dc;
+                } else {
+                    om_new = 0.0;
+                }
+            }
+            p->omega[i] = om_new;
+            p->angle[i] += om_new * h;
+            if (p->lifted) {
+                continue;
+            }
+            double f = p->c_slip * (g->k * om_new - un);
+            const double fm = p->fmax[i];
+            if (f > fm) {
+                f = fm;
+            } else if (f < -fm) {
+                f = -fm;
+            }
+            const double us = g->sx * vx + g->sy * vy + w * g->ps;
+            double fr = -p->rc * us;
+            if (fr > p->rmax) {
+                fr = p->rmax;
+            } else if (fr < -p->rmax) {
+                fr = -p->rmax;
+            }
+            fx += f * g->nx + fr * g->sx;
+            fy += f * g->ny + fr * g->sy;
+            tq += f * g->pn + fr * g->ps;
+        }
+        if (!p->lifted) {
+            const om_cpvect_t force = {ca * fx - sa * fy, sa * fx + ca * fy};
+            p->set_force(p->body, force);
+            p->set_torque(p->body, tq);
+            p->space_step(p->space, h);
+        }
+    }
+    return 0;
+}

@@ -1,0 +1,106 @@
+"""World.step's wheel and chassis arithmetic in C (``sim/lane/om_simstep.c``, in
+``build/libomsimlane.so``), the same doubles bit for bit as the Python step; the chassis stays
+pymunk's, called through the Chipmunk functions pymunk's own module exports.
+
+A lockstep tick's own Python in the simulator was mostly that step (about 10 µs of a
+``_lane_loop`` tick's 13 µs against a lane that does nothing, on the 2-core VM of 2026-12-18).
+``World`` uses this when the library is there (``OMNISIM_STEP=python`` keeps the Python step).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from typing import Any
+
+import pymunk
+from pymunk._chipmunk import ffi, lib as cp  # type: ignore[import-not-found]
+
+from ._lane import find_library
+
+__all__ = ["CStep", "load"]
+
+_MAX_WHEELS = 16
+_ENV = "OMNISIM_STEP"  # "python": the Python step even when the library is built
+
+_d, _u32, _vp = ctypes.c_double, ctypes.c_uint32, ctypes.c_void_p
+
+
+class _Geo(ctypes.Structure):
+    _fields_ = [(name, _d) for name in ("nx", "ny", "pn", "sx", "sy", "ps", "k")]
+
+
+class _Params(ctypes.Structure):
+    """om_simstep_t; its size is checked against the library's at load."""
+    _fields_ = ([(name, _d) for name in ("h", "jm", "kt_r", "ke", "vsup", "b_emf", "b_visc", "tc", "tlim",
+                                         "c_slip", "rc", "rmax")]
+                + [("n", _u32), ("substeps", _u32), ("lifted", _u32),
+                   ("geo", _Geo * _MAX_WHEELS), ("fmax", _d * _MAX_WHEELS)]
+                + [(name, _vp) for name in ("omega", "angle", "volts", "on", "held", "held_on", "chassis_v",
+                                            "body", "space", "get_velocity", "get_angular_velocity", "get_angle",
+                                            "set_force", "set_torque", "space_step")])
+
+
+_lib: ctypes.CDLL | None = None
+_tried = False
+
+
+def load() -> ctypes.CDLL | None:
+    """The library with om_simstep, or None (not built, switched off, or another layout)."""
+    global _lib, _tried
+    if _tried:
+        return _lib
+    _tried = True
+    path = None if os.environ.get(_ENV) == "python" else find_library()
+    if path is None:
+        return None
+    lib = ctypes.CDLL(str(path))
+    if not hasattr(lib, "om_simstep_step"):
+        return None
+    lib.om_simstep_size.restype = ctypes.c_size_t
+    lib.om_simstep_max_wheels.restype = ctypes.c_uint
+    if lib.om_simstep_size() != ctypes.sizeof(_Params) or lib.om_simstep_max_wheels() != _MAX_WHEELS:
+        return None
+    lib.om_simstep_step.restype = ctypes.c_int
+    lib.om_simstep_step.argtypes = [_vp]
+    _lib = lib
+    return lib
+
+
+def _fn(name: str) -> int:
+    return int(ffi.cast("uintptr_t", ffi.addressof(cp, name)))
+
+
+def _ptr(cdata: Any) -> int:
+    return int(ffi.cast("uintptr_t", cdata))
+
+
+class CStep:
+    """The state arrays World reads and writes (ctypes arrays, indexable as its lists were) and
+    one call per tick."""
+
+    def __init__(self, lib: ctypes.CDLL, n: int, substeps: int, body: pymunk.Body, space: pymunk.Space) -> None:
+        if not 1 <= n <= _MAX_WHEELS:
+            raise ValueError(f"{n} wheels: the C step takes 1..{_MAX_WHEELS}")
+        self.omega = (_d * n)()
+        self.angle = (_d * n)()
+        self.volts = (_d * n)()
+        self.on = (ctypes.c_uint8 * n)()
+        self.held = (_d * n)()
+        self.held_on = (ctypes.c_uint8 * n)()
+        self.chassis_v = (_d * (2 * substeps))()
+        self._body, self._space = body, space  # kept alive as long as their pointers are used
+        p = self.params = _Params()
+        p.n, p.substeps = n, substeps
+        for name in ("omega", "angle", "volts", "on", "held", "held_on", "chassis_v"):
+            setattr(p, name, ctypes.addressof(getattr(self, name)))
+        p.body, p.space = _ptr(body._body), _ptr(space._space)
+        p.get_velocity, p.get_angular_velocity = _fn("cpBodyGetVelocity"), _fn("cpBodyGetAngularVelocity")
+        p.get_angle, p.set_force = _fn("cpBodyGetAngle"), _fn("cpBodySetForce")
+        p.set_torque, p.space_step = _fn("cpBodySetTorque"), _fn("cpSpaceStep")
+        self._step = lib.om_simstep_step
+        self._ref = ctypes.byref(p)
+
+    def step(self) -> None:
+        if self._step(self._ref) != 0:
+            raise RuntimeError("om_simstep_step refused its parameters")

@@ -1,0 +1,100 @@
+"""World.step in C (sim/lane/om_simstep.c) gives the Python step's doubles, bit for bit.
+
+Two worlds, one per implementation, take the same inputs tick by tick; every state variable the
+simulator publishes or integrates (wheel speeds and angles, the chassis pose and twist, the path
+length, the encoder registers) must be the same float after every tick: the C step is a speed-up
+that must not move the golden trajectory by one ulp.
+"""
+
+from __future__ import annotations
+
+import random
+import struct
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from omnirt.config import RobotConfig, load_robot, parse_robot
+from omnisim import World, parse_faults
+from omnisim import _cstep
+
+ROBOTS = Path(__file__).resolve().parents[1] / "deploy" / "robots"
+
+
+def _bits(x: float) -> bytes:
+    return struct.pack("<d", x)
+
+
+def _snapshot(w: World) -> list[bytes]:
+    b = w.body
+    t = w.truth()
+    out = [_bits(x) for x in (*b.position, *b.velocity, b.angle, b.angular_velocity, w.distance,
+                              t.vx, t.vy, t.omega)]
+    for n in range(1, w.wheel_count + 1):
+        out += [_bits(w.wheel_speed(n)), _bits(w.wheel_angle(n)), w.encoder_raw(n).to_bytes(4, "little")]
+    return out
+
+
+def _walled(cfg: RobotConfig, **sim: Any) -> RobotConfig:
+    """A copy of ``cfg`` in a small box of walls (pymunk collisions in the step), 4 substeps."""
+    import tomllib
+    data = tomllib.loads((ROBOTS / "seed-sim.toml").read_text())
+    data["sim"].update({"walls": [[-0.6, -0.6, 0.6, -0.6], [0.6, -0.6, 0.6, 0.6], [0.6, 0.6, -0.6, 0.6],
+                                  [-0.6, 0.6, -0.6, -0.6]], "substeps": 4, **sim})
+    return parse_robot(data, "<walled seed>")
+
+
+def _drive(cfg: RobotConfig, ticks: int, seed: int, **kw: Any) -> None:
+    py = World.from_config(cfg, c_step=False, **kw)
+    c = World.from_config(cfg, c_step=True, **kw)
+    assert c.c_step and not py.c_step
+    rng = random.Random(seed)
+    n = cfg.wheels.__len__()
+    for k in range(ticks):
+        if k % 50 == 0:  # new duties, some wheels off, now and then one held as a speed source
+            for i in range(1, n + 1):
+                duty = rng.uniform(-1.2, 1.2)  # beyond ±1: clamped
+                on = rng.random() > 0.15
+                for w in (py, c):
+                    w.set_duty(i, duty, on)
+            held = rng.randrange(n + 3) + 1
+            speed = rng.uniform(-30.0, 30.0) if held <= n else None
+            for w in (py, c):
+                for i in range(1, n + 1):
+                    w.set_wheel_speed(i, speed if i == held else None)
+        py.step()
+        c.step()
+        assert _snapshot(c) == _snapshot(py), f"tick {k + 1}: the C step's state differs from Python's"
+
+
+@pytest.fixture(autouse=True)
+def _built() -> None:
+    assert _cstep.load() is not None, "build/libomsimlane.so with om_simstep: run ./setup.sh"
+
+
+@pytest.mark.parametrize("robot", ["seed-sim.toml", "mecanum-sim.toml", "omni3-sim.toml"])
+def test_cStep_sameDoublesAsPython_everyTick(robot: str) -> None:
+    _drive(load_robot(ROBOTS / robot), 3000, seed=7)
+
+
+def test_cStep_wallsAndSubsteps_collisionsSameDoubles() -> None:
+    # Full power into the walls: pymunk's collision solver runs inside the step.
+    _drive(_walled(load_robot(ROBOTS / "seed-sim.toml")), 4000, seed=11)
+
+
+def test_cStep_liftedAndFaults_sameDoubles() -> None:
+    cfg = load_robot(ROBOTS / "seed-sim.toml")
+    faults = parse_faults(["slip:1:0.05", "dead_motor:2", "radius:3:0.03", "swap:1:4", "motor_inverted:3"], 4)
+    _drive(cfg, 1500, seed=3, faults=faults)
+    _drive(cfg, 1500, seed=5, lifted=True)
+
+
+def test_cStep_offByEnvironment_pythonStep(monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg = load_robot(ROBOTS / "seed-sim.toml")
+    monkeypatch.setattr(_cstep, "_tried", False)
+    monkeypatch.setattr(_cstep, "_lib", None)
+    monkeypatch.setenv("OMNISIM_STEP", "python")
+    assert not World.from_config(cfg).c_step
+    with pytest.raises(RuntimeError, match="OMNISIM_STEP"):
+        World.from_config(cfg, c_step=True)
