@@ -98,3 +98,36 @@ def test_cStep_offByEnvironment_pythonStep(monkeypatch: pytest.MonkeyPatch) -> N
     assert not World.from_config(cfg).c_step
     with pytest.raises(RuntimeError, match="OMNISIM_STEP"):
         World.from_config(cfg, c_step=True)
+
+
+def test_cStep_boundDrives_sameAsSetDuty_wiringFaultsAndGoneChannels() -> None:
+    """What the lockstep lane hands the C step (float32 duties, enabled bytes, a mask of gone
+    channels) sets the motors as World.set_duty would, through swapped, inverted and dead wiring."""
+    import ctypes
+    cfg = load_robot(ROBOTS / "seed-sim.toml")
+    faults = parse_faults(["swap:1:3", "motor_inverted:2", "dead_motor:4"], 4)
+    ref = World.from_config(cfg, faults=faults, c_step=True)
+    c = World.from_config(cfg, faults=faults, c_step=True)
+    duty = (ctypes.c_float * 4)()
+    enabled = (ctypes.c_uint8 * 4)()
+    assert c.bind_drives(ctypes.addressof(duty), ctypes.addressof(enabled))
+    assert not World.from_config(cfg, c_step=False).bind_drives(ctypes.addressof(duty), ctypes.addressof(enabled))
+    rng = random.Random(2)
+    for k in range(2000):
+        if k % 25 == 0:
+            off = rng.randrange(16)
+            for ch in range(4):
+                duty[ch] = rng.uniform(-1.0, 1.0)
+                enabled[ch] = rng.random() > 0.2
+            for ch in range(4):
+                if off >> ch & 1:
+                    ref.set_duty(ch + 1, 0.0, False)
+                else:
+                    ref.set_duty(ch + 1, duty[ch], enabled[ch] == 1)
+            c.set_bound_drives(off)
+        ref.step()
+        c.step()
+        assert _snapshot(c) == _snapshot(ref), f"tick {k + 1}"
+    duty[1] = float("nan")
+    with pytest.raises(ValueError, match="not finite"):
+        c.set_bound_drives(0)

@@ -453,6 +453,13 @@ void om_simlane_begin(om_simlane_t *l, uint32_t tick, uint32_t answered) {
     }
 }
 
+/** Where the open tick's drives are kept (n float duties, n enabled bytes; valid while the lane
+ * is): the simulator's C step reads them there, with no copy through Python. */
+void om_simlane_drive_arrays(const om_simlane_t *l, const float **duty, const uint8_t **enabled) {
+    *duty = l->duty;
+    *enabled = l->enabled;
+}
+
 /** Close the open tick: later drives count as stale. */
 void om_simlane_end(om_simlane_t *l) { l->waiting = false; }
 
@@ -545,6 +552,13 @@ int om_simlane_publish(om_simlane_t *l, uint32_t tick, int64_t stamp_ns, const u
         l->counters[C_LINK]++;
     }
     return sent;
+}
+
+/** om_simlane_begin() and om_simlane_publish() in one call: the lockstep loop's tick start. */
+int om_simlane_begin_publish(om_simlane_t *l, uint32_t tick, uint32_t answered, int64_t stamp_ns,
+                             const uint8_t *counts, uint8_t lockstep, uint32_t mask) {
+    om_simlane_begin(l, tick, answered);
+    return om_simlane_publish(l, tick, stamp_ns, counts, lockstep, mask);
 }
 
 /**

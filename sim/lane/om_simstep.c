@@ -11,6 +11,7 @@
  * substep is handed back for the path length (Python's math.hypot, kept in Python).
  */
 #include <math.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -30,6 +31,10 @@ typedef struct {
     uint32_t n, substeps, lifted;
     om_simstep_geo_t geo[OM_SIMSTEP_MAX_WHEELS];
     double fmax[OM_SIMSTEP_MAX_WHEELS];
+    /* Channel wiring (World.set_duty): channel -> physical wheel, each motor's sign, dead motors. */
+    uint32_t wiring[OM_SIMSTEP_MAX_WHEELS];
+    double motor_sign[OM_SIMSTEP_MAX_WHEELS];
+    uint8_t dead[OM_SIMSTEP_MAX_WHEELS];
     /* State, owned by World (its ctypes arrays). */
     double *omega, *angle;
     const double *volts;
@@ -37,6 +42,10 @@ typedef struct {
     const double *held;        /* the ideal speed of a held wheel */
     const uint8_t *held_on;    /* whether the wheel is held */
     double *chassis_v;         /* out: 2 doubles per substep, world-frame velocity at its start */
+    double *volts_w;           /* the same arrays as volts and on, written by om_simstep_set_drives */
+    uint8_t *on_w;
+    const float *drive_duty;   /* the channels' drives (the lane's arrays), or NULL */
+    const uint8_t *drive_enabled;
     /* pymunk's Chipmunk. */
     void *body, *space;
     om_cpvect_t (*get_velocity)(const void *body);
@@ -166,6 +175,29 @@ int om_simstep_step(const om_simstep_t *p) {
             p->set_torque(p->body, tq);
             p->space_step(p->space, h);
         }
+    }
+    return 0;
+}
+
+/* World.set_duty(ch + 1, duty[ch], enabled[ch] == 1) for every channel, or set_duty(ch + 1, 0.0,
+ * False) for a channel in `off`, with the drives read from drive_duty/drive_enabled: the same
+ * clamp and sign arithmetic. -1 (nothing changed) for a non-finite duty, which set_duty refuses. */
+int om_simstep_set_drives(const om_simstep_t *p, uint32_t off) {
+    if (p == NULL || p->drive_duty == NULL || p->drive_enabled == NULL || p->n > OM_SIMSTEP_MAX_WHEELS) {
+        return -1;
+    }
+    for (uint32_t ch = 0; ch < p->n; ch++) {
+        if (((off >> ch) & 1u) == 0u && !isfinite((double)p->drive_duty[ch])) {
+            return -1;
+        }
+    }
+    for (uint32_t ch = 0; ch < p->n; ch++) {
+        const uint32_t i = p->wiring[ch];
+        const bool gone = ((off >> ch) & 1u) != 0u;
+        const double duty = gone ? 0.0 : (double)p->drive_duty[ch];
+        const double d = duty > 1.0 ? 1.0 : (duty < -1.0 ? -1.0 : duty);
+        p->volts_w[i] = d * p->motor_sign[i];
+        p->on_w[i] = (uint8_t)(!gone && p->drive_enabled[ch] == 1u && p->dead[i] == 0u);
     }
     return 0;
 }

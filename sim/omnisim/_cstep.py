@@ -35,8 +35,11 @@ class _Params(ctypes.Structure):
     _fields_ = ([(name, _d) for name in ("h", "jm", "kt_r", "ke", "vsup", "b_emf", "b_visc", "tc", "tlim",
                                          "c_slip", "rc", "rmax")]
                 + [("n", _u32), ("substeps", _u32), ("lifted", _u32),
-                   ("geo", _Geo * _MAX_WHEELS), ("fmax", _d * _MAX_WHEELS)]
+                   ("geo", _Geo * _MAX_WHEELS), ("fmax", _d * _MAX_WHEELS),
+                   ("wiring", _u32 * _MAX_WHEELS), ("motor_sign", _d * _MAX_WHEELS),
+                   ("dead", ctypes.c_uint8 * _MAX_WHEELS)]
                 + [(name, _vp) for name in ("omega", "angle", "volts", "on", "held", "held_on", "chassis_v",
+                                            "volts_w", "on_w", "drive_duty", "drive_enabled",
                                             "body", "space", "get_velocity", "get_angular_velocity", "get_angle",
                                             "set_force", "set_torque", "space_step")])
 
@@ -61,8 +64,10 @@ def load() -> ctypes.CDLL | None:
     lib.om_simstep_max_wheels.restype = ctypes.c_uint
     if lib.om_simstep_size() != ctypes.sizeof(_Params) or lib.om_simstep_max_wheels() != _MAX_WHEELS:
         return None
-    lib.om_simstep_step.restype = ctypes.c_int
+    for name in ("om_simstep_step", "om_simstep_set_drives"):
+        getattr(lib, name).restype = ctypes.c_int
     lib.om_simstep_step.argtypes = [_vp]
+    lib.om_simstep_set_drives.argtypes = [_vp, _u32]
     _lib = lib
     return lib
 
@@ -94,12 +99,27 @@ class CStep:
         p.n, p.substeps = n, substeps
         for name in ("omega", "angle", "volts", "on", "held", "held_on", "chassis_v"):
             setattr(p, name, ctypes.addressof(getattr(self, name)))
+        p.volts_w, p.on_w = p.volts, p.on
         p.body, p.space = _ptr(body._body), _ptr(space._space)
         p.get_velocity, p.get_angular_velocity = _fn("cpBodyGetVelocity"), _fn("cpBodyGetAngularVelocity")
         p.get_angle, p.set_force = _fn("cpBodyGetAngle"), _fn("cpBodySetForce")
         p.set_torque, p.space_step = _fn("cpBodySetTorque"), _fn("cpSpaceStep")
         self._step = lib.om_simstep_step
+        self._set_drives = lib.om_simstep_set_drives
         self._ref = ctypes.byref(p)
+
+    def wire(self, wiring: list[int], motor_sign: list[float], dead: list[bool]) -> None:
+        """World.set_duty's channel map, for ``set_drives``."""
+        for i, (j, sign, off) in enumerate(zip(wiring, motor_sign, dead)):
+            self.params.wiring[i], self.params.motor_sign[i], self.params.dead[i] = j, sign, off
+
+    def bind_drives(self, duty_addr: int, enabled_addr: int) -> None:
+        """Take the channels' drives from these C arrays (n float duties, n enabled bytes)."""
+        self.params.drive_duty, self.params.drive_enabled = duty_addr, enabled_addr
+
+    def set_drives(self, off: int) -> None:
+        if self._set_drives(self._ref, off) != 0:
+            raise ValueError("a drive's duty is not finite (or no drives are bound)")
 
     def step(self) -> None:
         if self._step(self._ref) != 0:

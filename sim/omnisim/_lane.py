@@ -64,6 +64,9 @@ def _load(path: Path) -> ctypes.CDLL:
         "om_simlane_open": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint, u32,
                                            ctypes.c_char_p, ctypes.c_char_p]),
         "om_simlane_begin": (None, [vp, u32, u32]),
+        "om_simlane_begin_publish": (ctypes.c_int, [vp, u32, u32, ctypes.c_int64, ctypes.c_char_p, ctypes.c_uint8,
+                                                    u32]),
+        "om_simlane_drive_arrays": (None, [vp, ctypes.POINTER(vp), ctypes.POINTER(vp)]),
         "om_simlane_end": (None, [vp]),
         "om_simlane_publish": (ctypes.c_int, [vp, u32, ctypes.c_int64, ctypes.c_char_p, ctypes.c_uint8, u32]),
         "om_simlane_declare": (ctypes.c_int, [vp, ctypes.c_char_p]),
@@ -122,6 +125,7 @@ class Lane:
         self.listening: str | None = None  # listen(): the locator the slaves join directly
         # Bound methods and C functions looked up once: the loop calls these every tick.
         self._begin = lib.om_simlane_begin
+        self._begin_publish = lib.om_simlane_begin_publish
         self._publish = lib.om_simlane_publish
         self._put = lib.om_simlane_put
         self._wait = lib.om_simlane_wait
@@ -153,6 +157,20 @@ class Lane:
         ``put`` gathered; ``counts``: every wheel's u32 register; ``flags``: SimEncoder.lockstep.
         Returns how many went out."""
         return int(self._publish(self._l, tick, stamp_ns, self._counts.pack(*counts), flags & 0xFF, mask))
+
+    def begin_publish(self, tick: int, answered: int, stamp_ns: int, counts: list[int], flags: int,
+                      mask: int) -> int:
+        """``begin(tick, answered)`` then ``publish(tick, stamp_ns, counts, flags, mask)``, one call."""
+        return int(self._begin_publish(self._l, tick, answered, stamp_ns, self._counts.pack(*counts), flags & 0xFF,
+                                       mask))
+
+    def drive_arrays(self) -> tuple[int, int]:
+        """Addresses of the open tick's drives (n float32 duties, n enabled bytes), valid while
+        the lane is open: ``World.bind_drives`` reads them there."""
+        duty, enabled = ctypes.c_void_p(), ctypes.c_void_p()
+        self._lib.om_simlane_drive_arrays(self._l, ctypes.byref(duty), ctypes.byref(enabled))
+        assert duty.value is not None and enabled.value is not None
+        return duty.value, enabled.value
 
     def wait(self, need: int, timeout_ms: int) -> int:
         """Receive until every wheel in ``need`` answered or ``timeout_ms``; the answered mask."""

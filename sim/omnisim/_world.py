@@ -162,6 +162,7 @@ class World:
         if lib is not None:
             self._c = _cstep.CStep(lib, w, self.substeps, self.body, self.space)
             self._c_constants()
+            self._c.wire(self._wiring, self._motor_sign, self._dead)
             self._omega, self._angle = self._c.omega, self._c.angle  # type: ignore[assignment]
             self._volts_frac, self._on = self._c.volts, self._c.on  # type: ignore[assignment]
         self._sample_encoders()
@@ -211,6 +212,21 @@ class World:
         d = 1.0 if duty > 1.0 else -1.0 if duty < -1.0 else duty
         self._volts_frac[i] = d * self._motor_sign[i]
         self._on[i] = bool(enabled) and not self._dead[i]
+
+    def bind_drives(self, duty_addr: int, enabled_addr: int) -> bool:
+        """C step only: ``set_bound_drives`` reads every channel's drive from these C arrays (n
+        float duties, n enabled bytes, e.g. the lockstep lane's), with no pass through Python.
+        False (nothing bound) for the Python step."""
+        if self._c is None:
+            return False
+        self._c.bind_drives(duty_addr, enabled_addr)
+        return True
+
+    def set_bound_drives(self, off: int = 0) -> None:
+        """``set_duty(n, duty[n-1], enabled[n-1] == 1)`` for every channel n from the bound arrays,
+        ``set_duty(n, 0.0, False)`` for a channel whose bit n-1 is set in ``off``."""
+        assert self._c is not None, "bind_drives first"
+        self._c.set_drives(off)
 
     def set_wheel_speed(self, wheel: int, omega: float | None) -> None:
         """Make physical wheel ``wheel`` an ideal speed source at ``omega`` rad/s (``None``: back

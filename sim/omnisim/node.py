@@ -323,6 +323,9 @@ class SimNode:
     def _note_acted(self, tick: int) -> None:
         """After ``tick``'s barrier: whether one of them acked it (a participant that died while
         the simulator waited acted on nothing). The next tick's encoders say so."""
+        if not self._pending_start:
+            self._acted_prev = False
+            return
         with self._cond:
             self._acted_prev = any(self._parts.get(p, tick) > tick for p in self._pending_start)
 
@@ -532,29 +535,34 @@ class SimNode:
         w = self.world
         lane = self._lane
         assert lane is not None
+        # With the C step the drives go from the lane's arrays to the motors without Python.
+        bound = w.bind_drives(*lane.drive_arrays())
+        cond = self._cond
         try:
             while not self._stop.is_set() and (end is None or w.tick < end):
                 tick = w.tick & _TICK_MASK
-                with self._cond:
+                with cond:  # one lock for the tick's start: who is gone, who acts on it
                     gone = self._gone_bits
                     self._wait_tick = tick
-                lane.begin(tick, gone)
-                clock = Clock(tick, w.time_ns, dt_ns).encode()
-                self._note_participants(tick)
-                sent = self._clock_due(tick)
-                if sent:
-                    self._put_clock(clock)
-                lane.publish(tick, w.time_ns, w.encoder_raws(), self._encoder_flags(), lane.full & ~gone)
-                if not self._wait_lane(tick, gone, clock, sent):
+                    self._pending_start = self._pending(tick) if self._parts else []
+                sent = tick % self.clock_every == 0 or bool(self._pending_start)
+                clock = Clock(tick, w.time_ns, dt_ns).encode() if sent else None
+                if clock is not None:
+                    self._put_clock(clock)  # gathered: it goes out ahead of the encoders
+                lane.begin_publish(tick, gone, w.time_ns, w.encoder_raws(), self._encoder_flags(), lane.full & ~gone)
+                if not self._wait_lane(tick, gone, clock):
                     return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
                 self._note_acted(tick)
                 gone = self._gone_bits
-                duty, enabled = lane.drives()
-                for i in range(n):
-                    if gone >> i & 1:
-                        w.set_duty(i + 1, 0.0, False)  # gone during the tick: its driver is off
-                    else:
-                        w.set_duty(i + 1, duty[i], enabled[i] == 1)
+                if bound:
+                    w.set_bound_drives(gone)  # a wheel gone during the tick: its driver is off
+                else:
+                    duty, enabled = lane.drives()
+                    for i in range(n):
+                        if gone >> i & 1:
+                            w.set_duty(i + 1, 0.0, False)  # gone during the tick: its driver is off
+                        else:
+                            w.set_duty(i + 1, duty[i], enabled[i] == 1)
                 w.step()
                 if w.tick % every == 0:
                     self._publish_truth()
@@ -568,10 +576,11 @@ class SimNode:
                 self._wait_tick = -1
         return EXIT_OK
 
-    def _wait_lane(self, tick: int, gone: int, clock: bytes, clock_sent: bool = True) -> bool:
+    def _wait_lane(self, tick: int, gone: int, clock: bytes | None) -> bool:
         """``_wait_all`` on the lane: block until every live slave answered ``tick`` and every
         participant is past it, re-sending every 50 ms the encoders of the silent slaves and, to
-        pending participants, the clock. False when stopping or giving up."""
+        pending participants, the clock (``clock``: the tick's, if it went out already). False
+        when stopping or giving up."""
         lane = self._lane
         assert lane is not None
         cond = self._cond
@@ -582,8 +591,12 @@ class SimNode:
         answered = lane.wait(need, slice_ms)  # nearly always: every drive is in
         if answered & need == need:
             with cond:
-                if not self._parts and self._gone_bits == gone and not self._stop.is_set():
+                if self._gone_bits == gone and not self._stop.is_set() and not (self._parts and self._pending(tick)):
                     return True  # no participant to wait for and no slave gone meanwhile
+        clock_sent = clock is not None
+        if clock is None:
+            w = self.world
+            clock = Clock(tick, w.time_ns, w.dt_ns).encode()
         now = time.monotonic()
         deadline = now + self.timeout_s
         republish = now + _REPUBLISH_S
