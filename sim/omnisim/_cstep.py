@@ -18,9 +18,9 @@ from pymunk._chipmunk import ffi, lib as cp  # type: ignore[import-not-found]
 
 from ._lane import find_library
 
-__all__ = ["CStep", "load"]
+__all__ = ["CStep", "MAX_WHEELS", "load"]
 
-_MAX_WHEELS = 16
+_MAX_WHEELS = MAX_WHEELS = 16  # om_simstep.c's OM_SIMSTEP_MAX_WHEELS, checked at load
 _ENV = "OMNISIM_STEP"  # "python": the Python step even when the library is built
 
 _d, _u32, _vp = ctypes.c_double, ctypes.c_uint32, ctypes.c_void_p

@@ -155,7 +155,7 @@ class World:
                 seg.elasticity = 0.2
                 self.space.add(seg)
         # The step in C when built (the same doubles; see _cstep): its arrays are the state.
-        lib = _cstep.load() if c_step is not False else None
+        lib = _cstep.load() if c_step is not False and w <= _cstep.MAX_WHEELS else None
         if c_step and lib is None:
             raise RuntimeError("the C step is not built (build/libomsimlane.so) or is switched off (OMNISIM_STEP)")
         self._c: _cstep.CStep | None = None
