@@ -213,7 +213,8 @@ def test_zwSub_RouterRestart_Reconnects(children: Children) -> None:
 
 def test_zwPub_NoRouter_FailsCleanly(children: Children) -> None:
     p = free_port()
-    c = children.start("zw-pub", [zw_bin("zw-pub"), "-e", ep(p), "-k", "demo/x", "-n", "1"])
+    c = children.start("zw-pub", [zw_bin("zw-pub"), "-e", ep(p), "-k", "demo/x", "-n", "1",
+                                  "--connect-timeout-ms", "300"])  # not the 10 s default
     assert c.wait(30) == 1
     assert "cannot connect" in c.text()
 

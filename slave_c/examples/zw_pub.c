@@ -35,7 +35,7 @@ static void usage(void) {
     fprintf(stderr, "usage: zw-pub -e tcp/HOST:PORT -k KEY [-v VALUE] [-n COUNT] [-i MS] "
                     "[--encoding N] [--schema S] [--attachment S] [--size N] [--seq] [--use-id] "
                     "[--token KEY] [--lease-ms MS] [--linger-ms MS] [--delete] "
-                    "[--user NAME --password-file FILE] [--opens N]\n");
+                    "[--user NAME --password-file FILE] [--opens N] [--connect-timeout-ms MS]\n");
 }
 
 static char g_password[ZW_AUTH_MAX + 1];
@@ -111,6 +111,7 @@ int main(int argc, char **argv) {
     int use_id = 0;
     int del = 0;
     long opens = 0;
+    long connect_timeout = 10000; /* ms: how long to try before "cannot connect" */
     const char *user = NULL;
     const char *password_file = NULL;
     for (int i = 1; i < argc; i++) {
@@ -149,6 +150,8 @@ int main(int argc, char **argv) {
             lease = strtol(v, NULL, 10), i++;
         } else if (!strcmp(a, "--linger-ms")) {
             linger = strtol(v, NULL, 10), i++;
+        } else if (!strcmp(a, "--connect-timeout-ms")) {
+            connect_timeout = strtol(v, NULL, 10), i++;
         } else if (!strcmp(a, "--opens")) {
             opens = strtol(v, NULL, 10), i++;
         } else if (!strcmp(a, "--user")) {
@@ -159,6 +162,10 @@ int main(int argc, char **argv) {
             usage();
             return 2;
         }
+    }
+    if (connect_timeout < 1 || connect_timeout > 600000) {
+        fprintf(stderr, "zw-pub: --connect-timeout-ms must be 1..600000\n");
+        return 2;
     }
     if (size > (long)sizeof(g_big)) {
         fprintf(stderr, "zw-pub: --size at most %zu\n", sizeof(g_big));
@@ -190,7 +197,7 @@ int main(int argc, char **argv) {
         fprintf(stderr, "zw-pub: bad endpoint %s\n", ep);
         return 2;
     }
-    uint64_t give_up = zw_plat_now_ms() + 10000u;
+    uint64_t give_up = zw_plat_now_ms() + (uint64_t)connect_timeout;
     while (!zw_is_connected(s) && !g_stop && zw_plat_now_ms() < give_up) {
         rc = zw_poll(s, zw_plat_now_ms(), 50u);
     }
