@@ -669,13 +669,38 @@ zw_result_t zw_accept(zw_session_t *s, int fd, const zw_options_t *opts, uint64_
     return ZW_OK;
 }
 
+/* Send CLOSE (the whole session) and read until the router closes the link, at most wait_ms. The
+ * router closes it once it has processed the CLOSE and dropped the session. Closing first, with
+ * unread input, would make the kernel send RST, and an RST makes the router's kernel discard
+ * data we sent but it has not read. A serial line has no such thing (and the router never closes
+ * it). */
+static void close_and_drain(zw_session_t *s, uint32_t send_timeout_ms, uint32_t wait_ms) {
+    s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */
+    s->tx_buf[3] = 0u;                             /* GENERIC */
+    zw_result_t rc = link_write(s, 2u, send_timeout_ms);
+    const uint64_t deadline = zw_plat_now_ms() + wait_ms;
+    while (rc == ZW_OK && !s->serial && s->state == ZW_STATE_CONNECTED) {
+        uint64_t now = zw_plat_now_ms();
+        size_t got = 0;
+        if (now >= deadline) {
+            break;
+        }
+        rc = zw_plat_recv(&s->sock, s->rx_buf, sizeof(s->rx_buf), (uint32_t)min_u64(deadline - now, 100u), &got);
+    }
+}
+
+/* A fresh session in place of this one: the old one is closed at the router first (at most
+ * ZW_RESTART_DRAIN_MS), so the router has dropped the old session's liveliness tokens before the
+ * new session declares them again. Reconnecting at once had the router see the new token first
+ * and the old one's removal after it: a liveliness subscriber was then left with the key gone
+ * while the fresh session held it. */
+#ifndef ZW_RESTART_DRAIN_MS
+#define ZW_RESTART_DRAIN_MS 500u
+#endif
 void zw_restart(zw_session_t *s) {
     s->tx_held = 0; /* the link is being dropped: so is what it held */
     if (s->state == ZW_STATE_CONNECTED) {
-        s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */
-        s->tx_buf[3] = 0u;                             /* GENERIC */
-        zw_result_t rc = link_write(s, 2u, 10u);
-        (void)rc; /* the link is being dropped anyway */
+        close_and_drain(s, 10u, (uint32_t)min_u64(ZW_RESTART_DRAIN_MS, s->opts.connect_timeout_ms));
     }
     link_drop(s);
     s->next_connect_ms = s->now_ms; /* reconnect at the next poll */
@@ -688,23 +713,7 @@ void zw_close(zw_session_t *s) {
         (void)frc;                             /* a failed flush dropped the link: no CLOSE */
     }
     if (s->state == ZW_STATE_CONNECTED) {
-        s->tx_buf[2] = (uint8_t)(ZW_T_CLOSE | ZW_F5); /* whole session */
-        s->tx_buf[3] = 0u;                             /* GENERIC */
-        zw_result_t rc = link_write(s, 2u, s->opts.send_timeout_ms);
-        /* Read until the router closes (it does so right after processing CLOSE):
-         * closing a socket with unread input makes the kernel send RST, and an
-         * RST makes the router's kernel discard data we sent but it has not read.
-         * A serial line has no such thing (and the router never closes it). */
-        const uint64_t deadline = zw_plat_now_ms() + s->opts.connect_timeout_ms;
-        while (rc == ZW_OK && !s->serial) {
-            uint64_t now = zw_plat_now_ms();
-            size_t got = 0;
-            if (now >= deadline) {
-                break;
-            }
-            rc = zw_plat_recv(&s->sock, s->rx_buf, sizeof(s->rx_buf),
-                              (uint32_t)min_u64(deadline - now, 100u), &got);
-        }
+        close_and_drain(s, s->opts.send_timeout_ms, s->opts.connect_timeout_ms);
     }
     zw_plat_close(&s->sock);
     s->state = ZW_STATE_IDLE;
