@@ -37,7 +37,7 @@ from .config import ConfigError, RobotConfig, check_endpoint, load_robot, parse_
 from .control import geometry_from_config
 from .kinematics import ChassisSpeeds, Geometry
 from .master import wheel_config_message
-from .timesource import MonotonicTime, SimTime, TimeSource
+from .timesource import ClockStalled, MonotonicTime, SimTime, TimeSource, run_periods
 from .security import CredentialsError
 from .zconf import tool_router_config
 
@@ -473,25 +473,15 @@ class Calibrator:
             pub.put(M.WheelSetpoint(seq=self._seq, stamp_ns=now, omega=omega if i + 1 == wheel else 0.0,
                                     flags=flags).encode())
 
-    def _run_for(self, wheel: int | None, omega: float, duration_s: float, stall_s: float = 10.0) -> None:
-        """Publish setpoints every control period for ``duration_s`` of the calibrator's clock."""
-        period = 1_000_000_000 // self.cfg.rates.control_hz
-        t_end = self.clock.now_ns() + int(duration_s * 1e9)
-        nxt = self.clock.now_ns()
-        last_progress = time.monotonic()
-        last_now = self.clock.now_ns()
-        while not self.stop.is_set():
-            now = self.clock.now_ns()
-            if now >= t_end:
-                return
-            if now != last_now:
-                last_now, last_progress = now, time.monotonic()
-            elif time.monotonic() - last_progress > stall_s:
-                raise CalibrationError(f"time stood still for {stall_s:g} s (simulator stalled?)")
-            if now >= nxt:
-                self._drive(wheel, omega)
-                nxt = now + period
-            self.clock.wait_until(nxt, self.stop, max_wall_s=0.02)
+    def _run_for(self, wheel: int | None, omega: float, duration_s: float, stall_s: float = 10.0) -> int:
+        """Publish setpoints every control period for ``duration_s`` of the calibrator's clock, on
+        sim time in the lockstep barrier (``run_periods``); the time the run counts from."""
+        try:
+            return run_periods(self.clock, self.clock is self.sim_time, "calibrate",
+                               1_000_000_000 // self.cfg.rates.control_hz, int(duration_s * 1e9),
+                               lambda _now: self._drive(wheel, omega), self.stop, stall_s)
+        except ClockStalled as e:
+            raise CalibrationError(str(e)) from None
 
     def measure(self, wheel: int, command: float, settle_s: float, window_s: float, rest_s: float) -> Measurement:
         """Drive ``wheel`` alone; mean encoder speed and body twist over the window."""
@@ -499,8 +489,7 @@ class Calibrator:
             self._states = [[] for _ in range(self._n)]
             self._truth = []
             self._recording = True
-        t0 = self.clock.now_ns()
-        self._run_for(wheel, command, settle_s + window_s)
+        t0 = self._run_for(wheel, command, settle_s + window_s)
         with self._lock:
             self._recording = False
             states = list(self._states[wheel - 1])

@@ -78,15 +78,15 @@ ROLE_KEYS: dict[str, dict[str, tuple[str, ...]]] = {
         "watch": ("**",),
     },
     "calibrate": {
-        "pub": ("wheel/*/setpoint", "wheel/*/config", "wheel/*/test", "board/*/setpoint"),
+        "pub": ("wheel/*/setpoint", "wheel/*/config", "wheel/*/test", "board/*/setpoint", "clock/sync/calibrate"),
         "sub": ("**",),
-        "token": (),
+        "token": ("clock/sync/calibrate",),
         "watch": ("**",),
     },
     "wheel-test": {
-        "pub": ("wheel/*/setpoint", "wheel/*/test", "board/*/setpoint"),
+        "pub": ("wheel/*/setpoint", "wheel/*/test", "board/*/setpoint", "clock/sync/wheel-test"),
         "sub": ("**",),
-        "token": (),
+        "token": ("clock/sync/wheel-test",),
         "watch": ("**",),
     },
 }

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Protocol
+from typing import Callable, Protocol
 
 import zenoh
 
 from .messages import Clock, DecodeError
 from .zconf import on_link_thread
 
-__all__ = ["TimeSource", "MonotonicTime", "SimTime"]
+__all__ = ["TimeSource", "MonotonicTime", "SimTime", "ClockStalled", "run_periods"]
 
 
 class TimeSource(Protocol):
@@ -148,3 +148,50 @@ class SimTime:
     def close(self) -> None:
         self.leave()
         self._sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+class ClockStalled(RuntimeError):
+    """``run_periods``: the clock did not move for ``stall_s`` of wall time."""
+
+
+def run_periods(clock: TimeSource, lockstep: bool, name: str, period_ns: int, duration_ns: int,
+                act: Callable[[int], None], stop: threading.Event, stall_s: float = 10.0) -> int:
+    """Call ``act(now)`` once every ``period_ns`` of ``clock`` for ``duration_ns``; returns the
+    time the run counts from. For a tool that commands the wheels in the master's place
+    (``omnirt calibrate``, ``omnirt wheel-test``).
+
+    ``lockstep`` (``clock`` is the simulator's): the tool takes part in the lockstep barrier as
+    ``name`` meanwhile, as the master does, so the simulator does not pass a period before its
+    commands went out; a flat-out simulator, or a busy machine, cannot leave them stale (the
+    slaves' watchdogs would hold the wheels). The run counts from the first period the simulator
+    stopped on for the tool, not from when it joined: a flat-out simulator may be periods ahead
+    by the time the first ack reaches it. Raises ``ClockStalled``."""
+    clock.join(name)
+    try:
+        start: int | None = None
+        acked = False
+        nxt = clock.now_ns()
+        last_progress = last_ack = time.monotonic()
+        last_now = clock.now_ns()
+        while not stop.is_set():
+            now = clock.now_ns()
+            if start is not None and now >= start + duration_ns:
+                return start
+            if now != last_now:
+                last_now, last_progress = now, time.monotonic()
+            elif time.monotonic() - last_progress > stall_s:
+                raise ClockStalled(f"time stood still for {stall_s:g} s (simulator stalled?)")
+            if now >= nxt:
+                if start is None and (not lockstep or (acked and now == nxt)):
+                    start = now  # in lockstep: the simulator stood on the tick this run named
+                act(now)
+                nxt = now + period_ns
+                clock.ack(nxt)  # after the commands, on the same session
+                last_ack, acked = time.monotonic(), True
+            elif time.monotonic() - last_ack > 0.1:
+                clock.ack(nxt)  # sim time stands still: say again where we are
+                last_ack = time.monotonic()
+            clock.wait_until(nxt, stop, max_wall_s=0.02)
+        return start if start is not None else clock.now_ns()
+    finally:
+        clock.leave()

@@ -29,6 +29,7 @@ from . import messages as M
 from .boards import subscribe_wheel_states
 from .config import ConfigError, RobotConfig, load_robot
 from .security import CredentialsError
+from .timesource import ClockStalled, SimTime, run_periods
 from .zconf import part_config, tool_router_config
 
 __all__ = ["main", "verdict"]
@@ -161,26 +162,48 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
         command = args.duty if args.duty is not None else args.speed
         print(f"wheel {n} ({w.name}): {'duty' if args.duty is not None else 'speed'} {command:+g}"
               f"{'' if args.duty is not None else ' rad/s'} for {args.seconds:g} s, {mode}")
-        t_end = time.monotonic() + args.seconds  # wall time: the test's length, not a measurement
         # Test sequence numbers from the wall clock (ms): newer than any earlier run's, which the
         # slave remembers.
         base = time.time_ns() // 1_000_000
         k = 0
-        while time.monotonic() < t_end:
+
+        def command_once(stamp: int) -> None:
+            nonlocal k, seq
             k += 1
             if args.duty is not None:
-                if k % 5 == 1:
+                if k % 5 == 1:  # a WheelTest lasts TEST_MS; the next one comes 100 ms later
                     test_pub.put(M.WheelTest(seq=(base + k) & 0xFFFFFFFF, duty=args.duty,
                                              duration_ms=TEST_MS).encode())
             else:
                 seq = (seq + 1) & 0xFFFFFFFF or 1
-                stamp = clock[-1] if sim else time.monotonic_ns()
                 sp_pub.put(M.WheelSetpoint(seq=seq, stamp_ns=stamp, omega=args.speed, flags=M.SETPOINT_ENABLE).encode())
-            time.sleep(0.02)
+
+        if sim:
+            # On sim time, every 20 ms of it and in the lockstep barrier: a flat-out simulator
+            # cannot run past the commands (its 1 ms ticks would outrun a tool pacing itself by
+            # the wall clock, and the wheel's watchdog would brake between commands).
+            sim_time = SimTime(session, cfg.key("clock"))
+            try:
+                if not sim_time.wait_until(clock[-1], threading.Event(), max_wall_s=5.0):
+                    print("omnirt wheel-test: the simulator's clock stopped", file=sys.stderr)
+                    return 1
+                run_periods(sim_time, True, "wheel-test", 20_000_000, int(args.seconds * 1e9), command_once,
+                            threading.Event())
+                stop_stamp = sim_time.now_ns()
+            except ClockStalled as e:
+                print(f"omnirt wheel-test: {e}", file=sys.stderr)
+                return 1
+            finally:
+                sim_time.close()
+        else:
+            t_end = time.monotonic() + args.seconds  # wall time: the test's length, not a measurement
+            while time.monotonic() < t_end:
+                command_once(time.monotonic_ns())
+                time.sleep(0.02)
+            stop_stamp = time.monotonic_ns()
         if args.speed is not None:
             seq = (seq + 1) & 0xFFFFFFFF or 1
-            sp_pub.put(M.WheelSetpoint(seq=seq, stamp_ns=clock[-1] if sim else time.monotonic_ns(), omega=0.0,
-                                       flags=0).encode())
+            sp_pub.put(M.WheelSetpoint(seq=seq, stamp_ns=stop_stamp, omega=0.0, flags=0).encode())
         time.sleep(0.1)
         with lock:
             run = [x for x in states if x.stamp_ns >= start.stamp_ns and x.seq > start.seq]
