@@ -128,3 +128,28 @@ def test_laneListen_slaveKilledAndRestarted_rejoinsTheLane_ticksNeedItAgain(tmp_
         rig.clock.wait_until(rig.clock.now + 100 * MS, timeout=30)
     line = _sim_exit_line(rig)
     assert re.search(r"direct links 5 on tcp/[\d.]+:\d+, 0 refused; lane zw$", line), line
+
+
+def test_lane_listenTwiceOrOnATakenPort_errorSaysWhy(router: object, endpoint: str, tmp_path: Path) -> None:
+    """The lane's listen errors name their cause: a port another socket holds, a second listen."""
+    from omnisim._lane import Lane, LaneError, find_library
+    from rig import free_port
+    lib = find_library()
+    assert lib is not None, "build/libomsimlane.so: run ./setup.sh"
+    holder = socket.socket()
+    holder.bind(("127.0.0.1", free_port()))
+    holder.listen()
+    taken = holder.getsockname()[1]
+    lane = Lane(lib, endpoint, "omni/seed/sim/wheel", 4, 5.0)
+    try:
+        with pytest.raises(LaneError, match=rf"tcp/127.0.0.1:{taken}: cannot listen \(Address already in use\)"):
+            lane.listen(f"tcp/127.0.0.1:{taken}")
+        assert lane.listening is None
+        sock = tmp_path / "lane.sock"
+        lane.listen(f"unixsock-stream/{sock}")
+        assert lane.listening == f"unixsock-stream/{sock}"
+        with pytest.raises(LaneError, match=r"cannot listen \(already listening\)"):
+            lane.listen("tcp/127.0.0.1:0")
+    finally:
+        lane.close()
+        holder.close()

@@ -316,18 +316,22 @@ static void accept_links(om_simlane_t *l) {
 
 /**
  * Listen on host:port (IPv4, e.g. "127.0.0.1"; port 0 = any free one) for zw clients that join
- * the lane directly. Returns the port listened on (> 0), or OMSL_ERR_ARG / a negative errno.
+ * the lane directly. Returns the port listened on (> 0), or a negative errno: -EINVAL for bad
+ * arguments, -EALREADY when the lane listens already, else the socket call's.
  */
 int om_simlane_listen(om_simlane_t *l, const char *host, unsigned port) {
-    if (l == NULL || host == NULL || port > 65535u || l->listen_fd >= 0) {
-        return OMSL_ERR_ARG;
+    if (l == NULL || host == NULL || port > 65535u) {
+        return -EINVAL;
+    }
+    if (l->listen_fd >= 0) {
+        return -EALREADY;
     }
     struct sockaddr_in a;
     memset(&a, 0, sizeof a);
     a.sin_family = AF_INET;
     a.sin_port = htons((uint16_t)port);
     if (inet_pton(AF_INET, host, &a.sin_addr) != 1) {
-        return OMSL_ERR_ARG;
+        return -EINVAL;
     }
     const int fd = socket(AF_INET, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
     if (fd < 0) {
@@ -350,13 +354,17 @@ int om_simlane_listen(om_simlane_t *l, const char *host, unsigned port) {
  * Listen on the Unix-domain socket at path (an absolute or relative file system path), made
  * readable and writable by this user only (the lane signs no one in), for zw clients that join
  * the lane directly. A socket file already there (a simulator that was killed) is replaced;
- * any other file is not. Returns 0, or OMSL_ERR_ARG / a negative errno (-EEXIST: a file that
- * is not a socket is in the way).
+ * any other file is not. Returns 0, or a negative errno: -EINVAL for bad arguments, -EALREADY
+ * when the lane listens already, -EEXIST when a file that is not a socket is in the way, else
+ * the socket call's.
  */
 int om_simlane_listen_unix(om_simlane_t *l, const char *path) {
     struct sockaddr_un a;
-    if (l == NULL || path == NULL || l->listen_fd >= 0 || path[0] == '\0' || strlen(path) >= sizeof a.sun_path) {
-        return OMSL_ERR_ARG;
+    if (l == NULL || path == NULL || path[0] == '\0' || strlen(path) >= sizeof a.sun_path) {
+        return -EINVAL;
+    }
+    if (l->listen_fd >= 0) {
+        return -EALREADY;
     }
     memset(&a, 0, sizeof a);
     a.sun_family = AF_UNIX;

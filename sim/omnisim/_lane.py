@@ -201,17 +201,13 @@ class Lane:
         kind, where, port = parsed
         if kind == "unix":
             rc = int(self._lib.om_simlane_listen_unix(self._l, os.fsencode(where)))
-            if rc < 0:
-                why = ("a file that is not a socket is in the way" if rc == -errno.EEXIST else
-                       os.strerror(-rc) if rc < -1 else "already listening")
-                raise LaneError(f"--lane-listen {locator}: cannot listen ({why})")
-            self.listening = locator
-            return 0
-        rc = int(self._lib.om_simlane_listen(self._l, where.encode(), port))
-        if rc <= 0:
-            why = os.strerror(-rc) if rc < -1 else "already listening"
+        else:
+            rc = int(self._lib.om_simlane_listen(self._l, where.encode(), port))
+        if rc < 0 or (kind == "tcp" and rc == 0):
+            why = {-errno.EEXIST: "a file that is not a socket is in the way",
+                   -errno.EALREADY: "already listening"}.get(rc) or os.strerror(-rc)
             raise LaneError(f"--lane-listen {locator}: cannot listen ({why})")
-        self.listening = f"tcp/{where}:{rc}"
+        self.listening = locator if kind == "unix" else f"tcp/{where}:{rc}"
         return rc
 
     def close(self) -> None:

@@ -456,11 +456,14 @@ static void on_tick(uint8_t slot, const om_sim_encoder_t *tick, void *ctx) {
     step_tick(app, slot, tick);
 }
 
-/* Poll the board's session (waiting up to timeout_ms) and the sim HAL's own, if any. In lockstep
- * the sim's ticks drive everything: wait on the sim session, look at the board's without waiting. */
-static void poll_all(uint32_t timeout_ms) {
+/* Poll the board's session and the sim HAL's own, if any, waiting up to timeout_ms on one of
+ * them and looking at the other without waiting. In lockstep the sim's ticks drive everything:
+ * wait on the sim session; a deferred tick waits on the board's (on_board), where its setpoint
+ * comes. */
+static void poll_sessions(uint32_t timeout_ms, bool on_board) {
     const app_t *app = &g_app;
-    if (app->args.sim_connect != NULL) {
+    const bool sim = app->args.sim_connect != NULL;
+    if (sim && !on_board) {
         const zw_result_t rc = zw_poll(&g_sim_zs, zw_plat_now_ms(), timeout_ms);
         (void)rc; /* the session reconnects by itself; the board's session is what the slaves watch */
         timeout_ms = 0u;
@@ -468,18 +471,9 @@ static void poll_all(uint32_t timeout_ms) {
     for (uint8_t i = 0; i < app->args.n; i++) {
         (void)om_slave_poll(&g_slave[i], zw_plat_now_ms(), i == 0u ? timeout_ms : 0u);
     }
-}
-
-/* The other way round, for a deferred lockstep tick: wait on the board's session (where the
- * setpoint comes), then look at the sim HAL's own without waiting. */
-static void poll_boards(uint32_t timeout_ms) {
-    const app_t *app = &g_app;
-    for (uint8_t i = 0; i < app->args.n; i++) {
-        (void)om_slave_poll(&g_slave[i], zw_plat_now_ms(), i == 0u ? timeout_ms : 0u);
-    }
-    if (app->args.sim_connect != NULL) {
+    if (sim && on_board) {
         const zw_result_t rc = zw_poll(&g_sim_zs, zw_plat_now_ms(), 0u);
-        (void)rc; /* as in poll_all */
+        (void)rc;
     }
 }
 
@@ -631,11 +625,8 @@ int main(int argc, char **argv) {
         if (!realtime) {
             /* Lockstep: everything happens in callbacks; wake on data at once. A deferred tick
              * waits on the board's session, where its setpoint comes. */
-            if (any_deferred(app)) {
-                poll_boards(1u);
-            } else {
-                poll_all(50u);
-            }
+            const bool deferred = any_deferred(app);
+            poll_sessions(deferred ? 1u : 50u, deferred);
             run_deferred(app);
             continue;
         }
@@ -669,7 +660,7 @@ int main(int argc, char **argv) {
         }
         now = om_hal_now_ns();
         const int64_t wait = next_step - now;
-        poll_all(wait >= 1000000 ? (uint32_t)(wait / 1000000) : 0u);
+        poll_sessions(wait >= 1000000 ? (uint32_t)(wait / 1000000) : 0u, false);
         if (next_step - om_hal_now_ns() > 0 && next_step - om_hal_now_ns() < 1000000) {
             sleep_until_ns(next_step); /* sub-ms remainder of the PID period */
         }
