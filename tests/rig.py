@@ -420,7 +420,10 @@ def measure_motion(rig: Rig, clock: SimClock, truth: Series, vx: float, vy: floa
     """Command a constant body twist; compare the true motion over the steady part (after 1 s)."""
     end = hold(rig, clock, duration_s, vx, vy, omega)
     t0 = end - int(duration_s * 1e9)  # the first command (hold starts on a tick it is held at)
-    xs: list[M.Odometry] = truth.snapshot()  # type: ignore[assignment]
+    # The window's last truth may still be on its way when the hold ends: wait for it, not a
+    # snapshot (the CI of 4061844 read a 0.40 s window that way under xdist).
+    xs: list[M.Odometry] = truth.wait(  # type: ignore[assignment]
+        lambda ys: bool(ys) and ys[-1].stamp_ns >= end - 50 * MS, 30, "the truth at the window's end")  # type: ignore[attr-defined]
     a, b = nearest(xs, t0 + 1000 * MS), nearest(xs, end - 50 * MS)
     dt = (b.stamp_ns - a.stamp_ns) / 1e9
     clock.wait_until(end + 1000 * MS)  # let the robot stop (command watchdog + deceleration)
