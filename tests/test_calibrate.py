@@ -21,7 +21,7 @@ from omnirt.control import geometry_from_config
 from omnirt.kinematics import ChassisSpeeds
 from omnirt.deploy._keys import make_keys
 from omnirt.zconf import part_config
-from rig import board_login
+from rig import Pacer, SimClock, board_login
 
 SEED = ROOT / "deploy" / "robots" / "seed-sim.toml"
 SEED_TEXT = SEED.read_text()
@@ -343,24 +343,23 @@ def drive_forward(procs: Procs, robot: Path, port: int) -> tuple[float, float]:
         start = truth.last
         assert isinstance(start, M.Odometry)
         pub = s.declare_publisher(CFG.key("cmd", "twist"))
-        seq = 0
-        stop = threading.Event()
-
-        def send() -> None:
-            nonlocal seq
-            while not stop.wait(0.02):
-                seq += 1
-                pub.put(M.Twist(seq=seq, stamp_ns=time.monotonic_ns(), vx=0.4).encode())
-
-        th = threading.Thread(target=send, daemon=True)
-        th.start()
+        # A twist every 50 ms of sim time, in step with the simulator (Pacer): paced by the wall
+        # clock, a flat-out simulator could run past the master's 300 ms command watchdog
+        # between two twists on a busy machine and stop the robot.
+        clock = SimClock(s, CFG.key("clock"))
+        pacer = Pacer(s, CFG, "drive")
         try:
-            truth.wait(lambda xs: isinstance(xs[-1], M.Odometry) and xs[-1].stamp_ns - start.stamp_ns >= 1.2e9,
-                       40, "1.2 s of sim time")
+            t = pacer.start(clock)
+            seq = 0
+            while t < start.stamp_ns + 1_300_000_000:
+                seq += 1
+                pub.put(M.Twist(seq=seq, stamp_ns=t, vx=0.4).encode())
+                t = pacer.advance(t + 50_000_000)
         finally:
-            stop.set()
-            th.join()
-        end = truth.last
+            pacer.close()
+        xs = truth.wait(lambda xs: isinstance(xs[-1], M.Odometry) and xs[-1].stamp_ns - start.stamp_ns >= 1.2e9,
+                        40, "1.2 s of sim time")
+        end = next(x for x in xs if isinstance(x, M.Odometry) and x.stamp_ns - start.stamp_ns >= 1.2e9)
         assert isinstance(end, M.Odometry)
     dx, dy = end.x - start.x, end.y - start.y
     heading = math.degrees(math.remainder(math.atan2(dy, dx) - start.theta, math.tau))
