@@ -112,7 +112,6 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
     lock = threading.Lock()
     states: list[M.WheelState] = []
     status: list[M.Status] = []
-    clock: list[int] = []
 
     def keep(into: list[Any], decode: Callable[[bytes], Any]) -> Callable[[zenoh.Sample], None]:
         """A callback appending each payload that decodes (anything else is dropped)."""
@@ -126,7 +125,6 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
         return cb
 
     on_status = keep(status, M.Status.decode)
-    on_clock = keep(clock, lambda b: M.Clock.decode(b).stamp_ns)
 
     def on_wheel_state(st: M.WheelState) -> None:
         if st.wheel == n:
@@ -134,8 +132,8 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
                 states.append(st)
 
     subs = [*subscribe_wheel_states(session, cfg, on_wheel_state),
-            session.declare_subscriber(cfg.key("status"), on_status),
-            session.declare_subscriber(cfg.key("clock"), on_clock)]
+            session.declare_subscriber(cfg.key("status"), on_status)]
+    sim_time = SimTime(session, cfg.key("clock"))  # a simulator's clock, if one ticks
     try:
         t0 = time.monotonic()
         while time.monotonic() - t0 < 1.0 and not status:  # the master reports at 10 Hz
@@ -152,7 +150,7 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
             print(f"omnirt wheel-test: no state from wheel {n} ({w.name}) in 10 s: is its board (or slave) up "
                   f"and joined to {args.connect or cfg.zenoh.slave_endpoint()}?", file=sys.stderr)
             return 1
-        sim = bool(clock)
+        sim = sim_time.started
         with lock:
             start = states[-1]
         seq = start.setpoint_seq
@@ -182,19 +180,13 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
             # On sim time, every 20 ms of it and in the lockstep barrier: a flat-out simulator
             # cannot run past the commands (its 1 ms ticks would outrun a tool pacing itself by
             # the wall clock, and the wheel's watchdog would brake between commands).
-            sim_time = SimTime(session, cfg.key("clock"))
             try:
-                if not sim_time.wait_until(clock[-1], threading.Event(), max_wall_s=5.0):
-                    print("omnirt wheel-test: the simulator's clock stopped", file=sys.stderr)
-                    return 1
                 run_periods(sim_time, True, "wheel-test", 20_000_000, int(args.seconds * 1e9), command_once,
                             threading.Event())
-                stop_stamp = sim_time.now_ns()
             except ClockStalled as e:
                 print(f"omnirt wheel-test: {e}", file=sys.stderr)
                 return 1
-            finally:
-                sim_time.close()
+            stop_stamp = sim_time.now_ns()
         else:
             t_end = time.monotonic() + args.seconds  # wall time: the test's length, not a measurement
             while time.monotonic() < t_end:
@@ -225,5 +217,6 @@ def _run(session: zenoh.Session, cfg: RobotConfig, args: argparse.Namespace) -> 
         print(f"  {'OK' if ok else 'PROBLEM'}: {why}")
         return 0 if ok else 1
     finally:
+        sim_time.close()
         for x in subs:
             x.undeclare()

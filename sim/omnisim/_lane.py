@@ -63,7 +63,6 @@ def _load(path: Path) -> ctypes.CDLL:
         "om_simlane_max_wheels": (ctypes.c_uint, []),
         "om_simlane_open": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint, u32,
                                            ctypes.c_char_p, ctypes.c_char_p]),
-        "om_simlane_begin": (None, [vp, u32, u32]),
         "om_simlane_begin_publish": (ctypes.c_int, [vp, u32, u32, ctypes.c_int64, ctypes.c_char_p, ctypes.c_uint8,
                                                     u32]),
         "om_simlane_drive_arrays": (None, [vp, ctypes.POINTER(vp), ctypes.POINTER(vp)]),
@@ -124,15 +123,10 @@ class Lane:
         self._open = True
         self.listening: str | None = None  # listen(): the locator the slaves join directly
         # Bound methods and C functions looked up once: the loop calls these every tick.
-        self._begin = lib.om_simlane_begin
         self._begin_publish = lib.om_simlane_begin_publish
         self._publish = lib.om_simlane_publish
         self._put = lib.om_simlane_put
         self._wait = lib.om_simlane_wait
-
-    def begin(self, tick: int, answered: int) -> None:
-        """Take drives for ``tick`` from now on; ``answered``: wheel bits not to wait for."""
-        self._begin(self._l, tick, answered)
 
     def end(self) -> None:
         self._lib.om_simlane_end(self._l)
@@ -160,7 +154,8 @@ class Lane:
 
     def begin_publish(self, tick: int, answered: int, stamp_ns: int, counts: list[int], flags: int,
                       mask: int) -> int:
-        """``begin(tick, answered)`` then ``publish(tick, stamp_ns, counts, flags, mask)``, one call."""
+        """Open ``tick`` (its drives are taken from now on; ``answered``: wheel bits not to wait
+        for, their slaves are gone), then ``publish(tick, stamp_ns, counts, flags, mask)``."""
         return int(self._begin_publish(self._l, tick, answered, stamp_ns, self._counts.pack(*counts), flags & 0xFF,
                                        mask))
 
