@@ -194,7 +194,7 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         om_slave_unlock(s);
         s->sessions_lost++;
         s->link_lost_seen = lost;
-        s->heard = false; /* the next session arms the silence restart with its own first sample */
+        s->heard = false; /* the next session, a restart's too, arms the silence restart anew */
         om_hal_log(OM_LOG_WARN, "wheel %u: session lost (%d): setpoint forgotten, watchdog stage 1",
                    (unsigned)s->wheel.wheel, rc);
     }
@@ -224,7 +224,6 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
             om_hal_log(OM_LOG_INFO, "session open (qos %s)", zw_has_qos(s->zs) ? "on" : "off");
         }
         s->last_sample_ms = now_ms;
-        s->heard = false;
     }
     s->connected = up;
     /* The silence restart is for a session that carried data and went deaf. One that never
@@ -242,7 +241,6 @@ int om_slave_poll(om_slave_t *s, uint64_t now_ms, uint32_t timeout_ms) {
         zw_restart(s->zs);
         s->silent_restarts++;
         s->last_sample_ms = now_ms;
-        s->heard = false;
     }
     return rc;
 }

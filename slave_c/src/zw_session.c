@@ -679,7 +679,7 @@ static void close_and_drain(zw_session_t *s, uint32_t send_timeout_ms, uint32_t 
     s->tx_buf[3] = 0u;                             /* GENERIC */
     zw_result_t rc = link_write(s, 2u, send_timeout_ms);
     const uint64_t deadline = zw_plat_now_ms() + wait_ms;
-    while (rc == ZW_OK && !s->serial && s->state == ZW_STATE_CONNECTED) {
+    while (rc == ZW_OK && !s->serial) {
         uint64_t now = zw_plat_now_ms();
         size_t got = 0;
         if (now >= deadline) {
