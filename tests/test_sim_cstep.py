@@ -36,12 +36,12 @@ def _snapshot(w: World) -> list[bytes]:
     return out
 
 
-def _walled(cfg: RobotConfig, **sim: Any) -> RobotConfig:
-    """A copy of ``cfg`` in a small box of walls (pymunk collisions in the step), 4 substeps."""
+def _walled() -> RobotConfig:
+    """seed-sim.toml's robot in a small box of walls (pymunk collisions in the step), 4 substeps."""
     import tomllib
     data = tomllib.loads((ROBOTS / "seed-sim.toml").read_text())
     data["sim"].update({"walls": [[-0.6, -0.6, 0.6, -0.6], [0.6, -0.6, 0.6, 0.6], [0.6, 0.6, -0.6, 0.6],
-                                  [-0.6, 0.6, -0.6, -0.6]], "substeps": 4, **sim})
+                                  [-0.6, 0.6, -0.6, -0.6]], "substeps": 4})
     return parse_robot(data, "<walled seed>")
 
 
@@ -50,7 +50,7 @@ def _drive(cfg: RobotConfig, ticks: int, seed: int, **kw: Any) -> None:
     c = World.from_config(cfg, c_step=True, **kw)
     assert c.c_step and not py.c_step
     rng = random.Random(seed)
-    n = cfg.wheels.__len__()
+    n = len(cfg.wheels)
     for k in range(ticks):
         if k % 50 == 0:  # new duties, some wheels off, now and then one held as a speed source
             for i in range(1, n + 1):
@@ -80,7 +80,7 @@ def test_cStep_sameDoublesAsPython_everyTick(robot: str) -> None:
 
 def test_cStep_wallsAndSubsteps_collisionsSameDoubles() -> None:
     # Full power into the walls: pymunk's collision solver runs inside the step.
-    _drive(_walled(load_robot(ROBOTS / "seed-sim.toml")), 4000, seed=11)
+    _drive(_walled(), 4000, seed=11)
 
 
 def test_cStep_liftedAndFaults_sameDoubles() -> None:
