@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import base64
 import json
+import ctypes
 import os
+import threading
 from typing import Any, Sequence
 
 import zenoh
@@ -27,7 +29,25 @@ def on_link_thread(fn: Any) -> Any:
     thread of its own, so two keys sent in one order can be handled in the other). ``fn`` must
     be short and must never wait for a lock held across a Zenoh call: that thread reads the
     link for everyone."""
-    return zenoh.handlers.Callback(fn, indirect=False)
+    def run(sample: Any) -> None:
+        if not getattr(_link_thread, "kept", False):
+            _keep_thread_state()
+        fn(sample)
+    return zenoh.handlers.Callback(run, indirect=False)
+
+
+_link_thread = threading.local()
+
+
+def _keep_thread_state() -> None:
+    """Keep the Python thread state of the Zenoh thread this runs on (with the GIL held) for
+    the thread's life. A Zenoh thread is not Python's: for every callback the binding takes the
+    GIL with PyGILState_Ensure, which builds a fresh thread state (and maps its frame stack),
+    and drops it after (unmapping the stack again). That was a few µs of every sample's
+    callback; one Ensure never released keeps the state, and the binding's own Release then
+    only hands the GIL back. The state is left to the thread's exit."""
+    ctypes.pythonapi.PyGILState_Ensure()
+    _link_thread.kept = True
 
 
 def put_congestion(lockstep: bool) -> zenoh.CongestionControl:
