@@ -18,7 +18,7 @@ import pytest
 import zenoh
 
 from omnirt.config import load_robot
-from omnirt.messages import Clock, Odometry
+from omnirt.messages import Clock, Odometry, SimEncoder
 from omnirt.deploy._keys import make_keys
 from omnirt.zconf import robot_router_config
 from omnisim._lane import find_library
@@ -48,15 +48,16 @@ def router() -> Iterator[tuple[zenoh.Session, str]]:
 class Sim:
     """The sim process, with its stderr collected line by line."""
 
-    def __init__(self, ep: str, *args: str, lane: str = "zw") -> None:
+    def __init__(self, ep: str, *args: str, lane: str = "zw", robot: str = SEED_TOML,
+                 env: dict[str, str] | None = None) -> None:
         self.lines: list[str] = []
         self.lane = lane
         self._changed = threading.Condition()
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         if lane != "zw":
             env["OMNISIM_LANE"] = "off"
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "omnisim", "--robot", SEED_TOML, "--endpoint", ep, "--clock", "lockstep",
+            [sys.executable, "-m", "omnisim", "--robot", robot, "--endpoint", ep, "--clock", "lockstep",
              *args], stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -121,15 +122,17 @@ def one_run(router: tuple[zenoh.Session, str], duration: float = 0.5, lane: str 
 
 
 def run_sim(router: tuple[zenoh.Session, str], duration: float = 0.5, lane: str = "zw",
-            sim_args: tuple[str, ...] = (), hal_ep: str | None = None) -> tuple[list[bytes], Sim]:
-    """``one_run``, and the sim process (its stderr lines) too."""
+            sim_args: tuple[str, ...] = (), hal_ep: str | None = None, robot: str = SEED_TOML,
+            env: dict[str, str] | None = None) -> tuple[list[bytes], Sim]:
+    """``one_run``, and the sim process (its stderr lines) too; ``robot`` (a file with the
+    seed's wheels and keys) and ``env`` (more environment) for the sim."""
     session, ep = router
     truths = Truths(session)
     if hal_ep is None:
         standins = slaves(ep)
-        sim = Sim(ep, "--duration", str(duration), *sim_args, lane=lane)
+        sim = Sim(ep, "--duration", str(duration), *sim_args, lane=lane, robot=robot, env=env)
     else:  # the stand-ins join the sim's router: the sim first (it waits for them in lockstep)
-        sim = Sim(ep, "--duration", str(duration), *sim_args, lane=lane)
+        sim = Sim(ep, "--duration", str(duration), *sim_args, lane=lane, robot=robot, env=env)
         standins = slaves(hal_ep)
     try:
         assert sim.wait() == 0, sim.lines
@@ -164,6 +167,70 @@ def test_lockstep_sameInputs_sameTrajectory(router: tuple[zenoh.Session, str], l
 def test_lockstep_cLaneAndPythonLane_sameTrajectory(router: tuple[zenoh.Session, str]) -> None:
     """The C lane decodes, checks and applies drives exactly as the Python path does."""
     assert one_run(router, lane="zw") == one_run(router, lane="zenoh-python")
+
+
+def _ticks_in_c(sim: Sim) -> tuple[int, int]:
+    """(ticks, ticks run in C) from the sim's summary line."""
+    line = sim.wait_line(r" ticks, .*ticks in C \d+;")[-1]
+    return (int(re.search(r"(\d+) ticks, ", line).group(1)),  # type: ignore[union-attr]
+            int(re.search(r"ticks in C (\d+);", line).group(1)))  # type: ignore[union-attr]
+
+
+def _run_with_encoders(router: tuple[zenoh.Session, str], **kw: Any) -> tuple[list[bytes], dict[tuple[int, int], tuple[int, int, int]], Sim]:
+    """``run_sim``, and every encoder the robot's router heard: (wheel, tick) -> (stamp, count,
+    lockstep flags); a re-send of a stalled tick's encoder is the same sample again."""
+    got: dict[tuple[int, int], tuple[int, int, int]] = {}
+    lock = threading.Lock()
+
+    def on(sample: zenoh.Sample) -> None:
+        m = SimEncoder.decode(sample.payload.to_bytes())
+        with lock:
+            got.setdefault((m.wheel, m.tick), (m.stamp_ns, m.count, m.lockstep))
+    sub = router[0].declare_subscriber(CFG.key("sim", "wheel", "*", "encoder"), on)
+    try:
+        truths, sim = run_sim(router, **kw)
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    with lock:
+        return truths, dict(got), sim
+
+
+@pytest.mark.parametrize("faults", [(), ("--fault", "dropout:4:0.1:0.2", "--fault", "swap:1:3",
+                                         "--fault", "encoder_inverted:4", "--fault", "dead_motor:2")],
+                         ids=["plain", "faults"])
+def test_lockstep_ticksInC_sameTrajectoryAndEncodersAsPythonStep(router: tuple[zenoh.Session, str],
+                                                                 faults: tuple[str, ...]) -> None:
+    """The lane runs each stretch of ticks that sends no clock (nine in ten here) in C, physics
+    and encoder sampling included: the same trajectory and the same encoder samples, bit for
+    bit, as the lane with the Python step, which runs every tick from Python; also with the
+    faults the C sampler takes over (an encoder frozen for a window, the wiring)."""
+    c, c_enc, c_sim = _run_with_encoders(router, lane="zw", sim_args=faults)
+    py, py_enc, py_sim = _run_with_encoders(router, lane="zw", sim_args=faults, env={"OMNISIM_STEP": "python"})
+    ticks, in_c = _ticks_in_c(c_sim)
+    assert ticks == 500 and in_c >= 0.8 * ticks, (ticks, in_c)
+    assert _ticks_in_c(py_sim) == (500, 0)
+    assert len(c_enc) == 4 * 500 and c_enc == py_enc
+    assert c == py
+    assert Odometry.decode(c[-1]).distance > 0.01
+    if faults:  # wheel 4's counter stood still through its dropout window (0.1 s for 0.2 s), and only then
+        frozen = {c_enc[4, t][1] for t in range(100, 300)}
+        assert len(frozen) == 1 and c_enc[4, 90][1] not in frozen and c_enc[4, 310][1] not in frozen, frozen
+
+
+def test_lockstep_noisyEncoders_everyTickFromPython_sameEncoders(router: tuple[zenoh.Session, str],
+                                                                  tmp_path: Path) -> None:
+    """Encoder noise comes from Python's random generator: no tick runs in C, and the noisy
+    encoders are the Python step's."""
+    robot = tmp_path / "noisy.toml"
+    text = Path(SEED_TOML).read_text()
+    assert "encoder_noise = 0.0" in text
+    robot.write_text(text.replace("encoder_noise = 0.0", "encoder_noise = 2.0"))
+    _, c_enc, c_sim = _run_with_encoders(router, lane="zw", robot=str(robot))
+    _, py_enc, _ = _run_with_encoders(router, lane="zw", robot=str(robot), env={"OMNISIM_STEP": "python"})
+    _, clean, _ = _run_with_encoders(router, lane="zw")
+    assert _ticks_in_c(c_sim) == (500, 0)
+    assert len(c_enc) == 4 * 500 and c_enc == py_enc
+    assert c_enc != clean  # the noise is in it
 
 
 def test_lockstep_simsOwnRouter_sameTrajectory_noMotorTrafficOnTheRobotsRouter(

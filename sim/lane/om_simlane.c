@@ -38,6 +38,8 @@
 #include "omni/om_msg.h"
 #include "omni/zw.h"
 
+#include "om_simstep.h"
+
 #define OMSL_MAX_WHEELS 16
 #define OMSL_BASE_CAP 48 /* "<prefix>/<robot>/sim/wheel": the rest of a key is "/<n>/encoder" */
 
@@ -593,6 +595,53 @@ uint32_t om_simlane_wait(om_simlane_t *l, uint32_t need, uint32_t timeout_ms) {
         now = zw_plat_now_ms();
     }
     return l->answered;
+}
+
+/**
+ * Up to `ticks` lockstep ticks from tick_abs (the simulator's World.tick) with no Python between
+ * them: for each, what SimNode._lane_loop does on a tick that sends no clock and that no
+ * participant acts on. Open it (gone: the wheels not waited for), publish every live wheel's
+ * encoder (flags_first on the first tick, flags_rest after), wait at most slice_ms for the
+ * live wheels' drives, put them on the motors (gone ones off), step the physics, sample the
+ * encoders. The chassis speeds of each tick's substeps go to chassis_v (2 * substeps doubles a
+ * tick), for the path length the caller sums in Python.
+ *
+ * *done: the ticks stepped. Returns 0 when all were; 1 when tick tick_abs + *done is open with
+ * its drives not all in after slice_ms (the caller goes on waiting for it); -1 for parameters
+ * refused, a drive that is not finite or an encoder count beyond int64 (that tick is open).
+ */
+int om_simlane_run(om_simlane_t *l, om_simstep_t *p, int64_t tick_abs, uint32_t gone, int64_t dt_ns,
+                   uint8_t flags_first, uint8_t flags_rest, uint32_t ticks, uint32_t slice_ms,
+                   double *chassis_v, uint32_t *done) {
+    *done = 0;
+    if (p == NULL || p->n != l->n || p->n == 0u || tick_abs < 0 || chassis_v == NULL) {
+        return -1;
+    }
+    const uint32_t full = l->n >= 32u ? 0xFFFFFFFFu : (1u << l->n) - 1u;
+    const uint32_t need = full & ~gone;
+    const size_t per = 2u * (size_t)p->substeps;
+    uint32_t raws[OMSL_MAX_WHEELS];
+    for (uint32_t ch = 0; ch < l->n; ch++) {
+        raws[ch] = (uint32_t)(uint64_t)p->enc_count[p->wiring[ch]];
+    }
+    for (uint32_t k = 0; k < ticks; k++) {
+        const int64_t t = tick_abs + (int64_t)k;
+        (void)om_simlane_begin_publish(l, (uint32_t)t, gone, t * dt_ns, (const uint8_t *)raws,
+                                       k == 0u ? flags_first : flags_rest, need);
+        if ((om_simlane_wait(l, need, slice_ms) & need) != need) {
+            return 1;
+        }
+        if (om_simstep_set_drives(p, gone) != 0) {
+            return -1;
+        }
+        (void)om_simstep_step(p);
+        memcpy(chassis_v + (size_t)k * per, p->chassis_v, per * sizeof *chassis_v);
+        *done = k + 1u;
+        if (om_simstep_sample(p, (double)(t + 1) * p->dt, raws) != 0) {
+            return -1;
+        }
+    }
+    return 0;
 }
 
 /** One receive pass, waiting at most timeout_ms: keep-alives, reconnects, stale drives counted. */

@@ -15,46 +15,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define OM_SIMSTEP_MAX_WHEELS 16
-
-typedef struct {
-    double x, y;
-} om_cpvect_t; /* Chipmunk's cpVect */
-
-typedef struct {
-    double nx, ny, pn, sx, sy, ps, k;
-} om_simstep_geo_t;
-
-typedef struct {
-    /* Constants of the robot (World.__init__). */
-    double h, jm, kt_r, ke, vsup, b_emf, b_visc, tc, tlim, c_slip, rc, rmax;
-    uint32_t n, substeps, lifted;
-    om_simstep_geo_t geo[OM_SIMSTEP_MAX_WHEELS];
-    double fmax[OM_SIMSTEP_MAX_WHEELS];
-    /* Channel wiring (World.set_duty): channel -> physical wheel, each motor's sign, dead motors. */
-    uint32_t wiring[OM_SIMSTEP_MAX_WHEELS];
-    double motor_sign[OM_SIMSTEP_MAX_WHEELS];
-    uint8_t dead[OM_SIMSTEP_MAX_WHEELS];
-    /* State, owned by World (its ctypes arrays). */
-    double *omega, *angle;
-    const double *volts;
-    const uint8_t *on;
-    const double *held;        /* the ideal speed of a held wheel */
-    const uint8_t *held_on;    /* whether the wheel is held */
-    double *chassis_v;         /* out: 2 doubles per substep, world-frame velocity at its start */
-    double *volts_w;           /* the same arrays as volts and on, written by om_simstep_set_drives */
-    uint8_t *on_w;
-    const float *drive_duty;   /* the channels' drives (the lane's arrays), or NULL */
-    const uint8_t *drive_enabled;
-    /* pymunk's Chipmunk. */
-    void *body, *space;
-    om_cpvect_t (*get_velocity)(const void *body);
-    double (*get_angular_velocity)(const void *body);
-    double (*get_angle)(const void *body);
-    void (*set_force)(void *body, om_cpvect_t f);
-    void (*set_torque)(void *body, double t);
-    void (*space_step)(void *space, double dt);
-} om_simstep_t;
+#include "om_simstep.h"
 
 size_t om_simstep_size(void) {
     return sizeof(om_simstep_t);
@@ -198,6 +159,34 @@ int om_simstep_set_drives(const om_simstep_t *p, uint32_t off) {
         const double d = duty > 1.0 ? 1.0 : (duty < -1.0 ? -1.0 : duty);
         p->volts_w[i] = d * p->motor_sign[i];
         p->on_w[i] = (uint8_t)(!gone && p->drive_enabled[ch] == 1u && p->dead[i] == 0u);
+    }
+    return 0;
+}
+
+/* World._sample_encoders at sim time time_s: Encoder.sample for every physical wheel (no noise:
+ * the caller keeps noisy encoders in Python), then the u32 register of each channel's encoder
+ * (World.encoder_raws). Python's math.floor takes any finite double; a count beyond int64 is
+ * refused here before anything changes. */
+int om_simstep_sample(om_simstep_t *p, double time_s, uint32_t *raws) {
+    if (p == NULL || raws == NULL || p->n == 0u || p->n > OM_SIMSTEP_MAX_WHEELS) {
+        return -1;
+    }
+    double c[OM_SIMSTEP_MAX_WHEELS];
+    bool keep[OM_SIMSTEP_MAX_WHEELS];
+    for (uint32_t i = 0; i < p->n; i++) {
+        keep[i] = p->has_drop[i] != 0u && p->drop_from[i] <= time_s && time_s < p->drop_to[i];
+        c[i] = keep[i] ? 0.0 : floor(p->angle[i] * p->enc_scale[i]);
+        if (!keep[i] && !(c[i] > -9.0e18 && c[i] < 9.0e18)) {
+            return -1; /* not finite, or not an int64 */
+        }
+    }
+    for (uint32_t i = 0; i < p->n; i++) {
+        if (!keep[i]) {
+            p->enc_count[i] = (int64_t)p->enc_sign[i] * (int64_t)c[i];
+        }
+    }
+    for (uint32_t ch = 0; ch < p->n; ch++) {
+        raws[ch] = (uint32_t)(uint64_t)p->enc_count[p->wiring[ch]];
     }
     return 0;
 }

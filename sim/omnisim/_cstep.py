@@ -41,7 +41,10 @@ class _Params(ctypes.Structure):
                 + [(name, _vp) for name in ("omega", "angle", "volts", "on", "held", "held_on", "chassis_v",
                                             "volts_w", "on_w", "drive_duty", "drive_enabled",
                                             "body", "space", "get_velocity", "get_angular_velocity", "get_angle",
-                                            "set_force", "set_torque", "space_step")])
+                                            "set_force", "set_torque", "space_step")]
+                + [("dt", _d), ("enc_scale", _d * _MAX_WHEELS), ("enc_sign", ctypes.c_int32 * _MAX_WHEELS),
+                   ("drop_from", _d * _MAX_WHEELS), ("drop_to", _d * _MAX_WHEELS),
+                   ("has_drop", ctypes.c_uint8 * _MAX_WHEELS), ("enc_count", ctypes.c_int64 * _MAX_WHEELS)])
 
 
 _lib: ctypes.CDLL | None = None
@@ -94,6 +97,7 @@ class CStep:
         self.held = (_d * n)()
         self.held_on = (ctypes.c_uint8 * n)()
         self.chassis_v = (_d * (2 * substeps))()
+        self.ticks_v = (_d * 0)()  # begin_ticks: chassis speeds of ticks run in C
         self._body, self._space = body, space  # kept alive as long as their pointers are used
         p = self.params = _Params()
         p.n, p.substeps = n, substeps
@@ -116,6 +120,25 @@ class CStep:
     def bind_drives(self, duty_addr: int, enabled_addr: int) -> None:
         """Take the channels' drives from these C arrays (n float duties, n enabled bytes)."""
         self.params.drive_duty, self.params.drive_enabled = duty_addr, enabled_addr
+
+    def encoders(self, constants: list[tuple[float, int, tuple[float, float] | None]], dt: float) -> None:
+        """Each physical wheel's Encoder.constants(), for om_simstep_sample; dt: a tick, s."""
+        p = self.params
+        p.dt = dt
+        for i, (scale, sign, drop) in enumerate(constants):
+            p.enc_scale[i], p.enc_sign[i] = scale, sign
+            p.has_drop[i] = drop is not None
+            p.drop_from[i], p.drop_to[i] = drop if drop is not None else (0.0, 0.0)
+
+    def begin_ticks(self, counts: list[int], max_ticks: int) -> tuple[Any, Any]:
+        """The parameters and a chassis-speed buffer of ``max_ticks`` ticks for om_simlane_run,
+        with the encoders' counts as they stand."""
+        for i, c in enumerate(counts):
+            self.params.enc_count[i] = c
+        size = 2 * self.params.substeps * max_ticks
+        if len(self.ticks_v) < size:
+            self.ticks_v = (_d * size)()
+        return self._ref, self.ticks_v
 
     def set_drives(self, off: int) -> None:
         if self._set_drives(self._ref, off) != 0:

@@ -43,6 +43,20 @@ class Encoder:
         return self._count
 
     @property
+    def noisy(self) -> bool:
+        """Whether samples add gaussian jitter (drawn from the world's random generator)."""
+        return self._noise > 0.0
+
+    def constants(self) -> tuple[float, int, tuple[float, float] | None]:
+        """(counts per radian, wiring sign, dropout window): what ``sample`` computes from, for
+        the C step's sampler (which takes noise-free encoders only)."""
+        return self._scale, self._sign, self._drop
+
+    def restore(self, count: int) -> None:
+        """Take ``count`` as the last sample (one the C sampler computed by ``sample``'s rule)."""
+        self._count = count
+
+    @property
     def count(self) -> int:
         """Last sampled signed count (no wrap)."""
         return self._count

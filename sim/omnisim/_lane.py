@@ -13,6 +13,7 @@ import errno
 import os
 import struct
 from pathlib import Path
+from typing import Any
 
 __all__ = ["LANE_LOCATORS", "UNIX_PATH_MAX", "Lane", "LaneError", "find_library", "parse_lane_locator"]
 
@@ -78,6 +79,8 @@ def _load(path: Path) -> ctypes.CDLL:
         "om_simlane_close": (None, [vp]),
         "om_simlane_listen": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_uint]),
         "om_simlane_listen_unix": (ctypes.c_int, [vp, ctypes.c_char_p]),
+        "om_simlane_run": (ctypes.c_int, [vp, vp, ctypes.c_int64, u32, ctypes.c_int64, ctypes.c_uint8, ctypes.c_uint8,
+                                          u32, u32, vp, ctypes.POINTER(u32)]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
@@ -127,6 +130,9 @@ class Lane:
         self._publish = lib.om_simlane_publish
         self._put = lib.om_simlane_put
         self._wait = lib.om_simlane_wait
+        self._run = lib.om_simlane_run
+        self._done = ctypes.c_uint32()
+        self._done_ref = ctypes.byref(self._done)
 
     def end(self) -> None:
         self._lib.om_simlane_end(self._l)
@@ -170,6 +176,17 @@ class Lane:
     def wait(self, need: int, timeout_ms: int) -> int:
         """Receive until every wheel in ``need`` answered or ``timeout_ms``; the answered mask."""
         return int(self._wait(self._l, need, timeout_ms))
+
+    def run(self, step: Any, chassis_v: Any, tick: int, gone: int, dt_ns: int, flags_first: int, flags_rest: int,
+            ticks: int, slice_ms: int) -> tuple[int, int]:
+        """Up to ``ticks`` whole lockstep ticks in C from World.tick ``tick`` (om_simlane_run):
+        open, publish, wait at most ``slice_ms`` for the drives, step the C physics ``step`` (a
+        reference to its parameters; ``chassis_v`` takes each tick's chassis speeds), sample.
+        Returns (ticks stepped, status): 0 all of them; 1 the next tick is open and its drives
+        are not all in; -1 refused (a drive not finite, or parameters that do not match)."""
+        rc = int(self._run(self._l, step, tick, gone, dt_ns, flags_first & 0xFF, flags_rest & 0xFF, ticks, slice_ms,
+                           chassis_v, self._done_ref))
+        return int(self._done.value), rc
 
     def poll(self, timeout_ms: int = 0) -> None:
         """One receive pass: keeps the session alive while the loop waits for something else."""

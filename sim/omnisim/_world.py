@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import random
+from typing import Any
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,6 +166,7 @@ class World:
             self._c.wire(self._wiring, self._motor_sign, self._dead)
             self._omega, self._angle = self._c.omega, self._c.angle  # type: ignore[assignment]
             self._volts_frac, self._on = self._c.volts, self._c.on  # type: ignore[assignment]
+            self._c.encoders([e.constants() for e in self._enc], self.dt)
         self._sample_encoders()
 
     def _c_constants(self) -> None:
@@ -227,6 +229,34 @@ class World:
         ``set_duty(n, 0.0, False)`` for a channel whose bit n-1 is set in ``off``."""
         assert self._c is not None, "bind_drives first"
         self._c.set_drives(off)
+
+    @property
+    def c_ticks(self) -> bool:
+        """Whether whole ticks may run in C (``begin_c_ticks``): the C step, and encoders that
+        draw no noise (the random generator is Python's)."""
+        return self._c is not None and not any(e.noisy for e in self._enc)
+
+    def begin_c_ticks(self, max_ticks: int) -> tuple[Any, Any]:
+        """Before ticks run in C (om_simlane_run): the step's parameters (a ctypes reference)
+        and a buffer for ``max_ticks`` ticks of chassis speeds; the encoders' counts are handed
+        to the C sampler. Call ``end_c_ticks`` after."""
+        assert self._c is not None and self.c_ticks, "no C ticks for this world"
+        return self._c.begin_ticks([e.count for e in self._enc], max_ticks)
+
+    def end_c_ticks(self, done: int) -> None:
+        """After ``done`` ticks ran in C: the tick count, the path length (summed here in the
+        order ``step`` sums it) and the encoders' counts, as ``done`` calls of ``step`` leave them."""
+        assert self._c is not None
+        if done == 0:
+            return
+        if not self.lifted:
+            h, n = self._h, 2 * self.substeps
+            v = self._c.ticks_v
+            for k in range(0, done * n, 2):
+                self.distance += math.hypot(v[k], v[k + 1]) * h
+        self.tick += done
+        for e, c in zip(self._enc, self._c.params.enc_count):
+            e.restore(c)
 
     def set_wheel_speed(self, wheel: int, omega: float | None) -> None:
         """Make physical wheel ``wheel`` an ideal speed source at ``omega`` rad/s (``None``: back

@@ -45,6 +45,7 @@ EXIT_MISSING_SLAVE = 3
 _TICK_MASK = 0xFFFFFFFF
 CLOCK_PERIOD_MS = 10  # lockstep: the clock for observers (participants get their ticks besides)
 _REPUBLISH_S = 0.05  # how often a stalled tick's encoders are re-sent (slaves joining or restarting)
+_C_TICKS_MAX = 64  # the longest run of ticks in C from one call (SimNode._c_ticks)
 _REALTIME_MAX_LAG_S = 0.1  # behind by more than this: skip ahead instead of racing to catch up
 _PACE_SLEEP_MIN_S = 0.001  # paced lockstep: sleep only when this far ahead (fewer, longer sleeps)
 _PACE_BEHIND_S = 0.1  # paced lockstep: behind by more than this, count afresh (no catch-up burst)
@@ -66,6 +67,7 @@ class NodeStats:
     drives: int = 0
     missing_reports: int = 0
     overruns: int = 0  # realtime ticks skipped because the sim fell behind
+    c_ticks: int = 0  # lockstep ticks run in C, with no Python between them (SimNode._c_ticks)
     missing: list[int] = field(default_factory=list)
 
     @property
@@ -537,6 +539,9 @@ class SimNode:
         assert lane is not None
         # With the C step the drives go from the lane's arrays to the motors without Python.
         bound = w.bind_drives(*lane.drive_arrays())
+        # And a run of ticks that send no clock and that no participant acts on (9 of 10 with
+        # the master) runs in C, from one call: see _c_ticks.
+        c_ticks = bound and self.speed is None and w.c_ticks
         cond = self._cond
         try:
             while not self._stop.is_set() and (end is None or w.tick < end):
@@ -545,12 +550,23 @@ class SimNode:
                     gone = self._gone_bits
                     self._wait_tick = tick
                     self._pending_start = self._pending(tick) if self._parts else []
+                    acts = self._next_act(tick) if c_ticks and not self._pending_start else None
                 sent = tick % self.clock_every == 0 or bool(self._pending_start)
                 clock = Clock(tick, w.time_ns, dt_ns).encode() if sent else None
-                if clock is not None:
-                    self._put_clock(clock)  # gathered: it goes out ahead of the encoders
-                lane.begin_publish(tick, gone, w.time_ns, w.encoder_raws(), self._encoder_flags(), lane.full & ~gone)
-                if not self._wait_lane(tick, gone, clock):
+                waited = False
+                if c_ticks and not sent:
+                    if self._c_ticks(end, every, gone, acts):
+                        continue  # every tick of the run stepped
+                    tick = w.tick & _TICK_MASK  # the run's next tick is open, its drives not in yet
+                    with cond:
+                        self._wait_tick = tick
+                    waited = True
+                else:
+                    if clock is not None:
+                        self._put_clock(clock)  # gathered: it goes out ahead of the encoders
+                    lane.begin_publish(tick, gone, w.time_ns, w.encoder_raws(), self._encoder_flags(),
+                                       lane.full & ~gone)
+                if not self._wait_lane(tick, gone, clock, waited):
                     return EXIT_OK if self._stop.is_set() else EXIT_MISSING_SLAVE
                 self._note_acted(tick)
                 gone = self._gone_bits
@@ -576,11 +592,47 @@ class SimNode:
                 self._wait_tick = -1
         return EXIT_OK
 
-    def _wait_lane(self, tick: int, gone: int, clock: bytes | None) -> bool:
+    def _next_act(self, tick: int) -> int | None:
+        """The first tick after ``tick`` a live participant acts on (none acts on ``tick``); None
+        for none. Call with the lock held."""
+        return min((nxt for name, nxt in self._parts.items() if name in self._part_alive), default=None)
+
+    def _c_ticks(self, end: int | None, every: int, gone: int, acts: int | None) -> bool:
+        """Run in C (om_simlane_run) the ticks from this one, which sends no clock and that no
+        participant acts on, up to the next that sends a clock, that a participant acts on, after
+        which the truth goes out, or ``end``: each as the loop would, with no Python between
+        them. A slave gone or a participant joining meanwhile is seen at the next tick the loop
+        runs itself, as if it had happened then. True when all ran; False when the next tick is
+        open with its drives not in after _REPUBLISH_S (the loop goes on waiting for it)."""
+        w = self.world
+        lane = self._lane
+        assert lane is not None
+        tick = w.tick & _TICK_MASK
+        k = min(self.clock_every - tick % self.clock_every, every - w.tick % every, _C_TICKS_MAX)
+        if acts is not None:
+            k = min(k, acts - tick)
+        if end is not None:
+            k = min(k, end - w.tick)
+        k = max(k, 1)  # (each bound is at least 1 already: this tick is none of them)
+        step, chassis_v = w.begin_c_ticks(k)
+        done, rc = lane.run(step, chassis_v, w.tick, gone, w.dt_ns, self._encoder_flags(), SIM_ENCODER_LOCKSTEP,
+                            k, int(_REPUBLISH_S * 1000))
+        w.end_c_ticks(done)
+        self.stats.c_ticks += done
+        if done:
+            self._acted_prev = False  # no participant acted on the ticks run
+        if rc < 0:
+            raise ValueError("a drive's duty is not finite, or the lane and the world disagree on the wheels")
+        if rc == 0 and w.tick % every == 0:
+            self._publish_truth()
+        return rc == 0
+
+    def _wait_lane(self, tick: int, gone: int, clock: bytes | None, waited: bool = False) -> bool:
         """``_wait_all`` on the lane: block until every live slave answered ``tick`` and every
         participant is past it, re-sending every 50 ms the encoders of the silent slaves and, to
-        pending participants, the clock (``clock``: the tick's, if it went out already). False
-        when stopping or giving up."""
+        pending participants, the clock (``clock``: the tick's, if it went out already;
+        ``waited``: its first _REPUBLISH_S of waiting went by already). False when stopping or
+        giving up."""
         lane = self._lane
         assert lane is not None
         cond = self._cond
@@ -588,7 +640,7 @@ class SimNode:
         need = lane.full & ~gone
         if need == 0:
             lane.poll(0)  # no slave to wait for: still read the link (keep-alives, reconnects)
-        answered = lane.wait(need, slice_ms)  # nearly always: every drive is in
+        answered = lane.wait(need, 0 if waited else slice_ms)  # nearly always: every drive is in
         if answered & need == need:
             with cond:
                 if self._gone_bits == gone and not self._stop.is_set() and not (self._parts and self._pending(tick)):
@@ -684,6 +736,7 @@ class SimNode:
                 f"cpu {s.cpu_s:.3f} s); "
                 f"drives {s.drives}; bad payloads {s.bad} (length {s.bad_length}, version "
                 f"{s.bad_version}, value {s.bad_value}); stale {s.stale}; overruns {s.overruns}; "
+                + (f"ticks in C {s.c_ticks}; " if self._lane is not None else "")
                 + (f"paced at {self.speed:g}x; " if self.speed is not None and self.lockstep else "")
                 + (self._direct_links() if self._lane is not None and self._lane.listening else "")
                 + f"lane {'zw' if self._lane is not None else 'zenoh-python'}")
