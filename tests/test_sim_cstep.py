@@ -131,3 +131,34 @@ def test_cStep_boundDrives_sameAsSetDuty_wiringFaultsAndGoneChannels() -> None:
     duty[1] = float("nan")
     with pytest.raises(ValueError, match="not finite"):
         c.set_bound_drives(0)
+
+
+def test_cSampler_sameCountsAsEncoderSample_wiringDropoutAndFarAngles() -> None:
+    """om_simstep_sample, the encoder sampling of the ticks the lane runs in C, gives every
+    channel's register and every wheel's count as Encoder.sample and World.encoder_raws do:
+    through swapped and inverted wiring, a dropout window (its edges included) and angles far
+    from zero both ways (negative counts, registers that wrap)."""
+    import ctypes
+    cfg = load_robot(ROBOTS / "seed-sim.toml")
+    faults = parse_faults(["swap:2:4", "encoder_inverted:1", "dropout:3:0.05:0.1"], 4)
+    w = World.from_config(cfg, faults=faults, c_step=True)
+    lib = _cstep.load()
+    assert lib is not None and w.c_ticks
+    lib.om_simstep_sample.restype = ctypes.c_int
+    lib.om_simstep_sample.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p]
+    step, _ = w.begin_c_ticks(1)
+    raws = (ctypes.c_uint32 * 4)()
+    rng = random.Random(9)
+    for k in range(400):
+        if k % 40 == 0:
+            for i in range(1, 5):
+                w.set_duty(i, rng.uniform(-1.0, 1.0))
+        if k == 200:  # far angles: millions of counts, both signs
+            for i in range(4):
+                w._angle[i] = rng.choice((-1.0, 1.0)) * rng.uniform(1e4, 1e6)
+        w.step()  # samples in Python at w.time
+        assert lib.om_simstep_sample(step, w.time, raws) == 0
+        assert list(raws) == w.encoder_raws(), f"tick {k + 1}"
+        assert list(w._c.params.enc_count)[:4] == [e.count for e in w._enc], f"tick {k + 1}"  # type: ignore[union-attr]
+    w._angle[0] = float("inf")
+    assert lib.om_simstep_sample(step, w.time, raws) == -1  # refused, as math.floor(inf) raises

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import math
 import random
-from typing import Any
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pymunk
