@@ -66,9 +66,12 @@ def test_commandWatchdog_stopsTheRobot(robot: Rig) -> None:
     after = [sp for sp in sps if sp.stamp_ns >= stop_by]
     assert before and all(sp.omega > 0 for sp in before), "still driving within the watchdog time"
     assert after and all(sp.omega == 0.0 for sp in after), "zero setpoints after the watchdog + deceleration"
-    xs: list[M.Odometry] = truth.snapshot()  # type: ignore[assignment]
+    # The truth of that instant may still be on its way when the clock is there: wait for it
+    # (the nearest sample before it was one of the deceleration when the simulator ran ahead).
+    xs: list[M.Odometry] = truth.wait(lambda ys: ys[-1].stamp_ns >= stop_by + 200 * MS,  # type: ignore[assignment, attr-defined]
+                                      60, "the truth 200 ms after the robot should be at rest")
     rest = nearest(xs, stop_by + 200 * MS)
-    assert math.hypot(rest.vx, rest.vy) < 0.01
+    assert math.hypot(rest.vx, rest.vy) < 0.01, rest
 
 
 @pytest.mark.parametrize("path_name", ["figure8", "square"])

@@ -249,6 +249,7 @@ class Commander:
         self.rig, self.twist = rig, (vx, vy, omega)
         self.stop = threading.Event()
         self.sent: list[int] = []  # sim time of every command
+        self._first_sent = threading.Event()  # set with the first command (or when _run ends)
         self._t = threading.Thread(target=self._run, daemon=True)
         assert rig.session is not None
         self._time = SimTime(rig.session, rig.cfg.key("clock")) if rig.cfg.sim.clock == "lockstep" else None
@@ -260,6 +261,12 @@ class Commander:
         return _first_period(self._time, period, self.stop, wait_s=60.0)
 
     def _run(self) -> None:
+        try:
+            self._run_commands()
+        finally:
+            self._first_sent.set()
+
+    def _run_commands(self) -> None:
         if self._time is None:
             self._run_on_clock()
             return
@@ -271,6 +278,7 @@ class Commander:
             except Exception:  # noqa: BLE001 - the session may be reconnecting
                 pass
             self.sent.append(t)
+            self._first_sent.set()
             t += 50 * MS
             st.ack(t)
             while not st.wait_until(t, self.stop, 0.5) and not self.stop.is_set():
@@ -285,12 +293,19 @@ class Commander:
             except Exception:  # noqa: BLE001 - the session may be reconnecting
                 pass
             self.sent.append(clock.now)
+            self._first_sent.set()
             with clock._cond:  # noqa: SLF001 - wait on sim time, or on stop
                 clock._cond.wait_for(lambda: clock.now >= t + 50 * MS or self.stop.is_set(), timeout=0.5)
                 t = clock.now
 
     def __enter__(self) -> "Commander":
+        """Start commanding; back once the first command is out (in lockstep: once this is in the
+        barrier, so sim time waits for its commands from then on). Before that a flat-out
+        simulator could run on for any length of sim time, as the machine's load decides."""
         self._t.start()
+        if not self._first_sent.wait(90.0) or not self.sent:
+            self.__exit__(None, None, None)
+            raise AssertionError("the commander never got its first command out (is the simulator running?)")
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -21,7 +21,7 @@ from omnirt import messages as M
 from omnirt.config import ConfigError, load_robot
 from omnirt.ros2 import TYPES, attachment, data_key, decode_cmd_vel, RosError
 from omnirt.zconf import part_config
-from rig import MS, SEED_SIM, Series
+from rig import MS, SEED_SIM, Pacer, Series
 from test_faults_kit import FaultRig, wait_wall
 
 TWIST_HASH = "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
@@ -143,12 +143,20 @@ def test_ros2_twistStampedDrivesTheRobot_odometryAgreesWithOmnirts(rig: FaultRig
         cmd = ros.declare_publisher(data_key(0, "", "cmd_vel", "geometry_msgs/msg/TwistStamped"))
         gid = bytes(16)
         seq = 0
-        # Drive 0.3 m/s forward for 1 s of robot time, a command every 50 ms of it.
-        t_end = rig.clock.now + 1000 * MS
-        while rig.clock.now < t_end:
-            seq += 1
-            cmd.put(cdr_twist_stamped(0.3, 0.0, 0.0), attachment=attachment(seq, rig.clock.now, gid))
-            rig.clock.wait_until(rig.clock.now + 50 * MS)
+        # Drive 0.3 m/s forward for 1 s of robot time, a command every 50 ms of it. The test is a
+        # lockstep participant meanwhile, so sim time waits for each command (a flat-out
+        # simulator would otherwise outrun a busy test and the command watchdog stop the robot).
+        assert rig.session is not None
+        pacer = Pacer(rig.session, cfg, "drive")
+        try:
+            t = pacer.start(rig.clock)
+            t_end = t + 1000 * MS
+            while t < t_end:
+                seq += 1
+                cmd.put(cdr_twist_stamped(0.3, 0.0, 0.0), attachment=attachment(seq, t, gid))
+                t = pacer.advance(t + 50 * MS)
+        finally:
+            pacer.close()
         wait_wall(lambda: any(decode_odometry(p)["pose"][0] > 0.2 for p, _ in odom.items()), 30,
                   "ROS odometry past 20 cm")
         items = odom.items()  # one snapshot: samples keep arriving while the test reads
