@@ -52,10 +52,12 @@ def _drive_truth(tmp_path: Path, placement: str) -> list[list[float]]:
     summary_line = [x for x in (tmp_path / "run" / "logs" / "sim.log").read_text().splitlines() if " ticks, " in x]
     assert summary_line, "no exit line from the simulator"
     assert ("direct links 4 on " in summary_line[-1]) == (placement == "lane"), summary_line[-1]
-    # Most ticks ran in C (those that send no clock: the participants act every 10 ms).
+    # The ticks ran in C: every one where the lane carries the clock and takes the participants'
+    # acks (the lane or the master's router), else those that send no clock and that no
+    # participant acts on (the sim's own router: the clock and the acks are on its session).
     ticks, in_c = (int(re.search(rx, summary_line[-1]).group(1))  # type: ignore[union-attr]
                    for rx in (r"(\d+) ticks, ", r"ticks in C (\d+);"))
-    assert in_c >= 0.6 * ticks, summary_line[-1]
+    assert in_c == ticks if placement != "router" else in_c >= 0.6 * ticks, summary_line[-1]
     got: list[M.Odometry] = truths.snapshot()  # type: ignore[assignment]
     # The base rests exactly until the drive moves it: the first moving sample starts the record.
     start = next(i for i, x in enumerate(got) if x.distance > 0.0)

@@ -200,14 +200,13 @@ def _run_with_encoders(router: tuple[zenoh.Session, str], **kw: Any) -> tuple[li
                          ids=["plain", "faults"])
 def test_lockstep_ticksInC_sameTrajectoryAndEncodersAsPythonStep(router: tuple[zenoh.Session, str],
                                                                  faults: tuple[str, ...]) -> None:
-    """The lane runs each stretch of ticks that sends no clock (nine in ten here) in C, physics
-    and encoder sampling included: the same trajectory and the same encoder samples, bit for
-    bit, as the lane with the Python step, which runs every tick from Python; also with the
-    faults the C sampler takes over (an encoder frozen for a window, the wiring)."""
+    """The lane runs every tick in C, physics, encoder sampling and clock included: the same
+    trajectory and the same encoder samples, bit for bit, as the lane with the Python step,
+    which runs every tick from Python; also with the faults the C sampler takes over (an encoder
+    frozen for a window, the wiring)."""
     c, c_enc, c_sim = _run_with_encoders(router, lane="zw", sim_args=faults)
     py, py_enc, py_sim = _run_with_encoders(router, lane="zw", sim_args=faults, env={"OMNISIM_STEP": "python"})
-    ticks, in_c = _ticks_in_c(c_sim)
-    assert ticks == 500 and in_c >= 0.8 * ticks, (ticks, in_c)
+    assert _ticks_in_c(c_sim) == (500, 500)  # the clock ticks too: the lane sends the clock
     assert _ticks_in_c(py_sim) == (500, 0)
     assert len(c_enc) == 4 * 500 and c_enc == py_enc
     assert c == py
@@ -379,6 +378,49 @@ def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zeno
         for s in standins:
             s.close()
     assert seen[0] == 0 and set(range(50)) <= set(seen)
+
+
+def test_lockstep_participantEverySeventhTick_heldOnEachOfThem(router: tuple[zenoh.Session, str], lane: str) -> None:
+    """A participant that acts every 7 ticks (not on the 10 ms clock's) gets the clock of each
+    of its ticks and the sim waits there for its ack: on the C lane that barrier runs in C, and
+    every tick still runs there."""
+    session, ep = router
+    standins = slaves(ep, (1, 3, 4))  # the sim stalls at tick 0 for wheel 2 while we join
+    sim = Sim(ep, "--duration", "0.3", "--on-missing", "exit", "--lockstep-timeout-ms", "30000", lane=lane)
+    key = CFG.key("clock", "sync", "p7")
+    acted: list[int] = []
+    ack = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+    matched = threading.Event()
+    listener = ack.declare_matching_listener(lambda st: matched.set() if st.matching else None)
+    if ack.matching_status.matching:
+        matched.set()
+    nxt = [0]
+
+    def on_clock(sample: zenoh.Sample) -> None:
+        c = Clock.decode(sample.payload.to_bytes())
+        if c.tick == nxt[0]:  # ours: act, then name the next
+            acted.append(c.tick)
+            nxt[0] = c.tick + 7
+            ack.put(Clock(nxt[0], nxt[0] * c.dt_ns, c.dt_ns).encode())
+
+    try:
+        standins[0].ticks_seen.wait(DEADLINE)
+        sub = session.declare_subscriber(CFG.key("clock"), on_clock)
+        token = session.liveliness().declare_token(key)
+        assert matched.wait(DEADLINE), "the sim's subscriber to acks never reached the router"
+        ack.put(Clock(0, 0, 1_000_000).encode())  # "I act on tick 0": the stalled one
+        standins += slaves(ep, (2,))
+        assert sim.wait() == 0, sim.lines
+        token.undeclare()
+        sub.undeclare()
+    finally:
+        listener.undeclare()  # type: ignore[no-untyped-call]
+        sim.kill()
+        for s in standins:
+            s.close()
+    assert acted == list(range(0, 300, 7)), acted  # held on every one of its ticks, none missed
+    if lane == "zw":
+        assert _ticks_in_c(sim) == (300, 300)
 
 
 def test_lockstep_sigterm_cleanExit(router: tuple[zenoh.Session, str], lane: str) -> None:

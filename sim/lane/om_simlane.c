@@ -28,6 +28,7 @@
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
+#include <sys/eventfd.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -49,6 +50,8 @@
 #define OMSL_MAX_LINKS 8     /* direct links (one per slave process) */
 #define OMSL_LINK_SUBS 8      /* subscribers a direct peer may declare */
 #define OMSL_FULL_POLL_MS 50u /* every session's timers (keep-alive, lease) at least this often */
+#define OMSL_MAX_PARTS 16     /* lockstep participants followed (om_simlane_sync) */
+#define OMSL_PART_NAME 32     /* the longest participant name: the last chunk of clock/sync/<name> */
 
 /* Counters, in the order om_simlane_counters() writes them. */
 enum {
@@ -60,10 +63,20 @@ enum {
     C_LINK,
     C_LINKS_ACCEPTED,
     C_LINKS_REFUSED, /* connections that were not a zw client's handshake, or found no slot */
+    C_PARTS_FULL,    /* acks of participants beyond OMSL_MAX_PARTS (or with longer names): not followed */
     C_COUNT
 };
 
 struct om_simlane;
+
+/* A lockstep participant, as SimNode._parts and _part_alive keep it on the Python path. */
+typedef struct {
+    bool used;
+    bool alive;    /* its liveliness token is up (om_simlane_part) */
+    bool has_next; /* it acked: next is the first tick it acts on */
+    uint32_t next;
+    char name[OMSL_PART_NAME + 1];
+} omsl_part_t;
 
 typedef struct {
     bool used;
@@ -92,6 +105,21 @@ typedef struct om_simlane {
     char listen_path[sizeof(((struct sockaddr_un *)0)->sun_path)]; /* a Unix listener's, removed at close */
     uint32_t direct;  /* wheels served on a direct link */
     uint64_t full_poll_ms;
+    /* Participants (om_simlane_sync): their acks come on the router session. */
+    bool sync;
+    uint32_t sync_sub;
+    size_t sync_prefix_len; /* the pattern without its final '*' */
+    char sync_pattern[ZW_MAX_KEY_LEN + 1];
+    omsl_part_t parts[OMSL_MAX_PARTS];
+    int wake_fd;           /* eventfd: om_simlane_wake() from another thread ends a wait */
+    bool woken;
+    uint16_t clock_id;     /* the clock's declared key */
+    uint32_t clock_every;  /* a clock goes out on every tick that is a multiple of this */
+    uint32_t dt_ns;
+    uint32_t start_pending; /* the participants (slot bits) acting on the open tick, at its start */
+    bool clock_sent;        /* the open tick's clock went out */
+    bool acted_prev;        /* a participant acted on the tick before the open one */
+    int64_t open_stamp_ns;  /* the open tick's sim time */
     char enc_key[OMSL_MAX_WHEELS][ZW_MAX_KEY_LEN + 1];
     char drive_pattern[ZW_MAX_KEY_LEN + 1]; /* base + "/(any)/drive": every session subscribes to it */
     omsl_link_t links[OMSL_MAX_LINKS];
@@ -176,6 +204,7 @@ int om_simlane_open(om_simlane_t *l, const char *locator, const char *base, unsi
     }
     memset(l, 0, sizeof *l);
     l->listen_fd = -1;
+    l->wake_fd = -1;
     l->base_len = strlen(base);
     if (l->base_len == 0 || l->base_len > OMSL_BASE_CAP) {
         return OMSL_ERR_ARG;
@@ -399,11 +428,14 @@ int om_simlane_listen_unix(om_simlane_t *l, const char *path) {
     return 0;
 }
 
-/* One receive pass over the router session, every direct link and the listener, waiting at
- * most timeout_ms for any of them. */
+/* Whether a wait polls more than the router session: direct links, or the wake-up eventfd. */
+static bool polls_all(const om_simlane_t *l) { return l->listen_fd >= 0 || l->wake_fd >= 0; }
+
+/* One receive pass over the router session, every direct link, the listener and the wake-up
+ * eventfd, waiting at most timeout_ms for any of them. */
 static void poll_all(om_simlane_t *l, uint32_t timeout_ms) {
-    struct pollfd fds[2 + OMSL_MAX_LINKS];
-    omsl_link_t *who[2 + OMSL_MAX_LINKS];
+    struct pollfd fds[3 + OMSL_MAX_LINKS];
+    omsl_link_t *who[3 + OMSL_MAX_LINKS];
     nfds_t n = 0;
     fds[n].fd = l->listen_fd;
     fds[n].events = POLLIN;
@@ -421,7 +453,18 @@ static void poll_all(om_simlane_t *l, uint32_t timeout_ms) {
             who[n++] = &l->links[j];
         }
     }
+    const nfds_t links_end = n;
+    if (l->wake_fd >= 0) {
+        fds[n].fd = l->wake_fd;
+        fds[n].events = POLLIN;
+        who[n++] = NULL;
+    }
     const int ready = poll(fds, n, router_up ? (int)timeout_ms : 0);
+    if (l->wake_fd >= 0 && ready > 0 && fds[links_end].revents != 0) {
+        uint64_t count;
+        (void)read(l->wake_fd, &count, sizeof count);
+        l->woken = true;
+    }
     uint64_t now = zw_plat_now_ms();
     const bool full = now - l->full_poll_ms >= OMSL_FULL_POLL_MS || !router_up;
     if (full) {
@@ -433,7 +476,7 @@ static void poll_all(om_simlane_t *l, uint32_t timeout_ms) {
             l->counters[C_LINK]++;
         }
     }
-    for (nfds_t i = router_up ? 2u : 1u; i < n; i++) {
+    for (nfds_t i = router_up ? 2u : 1u; i < links_end; i++) {
         omsl_link_t *k = who[i];
         if (!full && (ready <= 0 || fds[i].revents == 0)) {
             continue;
@@ -586,7 +629,7 @@ uint32_t om_simlane_wait(om_simlane_t *l, uint32_t need, uint32_t timeout_ms) {
             break;
         }
         const uint32_t left = spent >= timeout_ms ? 0u : (uint32_t)(timeout_ms - spent);
-        if (l->listen_fd >= 0) {
+        if (polls_all(l)) {
             poll_all(l, left);
         } else if (zw_poll(&l->zs, now, left) < 0) {
             l->counters[C_LINK]++;
@@ -597,24 +640,222 @@ uint32_t om_simlane_wait(om_simlane_t *l, uint32_t need, uint32_t timeout_ms) {
     return l->answered;
 }
 
+/* ---- lockstep participants (om_simlane_sync) ------------------------------------------ */
+
+static omsl_part_t *part_find(om_simlane_t *l, const char *name, size_t len, bool add) {
+    omsl_part_t *free_slot = NULL;
+    for (unsigned i = 0; i < OMSL_MAX_PARTS; i++) {
+        omsl_part_t *q = &l->parts[i];
+        if (q->used && strlen(q->name) == len && memcmp(q->name, name, len) == 0) {
+            return q;
+        }
+        if (!q->used && free_slot == NULL) {
+            free_slot = q;
+        }
+    }
+    if (!add || free_slot == NULL || len == 0 || len > OMSL_PART_NAME) {
+        if (add) {
+            l->counters[C_PARTS_FULL]++;
+        }
+        return NULL;
+    }
+    memset(free_slot, 0, sizeof *free_slot);
+    free_slot->used = true;
+    memcpy(free_slot->name, name, len);
+    return free_slot;
+}
+
+/* An ack on clock/sync/<name>: SimNode._on_sync, the next tick the participant acts on. */
+static void on_sync(const zw_sample_t *smp, void *ctx) {
+    om_simlane_t *l = (om_simlane_t *)ctx;
+    if (smp->key_len <= l->sync_prefix_len) {
+        return;
+    }
+    om_clock_t ack;
+    if (om_clock_unpack(&ack, smp->payload, smp->payload_len) != OM_OK) {
+        l->counters[C_BAD_VALUE]++; /* as the Python path counts a bad ack (a DELETE has no payload) */
+        return;
+    }
+    omsl_part_t *q = part_find(l, smp->key + l->sync_prefix_len, smp->key_len - l->sync_prefix_len, true);
+    if (q != NULL) {
+        q->has_next = true;
+        q->next = ack.tick;
+    }
+}
+
+/* The participants (slot bits) that still act on tick: SimNode._pending. */
+static uint32_t parts_pending(const om_simlane_t *l, uint32_t tick) {
+    uint32_t m = 0;
+    for (unsigned i = 0; i < OMSL_MAX_PARTS; i++) {
+        const omsl_part_t *q = &l->parts[i];
+        if (q->used && q->alive && q->has_next && q->next <= tick) {
+            m |= 1u << i;
+        }
+    }
+    return m;
+}
+
+_Static_assert(OMSL_MAX_PARTS <= 32, "pending is a 32-bit mask");
+
+/**
+ * Take the lockstep participants' acks on this lane's router session (pattern: the robot's
+ * clock/sync key with a last chunk of '*', every participant's) and run their barrier in C: om_simlane_run then sends the
+ * clock (clock_id, declared with om_simlane_declare) on every tick that is a multiple of
+ * clock_every or that a participant acts on, and waits for those participants' acks as for the
+ * drives. Liveliness stays with the caller, who reports it (om_simlane_part). Also opens the
+ * wake-up eventfd (om_simlane_wake). Returns 0, OMSL_ERR_ARG, -errno or zw's error.
+ */
+int om_simlane_sync(om_simlane_t *l, const char *pattern, uint16_t clock_id, uint32_t clock_every, uint32_t dt_ns) {
+    const size_t len = pattern != NULL ? strlen(pattern) : 0u;
+    if (l == NULL || l->sync || len < 3u || len > ZW_MAX_KEY_LEN || memcmp(pattern + len - 2u, "/*", 2) != 0 ||
+        clock_id == 0u || clock_every == 0u || dt_ns == 0u) {
+        return OMSL_ERR_ARG;
+    }
+    memcpy(l->sync_pattern, pattern, len + 1u);
+    l->sync_prefix_len = len - 1u;
+    l->clock_id = clock_id;
+    l->clock_every = clock_every;
+    l->dt_ns = dt_ns;
+    l->wake_fd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+    if (l->wake_fd < 0) {
+        return -errno;
+    }
+    const int rc = zw_declare_subscriber(&l->zs, l->sync_pattern, on_sync, l, &l->sync_sub);
+    if (rc < 0) {
+        (void)close(l->wake_fd);
+        l->wake_fd = -1;
+        return rc;
+    }
+    l->sync = true;
+    return 0;
+}
+
+/** Participant name's liveliness token came (alive 1) or went (0): SimNode._on_sync_token. A
+ * participant gone is no longer waited for and forgets its ack (it acks afresh when back). */
+void om_simlane_part(om_simlane_t *l, const char *name, int alive) {
+    omsl_part_t *q = part_find(l, name, strlen(name), alive != 0);
+    if (q == NULL) {
+        return;
+    }
+    if (alive != 0) {
+        q->alive = true;
+        return;
+    }
+    q->used = false; /* neither alive nor acked: the slot is free */
+}
+
+/** End the wait the lane's thread is in (or its next one) early: thread-safe, for the
+ * callbacks that change what the wait is for (a token, a stop). No-op without om_simlane_sync. */
+void om_simlane_wake(const om_simlane_t *l) {
+    if (l->wake_fd >= 0) {
+        const uint64_t one = 1;
+        (void)write(l->wake_fd, &one, sizeof one);
+    }
+}
+
+/** Names (comma-separated, NUL-terminated, into out[cap]) of the participants that still act
+ * on tick; returns how many. */
+unsigned om_simlane_pending_names(const om_simlane_t *l, uint32_t tick, char *out, size_t cap) {
+    const uint32_t m = parts_pending(l, tick);
+    unsigned count = 0;
+    size_t at = 0;
+    if (cap > 0u) {
+        out[0] = '\0';
+    }
+    for (unsigned i = 0; i < OMSL_MAX_PARTS; i++) {
+        if (((m >> i) & 1u) == 0u) {
+            continue;
+        }
+        count++;
+        const size_t len = strlen(l->parts[i].name);
+        if (at + len + 2u <= cap) {
+            if (at > 0u) {
+                out[at++] = ',';
+            }
+            memcpy(out + at, l->parts[i].name, len + 1u);
+            at += len;
+        }
+    }
+    return count;
+}
+
+/** Whether a participant acted on the last tick stepped (SimEncoder's AFTER_PARTICIPANT bit of
+ * the next one). */
+int om_simlane_acted(const om_simlane_t *l) { return l->acted_prev ? 1 : 0; }
+
+static void put_clock(om_simlane_t *l, uint32_t tick, int64_t stamp_ns, bool flush) {
+    const om_clock_t c = {tick, stamp_ns, l->dt_ns};
+    uint8_t buf[OM_CLOCK_SIZE];
+    if (om_clock_pack(&c, buf, sizeof buf) == OM_CLOCK_SIZE) {
+        (void)om_simlane_put(l, l->clock_id, buf, sizeof buf);
+        if (flush) {
+            (void)om_simlane_flush(l);
+        }
+        l->clock_sent = true;
+    }
+}
+
+void om_simlane_poll(om_simlane_t *l, uint32_t timeout_ms);
+
+/* Wait for the open tick: every wheel in need answered and, with participants, none still
+ * acting on it (its clock goes out the moment one comes to, if it had not). 0 when so, 1 after
+ * timeout_ms, 2 when woken. */
+static int wait_open(om_simlane_t *l, uint32_t need, uint32_t timeout_ms) {
+    const uint64_t start = zw_plat_now_ms();
+    uint64_t now = start;
+    bool polled = false;
+    if (need == 0u) { /* no slave to wait for: still read the links (keep-alives, reconnects) */
+        om_simlane_poll(l, 0u);
+        polled = true;
+    }
+    for (;; polled = true) {
+        const uint32_t pend = l->sync ? parts_pending(l, l->wait_tick) : 0u;
+        if (pend != 0u && !l->clock_sent) {
+            put_clock(l, l->wait_tick, l->open_stamp_ns, true);
+        }
+        if ((l->answered & need) == need && pend == 0u) {
+            return 0;
+        }
+        if (l->woken) {
+            l->woken = false;
+            return 2;
+        }
+        const uint64_t spent = now - start;
+        if (polled && spent >= timeout_ms) {
+            return 1;
+        }
+        const uint32_t left = spent >= timeout_ms ? 0u : (uint32_t)(timeout_ms - spent);
+        if (polls_all(l)) {
+            poll_all(l, left);
+        } else if (zw_poll(&l->zs, now, left) < 0) {
+            l->counters[C_LINK]++;
+        }
+        now = zw_plat_now_ms();
+    }
+}
+
 /**
  * Up to `ticks` lockstep ticks from tick_abs (the simulator's World.tick) with no Python between
- * them: for each, what SimNode._lane_loop does on a tick that sends no clock and that no
- * participant acts on. Open it (gone: the wheels not waited for), publish every live wheel's
- * encoder (flags_first on the first tick, flags_rest after), wait at most slice_ms for the
- * live wheels' drives, put them on the motors (gone ones off), step the physics, sample the
- * encoders. The chassis speeds of each tick's substeps go to chassis_v (2 * substeps doubles a
- * tick), for the path length the caller sums in Python.
+ * them, each as SimNode._lane_loop does it: open it (gone: the wheels not waited for), with
+ * om_simlane_sync send its clock when due, publish every live wheel's encoder (the lockstep
+ * flags, and whether a participant acted on the tick before: acted_prev for the first), wait at
+ * most slice_ms for the live wheels' drives and, with om_simlane_sync, the acks of the
+ * participants acting on it; put the drives on the motors (gone ones off), step the physics,
+ * sample the encoders. Without om_simlane_sync the caller stops the run before a tick that
+ * sends a clock or that a participant acts on. resume: the first tick is the one a run left
+ * open (it is not opened again; gone may have grown). The chassis speeds of each tick's
+ * substeps go to chassis_v (2 * substeps doubles a tick), for the path length the caller sums.
  *
- * *done: the ticks stepped. Returns 0 when all were; 1 when tick tick_abs + *done is open with
- * its drives not all in after slice_ms (the caller goes on waiting for it); -1 for parameters
- * refused, a drive that is not finite or an encoder count beyond int64 (that tick is open).
+ * *done: the ticks stepped. Returns 0 when all were; 1 when tick tick_abs + *done is open and
+ * not all in after slice_ms, 2 when om_simlane_wake() ended its wait (the caller resumes it);
+ * -1 for parameters refused, a drive that is not finite or an encoder count beyond int64.
  */
 int om_simlane_run(om_simlane_t *l, om_simstep_t *p, int64_t tick_abs, uint32_t gone, int64_t dt_ns,
-                   uint8_t flags_first, uint8_t flags_rest, uint32_t ticks, uint32_t slice_ms,
-                   double *chassis_v, uint32_t *done) {
+                   int acted_prev, int resume, uint32_t ticks, uint32_t slice_ms, double *chassis_v,
+                   uint32_t *done) {
     *done = 0;
-    if (p == NULL || p->n != l->n || p->n == 0u || tick_abs < 0 || chassis_v == NULL) {
+    if (p == NULL || p->n != l->n || p->n == 0u || tick_abs < 0 || chassis_v == NULL ||
+        (resume != 0 && (!l->waiting || l->wait_tick != (uint32_t)tick_abs))) {
         return -1;
     }
     const uint32_t full = l->n >= 32u ? 0xFFFFFFFFu : (1u << l->n) - 1u;
@@ -624,13 +865,43 @@ int om_simlane_run(om_simlane_t *l, om_simstep_t *p, int64_t tick_abs, uint32_t 
     for (uint32_t ch = 0; ch < l->n; ch++) {
         raws[ch] = (uint32_t)(uint64_t)p->enc_count[p->wiring[ch]];
     }
+    if (resume == 0) {
+        l->acted_prev = acted_prev != 0;
+    }
     for (uint32_t k = 0; k < ticks; k++) {
         const int64_t t = tick_abs + (int64_t)k;
-        (void)om_simlane_begin_publish(l, (uint32_t)t, gone, t * dt_ns, (const uint8_t *)raws,
-                                       k == 0u ? flags_first : flags_rest, need);
-        if ((om_simlane_wait(l, need, slice_ms) & need) != need) {
-            return 1;
+        const uint32_t tick = (uint32_t)t;
+        if (k == 0u && resume != 0) {
+            l->answered |= gone; /* a wheel gone while the tick stood open is not waited for */
+            for (unsigned i = 0; i < l->n; i++) {
+                if ((gone >> i) & 1u) {
+                    l->duty[i] = 0.0f;
+                    l->enabled[i] = 0u;
+                }
+            }
+        } else {
+            l->start_pending = l->sync ? parts_pending(l, tick) : 0u;
+            l->clock_sent = false;
+            l->open_stamp_ns = t * dt_ns;
+            if (l->sync && (tick % l->clock_every == 0u || l->start_pending != 0u)) {
+                put_clock(l, tick, t * dt_ns, false); /* gathered: ahead of the encoders */
+            }
+            const uint8_t flags = (uint8_t)(OM_SIM_ENCODER_LOCKSTEP | (l->acted_prev ? OM_SIM_ENCODER_AFTER_PARTICIPANT : 0u));
+            (void)om_simlane_begin_publish(l, tick, gone, t * dt_ns, (const uint8_t *)raws, flags, need);
         }
+        const int w = wait_open(l, need, slice_ms);
+        if (w != 0) {
+            return w;
+        }
+        /* SimNode._note_acted: one that acted on this tick acked past it (not one that died) */
+        bool acted = false;
+        for (unsigned i = 0; i < OMSL_MAX_PARTS; i++) {
+            const omsl_part_t *q = &l->parts[i];
+            if (((l->start_pending >> i) & 1u) != 0u && q->used && q->has_next && q->next > tick) {
+                acted = true;
+            }
+        }
+        l->acted_prev = acted;
         if (om_simstep_set_drives(p, gone) != 0) {
             return -1;
         }
@@ -646,7 +917,7 @@ int om_simlane_run(om_simlane_t *l, om_simstep_t *p, int64_t tick_abs, uint32_t 
 
 /** One receive pass, waiting at most timeout_ms: keep-alives, reconnects, stale drives counted. */
 void om_simlane_poll(om_simlane_t *l, uint32_t timeout_ms) {
-    if (l->listen_fd >= 0) {
+    if (polls_all(l)) {
         poll_all(l, timeout_ms);
     } else if (zw_poll(&l->zs, zw_plat_now_ms(), timeout_ms) < 0) {
         l->counters[C_LINK]++;
@@ -678,6 +949,10 @@ void om_simlane_close(om_simlane_t *l) {
     if (l->listen_fd >= 0) {
         (void)close(l->listen_fd);
         l->listen_fd = -1;
+    }
+    if (l->wake_fd >= 0) {
+        (void)close(l->wake_fd);
+        l->wake_fd = -1;
     }
     if (l->listen_path[0] != '\0') {
         (void)unlink(l->listen_path);

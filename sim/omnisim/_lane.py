@@ -79,8 +79,13 @@ def _load(path: Path) -> ctypes.CDLL:
         "om_simlane_close": (None, [vp]),
         "om_simlane_listen": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_uint]),
         "om_simlane_listen_unix": (ctypes.c_int, [vp, ctypes.c_char_p]),
-        "om_simlane_run": (ctypes.c_int, [vp, vp, ctypes.c_int64, u32, ctypes.c_int64, ctypes.c_uint8, ctypes.c_uint8,
+        "om_simlane_run": (ctypes.c_int, [vp, vp, ctypes.c_int64, u32, ctypes.c_int64, ctypes.c_int, ctypes.c_int,
                                           u32, u32, vp, ctypes.POINTER(u32)]),
+        "om_simlane_sync": (ctypes.c_int, [vp, ctypes.c_char_p, ctypes.c_uint16, u32, u32]),
+        "om_simlane_part": (None, [vp, ctypes.c_char_p, ctypes.c_int]),
+        "om_simlane_wake": (None, [vp]),
+        "om_simlane_pending_names": (ctypes.c_uint, [vp, u32, ctypes.c_char_p, ctypes.c_size_t]),
+        "om_simlane_acted": (ctypes.c_int, [vp]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
@@ -99,7 +104,8 @@ class Lane:
     loop's thread alone uses it.
     """
 
-    COUNTERS = ("drives", "stale", "bad_length", "bad_version", "bad_value", "link", "links_accepted", "links_refused")
+    COUNTERS = ("drives", "stale", "bad_length", "bad_version", "bad_value", "link", "links_accepted", "links_refused",
+                "parts_full")
 
     def __init__(self, path: Path, endpoint: str, base: str, n: int, connect_timeout_s: float,
                  user: str | None = None, password: str | None = None) -> None:
@@ -177,16 +183,45 @@ class Lane:
         """Receive until every wheel in ``need`` answered or ``timeout_ms``; the answered mask."""
         return int(self._wait(self._l, need, timeout_ms))
 
-    def run(self, step: Any, chassis_v: Any, tick: int, gone: int, dt_ns: int, flags_first: int, flags_rest: int,
+    def run(self, step: Any, chassis_v: Any, tick: int, gone: int, dt_ns: int, acted_prev: bool, resume: bool,
             ticks: int, slice_ms: int) -> tuple[int, int]:
         """Up to ``ticks`` whole lockstep ticks in C from World.tick ``tick`` (om_simlane_run):
-        open, publish, wait at most ``slice_ms`` for the drives, step the C physics ``step`` (a
-        reference to its parameters; ``chassis_v`` takes each tick's chassis speeds), sample.
-        Returns (ticks stepped, status): 0 all of them; 1 the next tick is open and its drives
-        are not all in; -1 refused (a drive not finite, or parameters that do not match)."""
-        rc = int(self._run(self._l, step, tick, gone, dt_ns, flags_first & 0xFF, flags_rest & 0xFF, ticks, slice_ms,
+        open (with ``sync``: the clock when due), publish, wait at most ``slice_ms`` for the drives
+        (and the acting participants' acks), step the C physics ``step`` (a reference to its
+        parameters; ``chassis_v`` takes each tick's chassis speeds), sample. ``acted_prev``: a
+        participant acted on the tick before; ``resume``: ``tick`` is the one a run left open.
+        Returns (ticks stepped, status): 0 all of them; 1 the next tick is open and not all in
+        after ``slice_ms``; 2 ``wake`` ended its wait; -1 refused (a drive not finite, or
+        parameters that do not match)."""
+        rc = int(self._run(self._l, step, tick, gone, dt_ns, int(acted_prev), int(resume), ticks, slice_ms,
                            chassis_v, self._done_ref))
         return int(self._done.value), rc
+
+    def sync(self, pattern: str, clock_key: int, clock_every: int, dt_ns: int) -> None:
+        """Take the participants' acks (``pattern``: the robot's ``clock/sync/*``) on the lane and
+        run their barrier in ``run``, the clock (declared as ``clock_key``) out on every
+        ``clock_every``-th tick and on the ticks a participant acts on (om_simlane_sync)."""
+        rc = int(self._lib.om_simlane_sync(self._l, pattern.encode(), clock_key, clock_every, dt_ns))
+        if rc != 0:
+            raise LaneError(f"cannot take the participants' acks on the lane ({pattern}, error {rc})")
+
+    def part(self, name: str, alive: bool) -> None:
+        """Participant ``name``'s liveliness token came or went (gone: its ack is forgotten)."""
+        self._lib.om_simlane_part(self._l, name.encode(), int(alive))
+
+    def wake(self) -> None:
+        """End the wait ``run`` is in early (status 2). The one call safe from another thread."""
+        self._lib.om_simlane_wake(self._l)
+
+    def pending(self, tick: int) -> list[str]:
+        """The participants that still act on ``tick``."""
+        buf = ctypes.create_string_buffer(16 * 34)
+        self._lib.om_simlane_pending_names(self._l, tick, buf, len(buf))
+        return [x for x in buf.value.decode().split(",") if x]
+
+    def acted(self) -> bool:
+        """Whether a participant acted on the last tick ``run`` stepped."""
+        return bool(self._lib.om_simlane_acted(self._l))
 
     def poll(self, timeout_ms: int = 0) -> None:
         """One receive pass: keeps the session alive while the loop waits for something else."""

@@ -166,10 +166,22 @@ class SimNode:
                           for key, i in self._drive_keys.items()]
         self._tokens = session.liveliness().declare_subscriber(cfg.key("wheel", "*", "alive"), self._on_token,
                                                                history=True)
-        # Acks on the Zenoh thread that reads their link: a tick with a participant waits for
-        # its ack, and a thread of the callback's own would add a wake-up to every such tick.
-        self._sync_sub = session.declare_subscriber(cfg.key("clock", "sync", "*"),
-                                                    on_link_thread(self._on_sync))
+        # With the C step and the clock on the lane, the lane takes the participants' acks and
+        # runs their barrier too (_lane_sync_loop): a control period is then one call into C,
+        # where a callback per ack and the loop's Python on the participants' ticks were most of
+        # what a period cost the simulator. Paced runs and noisy encoders keep the Python loop.
+        self._lane_acks = self._lane_clock and world.c_ticks and speed is None
+        self._part_events: list[tuple[str, bool]] = []  # participants' tokens, for the lane
+        self._lane_open = self._lane is not None  # lane.wake() may be called (under the lock)
+        self._sync_sub: zenoh.Subscriber[Any] | None = None
+        if self._lane_acks:
+            assert self._lane is not None
+            self._lane.sync(cfg.key("clock", "sync", "*"), self._clock_key, self.clock_every, world.dt_ns)
+        else:
+            # Acks on the Zenoh thread that reads their link: a tick with a participant waits for
+            # its ack, and a thread of the callback's own would add a wake-up to every such tick.
+            self._sync_sub = session.declare_subscriber(cfg.key("clock", "sync", "*"),
+                                                        on_link_thread(self._on_sync))
         self._sync_tokens = session.liveliness().declare_subscriber(cfg.key("clock", "sync", "*"),
                                                                     self._on_sync_token, history=True)
 
@@ -192,11 +204,13 @@ class SimNode:
         if sample.kind != zenoh.SampleKind.DELETE:
             with self._cond:
                 self._part_alive.add(name)
+                self._part_events.append((name, True))
                 self._cond.notify_all()
             self._ring()
             return
         with self._cond:
             self._part_alive.discard(name)
+            self._part_events.append((name, False))
             if self._parts.pop(name, None) is not None:
                 self._cond.notify_all()
         self._ring()
@@ -285,6 +299,12 @@ class SimNode:
     def _ring(self) -> None:
         """Wake the lockstep loop blocked on the drive channel: an empty sample on a key no wheel
         uses, delivered inside this session only (the lane's loop polls, it needs no bell)."""
+        if self._lane_acks:
+            with self._cond:
+                if self._lane_open:
+                    assert self._lane is not None
+                    self._lane.wake()  # its wait ends: the loop looks at what changed
+            return
         if self.lockstep and self._lane is None:
             try:
                 self._hal.put(self._doorbell_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
@@ -534,6 +554,8 @@ class SimNode:
     def _lane_loop(self, end: int | None, dt_ns: int, every: int, n: int) -> int:
         """The lockstep loop with encoders and drives on the C lane; same ticks, same order of
         events, same results as ``_lockstep_loop``."""
+        if self._lane_acks:
+            return self._lane_sync_loop(end, every)
         w = self.world
         lane = self._lane
         assert lane is not None
@@ -615,8 +637,8 @@ class SimNode:
             k = min(k, end - w.tick)
         k = max(k, 1)  # (each bound is at least 1 already: this tick is none of them)
         step, chassis_v = w.begin_c_ticks(k)
-        done, rc = lane.run(step, chassis_v, w.tick, gone, w.dt_ns, self._encoder_flags(), SIM_ENCODER_LOCKSTEP,
-                            k, int(_REPUBLISH_S * 1000))
+        done, rc = lane.run(step, chassis_v, w.tick, gone, w.dt_ns, self._acted_prev, False, k,
+                            int(_REPUBLISH_S * 1000))
         w.end_c_ticks(done)
         self.stats.c_ticks += done
         if done:
@@ -626,6 +648,73 @@ class SimNode:
         if rc == 0 and w.tick % every == 0:
             self._publish_truth()
         return rc == 0
+
+    def _lane_sync_loop(self, end: int | None, every: int) -> int:
+        """The lockstep loop when the lane runs the participants' barrier too (``_lane_acks``):
+        every tick in C (om_simlane_run, clock and acks included), one run per truth period, with
+        the same ticks, order of events and results as ``_lane_loop``. Between runs: the truth,
+        the participants' tokens that came (for the lane), and a tick that stands because a
+        slave's drive or a participant's ack is late: its encoders and clock re-sent every
+        _REPUBLISH_S, the late named after the lockstep timeout, as ``_wait_lane`` does."""
+        w = self.world
+        lane = self._lane
+        assert lane is not None
+        bound = w.bind_drives(*lane.drive_arrays())
+        assert bound, "the lane runs the barrier with the C step only"
+        cond = self._cond
+        slice_ms = int(_REPUBLISH_S * 1000)
+        resume = False
+        stall: list[float] | None = None  # the tick that stands: [next re-send, deadline] (monotonic s)
+        try:
+            while not self._stop.is_set() and (end is None or w.tick < end):
+                with cond:
+                    gone = self._gone_bits
+                    events, self._part_events = self._part_events, []
+                    self._wait_tick = w.tick & _TICK_MASK
+                for name, alive in events:
+                    lane.part(name, alive)
+                k = min(every - w.tick % every, _C_TICKS_MAX)
+                if end is not None:
+                    k = min(k, end - w.tick)
+                step, chassis_v = w.begin_c_ticks(k)
+                done, rc = lane.run(step, chassis_v, w.tick, gone, w.dt_ns, self._acted_prev, resume, k, slice_ms)
+                w.end_c_ticks(done)
+                self.stats.c_ticks += done
+                self._acted_prev = lane.acted()
+                if rc < 0:
+                    raise ValueError("a drive's duty is not finite, or the lane and the world disagree on the wheels")
+                resume = rc > 0  # the next tick is open: its run resumes it
+                if done:
+                    stall = None
+                if rc == 0:
+                    if w.tick % every == 0:
+                        self._publish_truth()
+                    continue
+                now = time.monotonic()
+                if stall is None:  # it stood a slice (or was woken) already
+                    stall = [now + _REPUBLISH_S, now + self.timeout_s]
+                if now < stall[0]:
+                    continue
+                stall[0] = now + _REPUBLISH_S
+                tick = w.tick & _TICK_MASK
+                need = lane.full & ~gone
+                waiting = [i for i in range(lane.n) if (need & ~lane.wait(need, 0)) >> i & 1]
+                pending = lane.pending(tick)
+                if now >= stall[1]:
+                    self._report_missing(tick, waiting, pending)
+                    if self.on_missing == "exit":
+                        return EXIT_MISSING_SLAVE
+                    stall[1] = now + self.timeout_s
+                if pending:  # a participant that joined after this tick's clock went out needs it
+                    self._put_clock(Clock(tick, w.time_ns, w.dt_ns).encode(), flush=True)
+                if waiting:
+                    self._publish_encoders(waiting)
+        finally:
+            lane.flush()  # the last truth
+            lane.end()
+            with cond:
+                self._wait_tick = -1
+        return EXIT_OK
 
     def _wait_lane(self, tick: int, gone: int, clock: bytes | None, waited: bool = False) -> bool:
         """``_wait_all`` on the lane: block until every live slave answered ``tick`` and every
@@ -715,6 +804,8 @@ class SimNode:
         for s in self._subs:
             s.undeclare()  # type: ignore[no-untyped-call]  # zenoh stub lacks annotations
         if self._lane is not None:
+            with self._cond:
+                self._lane_open = False
             self._lane.close()
         for p in [*self._enc_pub, self._clock_pub, self._truth_pub]:
             if p is None:
