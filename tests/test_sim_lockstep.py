@@ -335,39 +335,36 @@ def test_lockstep_badPayloads_droppedAndCounted(router: tuple[zenoh.Session, str
     assert re.search(r"bad payloads 7 \(length 2, version 1, value 4\)", line), line
 
 
-def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zenoh.Session, str], lane: str) -> None:
-    """A participant that names a tick whose clock went out before it listened (a restarted
-    master whose predecessor's ack is still on record) gets that clock again: no deadlock."""
+def _join_stalled_tick(router: tuple[zenoh.Session, str], lane: str, name: str, duration: str,
+                       on_clock: Callable[[Clock, zenoh.Publisher], None],
+                       before_wheel_2: threading.Event | None = None) -> Sim:
+    """A sim run with this test as participant ``name``, joining on tick 0 while the sim stalls
+    there for wheel 2: its liveliness token, then its ack of tick 0 once the sim's subscriber to
+    acks is reached, then wheel 2's stand-in (after ``before_wheel_2`` is set, if given).
+    ``on_clock(clock, ack publisher)`` runs for every clock. Returns the sim, exited."""
     session, ep = router
     standins = slaves(ep, (1, 3, 4))  # the sim stalls at tick 0 for wheel 2
     # The timeout is a safety net (a deadlock exits instead of hanging): it runs from tick 0, before
     # the test has even seen that tick, and covers opening wheel 2's stand-in; 2 s was tight under load.
-    sim = Sim(ep, "--duration", "0.05", "--on-missing", "exit", "--lockstep-timeout-ms", "30000", lane=lane)
-    key = CFG.key("clock", "sync", "late")
-    seen: list[int] = []
-    got_clock = threading.Event()
+    sim = Sim(ep, "--duration", duration, "--on-missing", "exit", "--lockstep-timeout-ms", "30000", lane=lane)
+    key = CFG.key("clock", "sync", name)
     ack = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-    # The one ack below must find the sim's subscriber at the router. That the stand-ins saw
+    # The ack of tick 0 must find the sim's subscriber at the router. That the stand-ins saw
     # tick 0 says nothing of it: their encoders come on the lane, the subscription on the sim's
     # other session (the ack was lost to that race 2 runs in 25 once the sim started faster).
     matched = threading.Event()
     listener = ack.declare_matching_listener(lambda st: matched.set() if st.matching else None)
     if ack.matching_status.matching:
         matched.set()
-
-    def on_clock(sample: zenoh.Sample) -> None:  # acts on every tick: acks the next one
-        c = Clock.decode(sample.payload.to_bytes())
-        seen.append(c.tick)
-        ack.put(Clock(c.tick + 1, c.stamp_ns + c.dt_ns, c.dt_ns).encode())
-        got_clock.set()
-
     try:
         standins[0].ticks_seen.wait(DEADLINE)  # tick 0's clock has gone out
-        sub = session.declare_subscriber(CFG.key("clock"), on_clock)
+        sub = session.declare_subscriber(CFG.key("clock"),
+                                         lambda smp: on_clock(Clock.decode(smp.payload.to_bytes()), ack))
         token = session.liveliness().declare_token(key)
         assert matched.wait(DEADLINE), "the sim's subscriber to acks never reached the router"
         ack.put(Clock(0, 0, 1_000_000).encode())  # "I act on tick 0", before any clock reached us
-        assert got_clock.wait(DEADLINE), "the stalled tick's clock never came again"
+        if before_wheel_2 is not None:
+            assert before_wheel_2.wait(DEADLINE), "the stalled tick's clock never came again"
         standins += slaves(ep, (2,))
         assert sim.wait() == 0, sim.lines
         token.undeclare()
@@ -377,6 +374,21 @@ def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zeno
         sim.kill()
         for s in standins:
             s.close()
+    return sim
+
+
+def test_lockstep_participantJoinsStalledTick_clockResentToIt(router: tuple[zenoh.Session, str], lane: str) -> None:
+    """A participant that names a tick whose clock went out before it listened (a restarted
+    master whose predecessor's ack is still on record) gets that clock again: no deadlock."""
+    seen: list[int] = []
+    got_clock = threading.Event()
+
+    def on_clock(c: Clock, ack: zenoh.Publisher) -> None:  # acts on every tick: acks the next one
+        seen.append(c.tick)
+        ack.put(Clock(c.tick + 1, c.stamp_ns + c.dt_ns, c.dt_ns).encode())
+        got_clock.set()
+
+    _join_stalled_tick(router, lane, "late", "0.05", on_clock, got_clock)
     assert seen[0] == 0 and set(range(50)) <= set(seen)
 
 
@@ -384,40 +396,16 @@ def test_lockstep_participantEverySeventhTick_heldOnEachOfThem(router: tuple[zen
     """A participant that acts every 7 ticks (not on the 10 ms clock's) gets the clock of each
     of its ticks and the sim waits there for its ack: on the C lane that barrier runs in C, and
     every tick still runs there."""
-    session, ep = router
-    standins = slaves(ep, (1, 3, 4))  # the sim stalls at tick 0 for wheel 2 while we join
-    sim = Sim(ep, "--duration", "0.3", "--on-missing", "exit", "--lockstep-timeout-ms", "30000", lane=lane)
-    key = CFG.key("clock", "sync", "p7")
     acted: list[int] = []
-    ack = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-    matched = threading.Event()
-    listener = ack.declare_matching_listener(lambda st: matched.set() if st.matching else None)
-    if ack.matching_status.matching:
-        matched.set()
     nxt = [0]
 
-    def on_clock(sample: zenoh.Sample) -> None:
-        c = Clock.decode(sample.payload.to_bytes())
+    def on_clock(c: Clock, ack: zenoh.Publisher) -> None:
         if c.tick == nxt[0]:  # ours: act, then name the next
             acted.append(c.tick)
             nxt[0] = c.tick + 7
             ack.put(Clock(nxt[0], nxt[0] * c.dt_ns, c.dt_ns).encode())
 
-    try:
-        standins[0].ticks_seen.wait(DEADLINE)
-        sub = session.declare_subscriber(CFG.key("clock"), on_clock)
-        token = session.liveliness().declare_token(key)
-        assert matched.wait(DEADLINE), "the sim's subscriber to acks never reached the router"
-        ack.put(Clock(0, 0, 1_000_000).encode())  # "I act on tick 0": the stalled one
-        standins += slaves(ep, (2,))
-        assert sim.wait() == 0, sim.lines
-        token.undeclare()
-        sub.undeclare()
-    finally:
-        listener.undeclare()  # type: ignore[no-untyped-call]
-        sim.kill()
-        for s in standins:
-            s.close()
+    sim = _join_stalled_tick(router, lane, "p7", "0.3", on_clock)
     assert acted == list(range(0, 300, 7)), acted  # held on every one of its ticks, none missed
     if lane == "zw":
         assert _ticks_in_c(sim) == (300, 300)
