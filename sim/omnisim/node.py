@@ -204,13 +204,15 @@ class SimNode:
         if sample.kind != zenoh.SampleKind.DELETE:
             with self._cond:
                 self._part_alive.add(name)
-                self._part_events.append((name, True))
+                if self._lane_acks:
+                    self._part_events.append((name, True))
                 self._cond.notify_all()
             self._ring()
             return
         with self._cond:
             self._part_alive.discard(name)
-            self._part_events.append((name, False))
+            if self._lane_acks:
+                self._part_events.append((name, False))
             if self._parts.pop(name, None) is not None:
                 self._cond.notify_all()
         self._ring()
@@ -297,8 +299,9 @@ class SimNode:
         self._ring()
 
     def _ring(self) -> None:
-        """Wake the lockstep loop blocked on the drive channel: an empty sample on a key no wheel
-        uses, delivered inside this session only (the lane's loop polls, it needs no bell)."""
+        """Wake the lockstep loop: blocked on the drive channel, with an empty sample on a key no
+        wheel uses, delivered inside this session only; in a wait of the lane that runs the
+        barrier, through its eventfd. (The lane's other loop polls: it needs no bell.)"""
         if self._lane_acks:
             with self._cond:
                 if self._lane_open:
