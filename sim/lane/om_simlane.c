@@ -730,18 +730,21 @@ int om_simlane_sync(om_simlane_t *l, const char *pattern, uint16_t clock_id, uin
     return 0;
 }
 
-/** Participant name's liveliness token came (alive 1) or went (0): SimNode._on_sync_token. A
- * participant gone is no longer waited for and forgets its ack (it acks afresh when back). */
+/** Participant name's liveliness token came (alive 1) or went (0), as SimNode._on_sync_token
+ * hears it. A participant gone is no longer waited for. Unlike the Python path it keeps its
+ * last ack: the tokens come here through the simulator's other session, so the first ack of a
+ * participant that left and came back (a tool that joins the barrier for each of its runs) can
+ * arrive before the news that it left, and must not be forgotten with it. Back, it is waited for
+ * on that ack's tick, which its next ack moves on. */
 void om_simlane_part(om_simlane_t *l, const char *name, int alive) {
     omsl_part_t *q = part_find(l, name, strlen(name), alive != 0);
     if (q == NULL) {
         return;
     }
-    if (alive != 0) {
-        q->alive = true;
-        return;
+    q->alive = alive != 0;
+    if (!q->alive && !q->has_next) {
+        q->used = false; /* neither alive nor acked: the slot is free */
     }
-    q->used = false; /* neither alive nor acked: the slot is free */
 }
 
 /** End the wait the lane's thread is in (or its next one) early: thread-safe, for the
