@@ -385,7 +385,7 @@ class Calibrator:
             self._state[msg.wheel - 1] = msg
             if self._recording:
                 self._states[msg.wheel - 1].append(
-                    _Sample(self.clock.now_ns(), msg.stamp_ns, msg.omega_measured, 0.0, 0.0, msg.position))
+                    _Sample(self._when(msg.stamp_ns), msg.stamp_ns, msg.omega_measured, 0.0, 0.0, msg.position))
 
     def _on_truth(self, sample: zenoh.Sample) -> None:
         try:
@@ -395,7 +395,13 @@ class Calibrator:
         with self._lock:
             self.truth_seen = True
             if self._recording:
-                self._truth.append(_Sample(self.clock.now_ns(), msg.stamp_ns, msg.vx, msg.vy, msg.omega))
+                self._truth.append(_Sample(self._when(msg.stamp_ns), msg.stamp_ns, msg.vx, msg.vy, msg.omega))
+
+    def _when(self, stamp_ns: int) -> int:
+        """The time a sample counts at: on sim time its own stamp (the slaves and the simulator
+        stamp on the same clock, and a sample that arrives late still falls in its window); on a
+        real robot its arrival on the calibrator's clock (a slave's clock is its own)."""
+        return stamp_ns if self.clock is self.sim_time else self.clock.now_ns()
 
     def close(self) -> None:
         for s in self._subs:
@@ -490,11 +496,13 @@ class Calibrator:
             self._truth = []
             self._recording = True
         t0 = self._run_for(wheel, command, settle_s + window_s)
+        # Still recording while the wheels come to rest: what the window's last periods sent may
+        # still be on its way (sampled on sim time, it lands in the window all the same).
+        self._run_for(None, 0.0, rest_s)
         with self._lock:
             self._recording = False
             states = list(self._states[wheel - 1])
             truth = list(self._truth)
-        self._run_for(None, 0.0, rest_s)
         lo, hi = t0 + int(settle_s * 1e9), t0 + int((settle_s + window_s) * 1e9)
         win = [s for s in states if lo <= s.t_ns <= hi]
         encoder = 0.0
