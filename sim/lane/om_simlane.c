@@ -614,6 +614,15 @@ int om_simlane_begin_publish(om_simlane_t *l, uint32_t tick, uint32_t answered, 
     return om_simlane_publish(l, tick, stamp_ns, counts, lockstep, mask);
 }
 
+/** One receive pass, waiting at most timeout_ms: keep-alives, reconnects, stale drives counted. */
+void om_simlane_poll(om_simlane_t *l, uint32_t timeout_ms) {
+    if (polls_all(l)) {
+        poll_all(l, timeout_ms);
+    } else if (zw_poll(&l->zs, zw_plat_now_ms(), timeout_ms) < 0) {
+        l->counters[C_LINK]++;
+    }
+}
+
 /**
  * Receive until every wheel in need (bit i = wheel i+1) answered the open tick, or timeout_ms
  * passed (0: take what is already there). Keeps the session alive and reconnects it.
@@ -629,11 +638,7 @@ uint32_t om_simlane_wait(om_simlane_t *l, uint32_t need, uint32_t timeout_ms) {
             break;
         }
         const uint32_t left = spent >= timeout_ms ? 0u : (uint32_t)(timeout_ms - spent);
-        if (polls_all(l)) {
-            poll_all(l, left);
-        } else if (zw_poll(&l->zs, now, left) < 0) {
-            l->counters[C_LINK]++;
-        }
+        om_simlane_poll(l, left);
         polled = true;
         now = zw_plat_now_ms();
     }
@@ -798,8 +803,6 @@ static void put_clock(om_simlane_t *l, uint32_t tick, int64_t stamp_ns, bool flu
     }
 }
 
-void om_simlane_poll(om_simlane_t *l, uint32_t timeout_ms);
-
 /* Wait for the open tick: every wheel in need answered and, with participants, none still
  * acting on it (its clock goes out the moment one comes to, if it had not). 0 when so, 1 after
  * timeout_ms, 2 when woken. */
@@ -828,11 +831,7 @@ static int wait_open(om_simlane_t *l, uint32_t need, uint32_t timeout_ms) {
             return 1;
         }
         const uint32_t left = spent >= timeout_ms ? 0u : (uint32_t)(timeout_ms - spent);
-        if (polls_all(l)) {
-            poll_all(l, left);
-        } else if (zw_poll(&l->zs, now, left) < 0) {
-            l->counters[C_LINK]++;
-        }
+        om_simlane_poll(l, left);
         now = zw_plat_now_ms();
     }
 }
@@ -916,15 +915,6 @@ int om_simlane_run(om_simlane_t *l, om_simstep_t *p, int64_t tick_abs, uint32_t 
         }
     }
     return 0;
-}
-
-/** One receive pass, waiting at most timeout_ms: keep-alives, reconnects, stale drives counted. */
-void om_simlane_poll(om_simlane_t *l, uint32_t timeout_ms) {
-    if (polls_all(l)) {
-        poll_all(l, timeout_ms);
-    } else if (zw_poll(&l->zs, zw_plat_now_ms(), timeout_ms) < 0) {
-        l->counters[C_LINK]++;
-    }
 }
 
 /**

@@ -206,7 +206,8 @@ class Lane:
             raise LaneError(f"cannot take the participants' acks on the lane ({pattern}, error {rc})")
 
     def part(self, name: str, alive: bool) -> None:
-        """Participant ``name``'s liveliness token came or went (gone: its ack is forgotten)."""
+        """Participant ``name``'s liveliness token came or went (gone: not waited for; its last
+        ack is kept, see om_simlane_part)."""
         self._lib.om_simlane_part(self._l, name.encode(), int(alive))
 
     def wake(self) -> None:

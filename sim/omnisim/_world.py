@@ -167,6 +167,9 @@ class World:
             self._omega, self._angle = self._c.omega, self._c.angle  # type: ignore[assignment]
             self._volts_frac, self._on = self._c.volts, self._c.on  # type: ignore[assignment]
             self._c.encoders([e.constants() for e in self._enc], self.dt)
+        # Whole ticks may run in C (begin_c_ticks) with the C step and noise-free encoders: the
+        # noise is drawn from Python's random generator.
+        self._c_ticks = self._c is not None and not any(e.noisy for e in self._enc)
         self._sample_encoders()
 
     def _c_constants(self) -> None:
@@ -234,13 +237,13 @@ class World:
     def c_ticks(self) -> bool:
         """Whether whole ticks may run in C (``begin_c_ticks``): the C step, and encoders that
         draw no noise (the random generator is Python's)."""
-        return self._c is not None and not any(e.noisy for e in self._enc)
+        return self._c_ticks
 
     def begin_c_ticks(self, max_ticks: int) -> tuple[Any, Any]:
         """Before ticks run in C (om_simlane_run): the step's parameters (a ctypes reference)
         and a buffer for ``max_ticks`` ticks of chassis speeds; the encoders' counts are handed
         to the C sampler. Call ``end_c_ticks`` after."""
-        assert self._c is not None and self.c_ticks, "no C ticks for this world"
+        assert self._c is not None and self._c_ticks, "no C ticks for this world"
         return self._c.begin_ticks([e.count for e in self._enc], max_ticks)
 
     def end_c_ticks(self, done: int) -> None:

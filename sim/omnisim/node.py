@@ -639,18 +639,27 @@ class SimNode:
         if end is not None:
             k = min(k, end - w.tick)
         k = max(k, 1)  # (each bound is at least 1 already: this tick is none of them)
-        step, chassis_v = w.begin_c_ticks(k)
-        done, rc = lane.run(step, chassis_v, w.tick, gone, w.dt_ns, self._acted_prev, False, k,
-                            int(_REPUBLISH_S * 1000))
-        w.end_c_ticks(done)
-        self.stats.c_ticks += done
-        if done:
-            self._acted_prev = False  # no participant acted on the ticks run
-        if rc < 0:
-            raise ValueError("a drive's duty is not finite, or the lane and the world disagree on the wheels")
+        rc = self._run_c(k, gone, False)
         if rc == 0 and w.tick % every == 0:
             self._publish_truth()
         return rc == 0
+
+    def _run_c(self, k: int, gone: int, resume: bool) -> int:
+        """Up to ``k`` ticks in C from the world's tick (``Lane.run``; ``resume``: that tick is
+        the one the last run left open), taken into the world and the counts; the run's status
+        (0 all ran, 1 or 2 the next tick is open). ValueError when the lane refused."""
+        w = self.world
+        lane = self._lane
+        assert lane is not None
+        step, chassis_v = w.begin_c_ticks(k)
+        done, rc = lane.run(step, chassis_v, w.tick, gone, w.dt_ns, self._acted_prev, resume, k,
+                            int(_REPUBLISH_S * 1000))
+        w.end_c_ticks(done)
+        self.stats.c_ticks += done
+        self._acted_prev = lane.acted()  # whether a participant acted on the last tick run
+        if rc < 0:
+            raise ValueError("a drive's duty is not finite, or the lane and the world disagree on the wheels")
+        return rc
 
     def _lane_sync_loop(self, end: int | None, every: int) -> int:
         """The lockstep loop when the lane runs the participants' barrier too (``_lane_acks``):
@@ -665,7 +674,6 @@ class SimNode:
         bound = w.bind_drives(*lane.drive_arrays())
         assert bound, "the lane runs the barrier with the C step only"
         cond = self._cond
-        slice_ms = int(_REPUBLISH_S * 1000)
         resume = False
         stall: list[float] | None = None  # the tick that stands: [next re-send, deadline] (monotonic s)
         try:
@@ -679,15 +687,10 @@ class SimNode:
                 k = min(every - w.tick % every, _C_TICKS_MAX)
                 if end is not None:
                     k = min(k, end - w.tick)
-                step, chassis_v = w.begin_c_ticks(k)
-                done, rc = lane.run(step, chassis_v, w.tick, gone, w.dt_ns, self._acted_prev, resume, k, slice_ms)
-                w.end_c_ticks(done)
-                self.stats.c_ticks += done
-                self._acted_prev = lane.acted()
-                if rc < 0:
-                    raise ValueError("a drive's duty is not finite, or the lane and the world disagree on the wheels")
+                before = w.tick
+                rc = self._run_c(k, gone, resume)
                 resume = rc > 0  # the next tick is open: its run resumes it
-                if done:
+                if w.tick != before:
                     stall = None
                 if rc == 0:
                     if w.tick % every == 0:
@@ -701,7 +704,8 @@ class SimNode:
                 stall[0] = now + _REPUBLISH_S
                 tick = w.tick & _TICK_MASK
                 need = lane.full & ~gone
-                waiting = [i for i in range(lane.n) if (need & ~lane.wait(need, 0)) >> i & 1]
+                late = need & ~lane.wait(need, 0)
+                waiting = [i for i in range(lane.n) if late >> i & 1]
                 pending = lane.pending(tick)
                 if now >= stall[1]:
                     self._report_missing(tick, waiting, pending)
