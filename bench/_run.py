@@ -43,6 +43,7 @@ import zenoh  # noqa: E402
 
 import _results  # noqa: E402
 import _serial  # noqa: E402
+from _ros2 import ros2_faces  # noqa: E402
 from _firmware import firmware, qemu_session_open, qemu_setpoint_latency, slave_step  # noqa: E402
 from _results import row  # noqa: E402
 import _zenoh_rtt as rtt  # noqa: E402
@@ -549,6 +550,7 @@ def main() -> int:
             ("slave setpoint->state", lambda: slave_setpoint_to_state(2 if q else 10)),
             ("session open", lambda: session_open(tmp, 50 if q else 250)),
             ("ROS 2 face", lambda: ros_face_cost(300 if q else 3000)),
+            ("ROS 2 faces", lambda: ros2_faces(row, tmp, 12 if q else 80)),
             ("master 100 Hz + CPU", lambda: realtime_run(tmp, 100, 3 if q else 15, cpu=True)),
             ("master 1 kHz", lambda: realtime_run(tmp, 1000, 3 if q else 10, cpu=False)),
             ("lockstep RTF", lambda: lockstep_rtf(tmp, 2 if q else 8)),

@@ -77,6 +77,22 @@ def test_install_clientModeRobot_hasRouterUnit(tmp_path: Path) -> None:
     _verify(sorted(unit_dir.iterdir()))
 
 
+def test_install_ros2Dds_aUnitForTheRos2Node_afterTheMaster(tmp_path: Path) -> None:
+    """[ros2] rmw = "dds": omnirt ros2-node from the ROS 2 environment comes back with the robot."""
+    robot = tmp_path / "seed.toml"
+    robot.write_text((ROBOTS / "seed-sim.toml").read_text() + '\n[ros2]\nenabled = true\nrmw = "dds"\n')
+    r = _cli("install", robot, "--root", tmp_path, "--user", "root")
+    assert r.returncode == 0, r.stderr
+    unit_dir = tmp_path / "etc" / "systemd" / "system"
+    node = _unit(unit_dir / "omnirt-ros2-node-seed.service")
+    assert node["Service"]["ExecStart"] == (f"{ROOT / '.venv-ros2' / 'bin' / 'omnirt'} ros2-node --robot "
+                                            "/etc/omnirt/seed.toml --connect tcp/127.0.0.1:7447")
+    assert "omnirt-master-seed.service" in node["Unit"]["After"].split()
+    assert node["Service"]["Restart"] == "on-failure"
+    assert "omnirt-ros2-node-seed.service" in _unit(unit_dir / "omnirt-seed.target")["Unit"]["Wants"].split()
+    _verify(sorted(unit_dir.iterdir()))
+
+
 def test_install_mcuRobot_noSlaveUnits_aSerialRouterForItsBoard(tmp_path: Path) -> None:
     r = _cli("install", ROBOTS / "seed.toml", "--root", tmp_path, "--user", "root")
     assert r.returncode == 0, r.stderr

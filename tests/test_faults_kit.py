@@ -50,11 +50,13 @@ class FaultRig:
     """Deployment + recording session; a context manager that always brings everything down."""
 
     def __init__(self, work: Path, *, client: bool, edit: Callable[[str], str] | None = None,
-                 sim_lane: bool | None = None) -> None:
+                 sim_lane: bool | None = None, sim_speed: float | None = None) -> None:
         """sim_lane: as deploy.up's (None: the slaves join the sim's lane when it is built); a test
-        that watches or forges the sim's encoders and drives on a router needs False."""
+        that watches or forges the sim's encoders and drives on a router needs False. sim_speed:
+        the lockstep's pace (None: flat out)."""
         self.work = work
         self.sim_lane = sim_lane
+        self.sim_speed = sim_speed
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         edits = [f for f in (client_mode(self.port) if client else None, edit) if f is not None]
@@ -72,7 +74,7 @@ class FaultRig:
     def __enter__(self) -> "FaultRig":
         try:
             self.dep = deploy.up(self.cfg_path, sim=True, run_dir=self.work / "run",
-                                 wait_healthy_s=UP_TIMEOUT_S, sim_lane=self.sim_lane)
+                                 wait_healthy_s=UP_TIMEOUT_S, sim_lane=self.sim_lane, sim_speed=self.sim_speed)
             self.open_session()
         except BaseException:
             self.__exit__()

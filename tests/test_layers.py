@@ -124,7 +124,7 @@ LAYERS: list[set[str]] = [
     {"security", "zconf", "timesource", "boards", "_args", "_edits", "_tuneplot"},
     {"door", "router", "supervisor", "ros2", "qemu_link"},
     {"master", "drive", "teleop", "wheel_test", "calibrate", "characterize", "monitor", "bus", "qemu_bridge", "demo",
-     "deploy"},
+     "deploy", "ros2_node"},
     {"cli", "__init__"},
 ]
 

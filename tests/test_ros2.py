@@ -92,10 +92,14 @@ def test_cmdVel_decodes_handBuiltTwistAndTwistStamped_badOnesRefused() -> None:
 
 
 def test_config_ros2_offByDefault_badValuesNameTheField(tmp_path: Path) -> None:
-    assert not load_robot(SEED_SIM).ros2.enabled
+    r = load_robot(SEED_SIM).ros2
+    assert not r.enabled and (r.rmw, r.distro, r.cmd_vel_type, r.discovery_range) == ("zenoh", "jazzy", "TwistStamped", "localhost")
     for edit, field in [("domain_id = 300", "ros2.domain_id"), ('namespace = "a b"', "ros2.namespace"),
                         ("pose_covariance_diagonal = [1, 2]", "ros2.pose_covariance_diagonal"),
-                        ("odom_hz = 0", "ros2.odom_hz"), ("colour = 1", "ros2.colour")]:
+                        ("odom_hz = 0", "ros2.odom_hz"), ("colour = 1", "ros2.colour"),
+                        ('rmw = "cyclonedds"', "ros2.rmw"), ('distro = "iron"', "ros2.distro"),
+                        ('cmd_vel_type = "Twist3"', "ros2.cmd_vel_type"), ('discovery_range = "all"', "ros2.discovery_range"),
+                        ("clock_hz = 0", "ros2.clock_hz"), ("publish_clock = 1", "ros2.publish_clock")]:
         p = tmp_path / "r.toml"
         p.write_text(SEED_SIM.read_text() + f"\n[ros2]\nenabled = true\n{edit}\n")
         with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
@@ -193,3 +197,25 @@ def test_ros2_twistStampedDrivesTheRobot_odometryAgreesWithOmnirts(rig: FaultRig
         assert not [p for p, _ in heard.items() if p == b"from ros2"]
     finally:
         ros.close()  # type: ignore[no-untyped-call]
+
+
+def test_topics_listsTheRos2GraphOnTheRobotsRouter(rig: FaultRig) -> None:
+    """omnirt topics shows the ROS 2 topics it sees (rmw_zenoh's graph tokens): the master's face
+    and a ROS node of another machine signed in as the ros2 part."""
+    import subprocess
+    from conftest import OMNIRT
+    ros = zenoh.open(part_config(rig.cfg, "ros2", rig.endpoint))
+    try:
+        tok = ros.liveliness().declare_token(
+            f"@ros2_lv/0/{'cd' * 16}/0/4/MS/%/%/planner/%odom/nav_msgs::msg::dds_::Odometry_/{ODOM_HASH}/::,10:,:,:,,")
+        out = subprocess.run([*OMNIRT, "topics", "--robot", str(rig.cfg_path), "--seconds", "0.5"],
+                             capture_output=True, text=True, timeout=60)
+        tok.undeclare()  # type: ignore[no-untyped-call]
+    finally:
+        ros.close()  # type: ignore[no-untyped-call]
+    assert out.returncode == 0, out.stderr
+    rows = {tuple(line.split()[:2]): line.split()[2:] for line in out.stdout.splitlines() if line.startswith("  /")}
+    assert rows[("/odom", "nav_msgs/msg/Odometry")] == ["1", "1", "/omnirt_base,", "/planner"], out.stdout
+    assert rows[("/cmd_vel", "geometry_msgs/msg/TwistStamped")][:2] == ["0", "1"], out.stdout
+    assert rows[("/cmd_vel", "geometry_msgs/msg/Twist")][:2] == ["0", "1"], out.stdout
+    assert rows[("/joint_states", "sensor_msgs/msg/JointState")][:2] == ["1", "0"], out.stdout

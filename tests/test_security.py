@@ -11,6 +11,7 @@ own WheelStates; what reached a receiver from a monitor session subscribed to th
 from __future__ import annotations
 
 import dataclasses
+import json
 import threading
 from pathlib import Path
 from typing import Any
@@ -66,7 +67,8 @@ def test_acl_defaultDeny_eachBoardOnlyItsOwnWheels(tmp_path: Path) -> None:
     acl = acl_config(cfg)
     assert acl["enabled"] and acl["default_permission"] == "deny"
     users = {u for s in acl["subjects"] for u in s["usernames"]}
-    assert users == {user_of(cfg, p) for p in set(ROLE_KEYS) - {"board"} | {f"board-{b.name}" for b in cfg.boards}}
+    assert users == {user_of(cfg, p) for p in set(ROLE_KEYS) - {"board", "ros2-node"} | {f"board-{b.name}" for b in cfg.boards}}
+    # (ros2-node is a part only of a robot with [ros2] rmw = "dds": tests/test_ros2_dds.py)
     assert "seed.board-wheel1" in users  # robot-qualified: unique on a fleet's router
     w1 = role_keys(cfg, "board-wheel1")
     assert w1["pub"] == [cfg.keys.wheel_state(1), cfg.keys.board_state("wheel1"),
@@ -98,7 +100,7 @@ def test_credentials_fromAnExportedFile(tmp_path: Path, monkeypatch: pytest.Monk
     from omnirt.deploy._keys import export_part
     cfg = load_robot(robot_copy(tmp_path))
     want = read_password(keys_dir(cfg) / "teleop.pw")
-    out = export_part(cfg, "teleop", tmp_path / "teleop.toml")
+    out, = export_part(cfg, "teleop", tmp_path / "teleop.toml")
     monkeypatch.setenv("OMNIRT_CREDENTIALS", str(out))
     monkeypatch.setenv("OMNIRT_KEYS", str(tmp_path / "elsewhere"))  # the laptop has no keys folder
     assert credentials(cfg, "teleop") == Credentials("seed.teleop", want)
@@ -326,3 +328,24 @@ def test_tls_laptopWithExportedCertificate_drivesTheRobot_othersRefused(
             moved = rig.truth.snapshot()[-1].x - x0  # type: ignore[attr-defined]
         print(f"driven over TLS: {moved:.3f} m in 2 s at 0.3 m/s")
         assert 0.4 < moved < 0.65, moved  # ≈ 0.6 m less the ramp up; nothing else drives it
+
+
+def test_ros2Export_writesTheSessionConfigRmwZenohReads_tlsFilesBeside(tmp_path: Path) -> None:
+    """keys --for ros2 --export: the JSON5 session config (ZENOH_SESSION_CONFIG_URI) eclipse-zenoh
+    loads as is, with the ros2 part's sign-in, and for a robot whose Wi-Fi is TLS-only, the TLS
+    endpoint with mutual TLS and its PEM files."""
+    from omnirt.deploy._keys import export_part
+    seed = ROOT / "deploy" / "robots" / "seed.toml"
+    cfg = load_robot(robot_copy(tmp_path, src=seed, edit=lambda t: t + "\n[ros2]\nenabled = true\n"))
+    files = export_part(cfg, "ros2", tmp_path / "ros2.toml", host="robot.local")
+    conf_file = files[1]
+    assert conf_file.suffix == ".json5" and [f.name for f in files[2:]] == ["ros2-ca.pem", "ros2-cert.pem", "ros2-key.pem"]
+    assert all(f.stat().st_mode & 0o777 == 0o600 for f in files)
+    conf = zenoh.Config.from_file(str(conf_file))  # as rmw_zenoh loads it
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tls/robot.local:7447"]
+    assert json.loads(conf.get_json("mode")) == "client"
+    assert json.loads(conf.get_json("transport/auth/usrpwd/user")) == "seed.ros2"
+    assert json.loads(conf.get_json("transport/auth/usrpwd/password")) == read_password(keys_dir(cfg) / "ros2.pw")
+    assert json.loads(conf.get_json("transport/link/tls/enable_mtls")) is True
+    assert json.loads(conf.get_json("transport/link/tls/root_ca_certificate")) == str(files[2].resolve())
+    assert "BEGIN CERTIFICATE" in files[3].read_text()

@@ -231,6 +231,21 @@ def main_echo(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _print_ros_graph(cfg: RobotConfig, graph: list[Any]) -> None:
+    """The ROS 2 topics of the robot's domain, from rmw_zenoh's graph tokens on its router."""
+    print(f"ROS 2 graph on the robot's router (rmw_zenoh, domain {cfg.ros2.domain_id}, {cfg.ros2.distro}):")
+    if not graph:
+        print("  (no ROS 2 topics)")
+    else:
+        width = max(len(g.topic) for g in graph)
+        twidth = max(len(g.ros_type) for g in graph)
+        print(f"  {'topic':{width}}  {'type':{twidth}}  pubs  subs  nodes")
+        for g in graph:
+            print(f"  {g.topic:{width}}  {g.ros_type:{twidth}}  {g.publishers:4d}  {g.subscribers:4d}  "
+                  f"{', '.join(sorted(g.nodes or ()))}")
+    print()
+
+
 def main_topics(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="omnirt topics", description="List what is being published on the robot's keys.")
     _common(ap)
@@ -243,6 +258,7 @@ def main_topics(argv: list[str] | None = None) -> int:
     if isinstance(opened, int):
         return opened
     cfg, session = opened
+    graph: list[Any] | None = None
     with session:
         lst = _Listener(session, cfg, "**")
         t0 = time.monotonic()
@@ -251,6 +267,12 @@ def main_topics(argv: list[str] | None = None) -> int:
         lst.close()
         with lst.lock:
             stats = dict(lst.stats)
+        if cfg.ros2.enabled and cfg.ros2.rmw == "zenoh":
+            from .ros2 import ros_graph
+            graph = ros_graph([str(r.ok.key_expr) for r in session.liveliness().get(
+                f"@ros2_lv/{cfg.ros2.domain_id}/**", timeout=2.0) if r.ok is not None])
+    if graph is not None:
+        _print_ros_graph(cfg, graph)
     if not stats:
         print(f"nothing published under {cfg.prefix}/{cfg.name}/ in {args.seconds:g} s: is the robot up?")
         return 1

@@ -23,6 +23,7 @@ _COMMANDS: dict[str, tuple[str, str, str]] = {
     "wheel-test": ("omnirt.wheel_test", "main", "spin one wheel (open or closed loop) and print what its encoder saw"),
     "characterize": ("omnirt.characterize", "main", "fit each wheel's motor model, derive the gains, write them"),
     "monitor": ("omnirt.monitor", "main", "live monitoring in rerun"),
+    "ros2-node": ("omnirt.ros2_node", "main", "the robot on ROS 2's DDS: an rclpy node for cmd_vel, odom, tf, joint_states"),
     "router": ("omnirt.router", "main", "a bare Zenoh router (serial/ locators: the serial router) for boards and fleets"),
     "qemu-bridge": ("omnirt.qemu_bridge", "main", "join a firmware image's wheels in QEMU to the simulator"),
     "deploy": ("omnirt.deploy", "main", "start/stop/check the whole set (same as deploy/omnirt-deploy)"),

@@ -473,7 +473,7 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
                              f"{deploy_command()} keys)")
 
     ro = top.sub("ros2")
-    ro.unknown({"enabled", "domain_id", "namespace", "node_name", "cmd_vel_topic", "odom_topic", "odom_frame",
+    ro.unknown({"enabled", "rmw", "distro", "cmd_vel_type", "discovery_range", "publish_clock", "clock_hz", "domain_id", "namespace", "node_name", "cmd_vel_topic", "odom_topic", "odom_frame",
                 "base_frame", "publish_tf", "odom_hz", "joint_states_hz", "pose_covariance_diagonal",
                 "twist_covariance_diagonal"})
 
@@ -489,7 +489,12 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
             raise ro.err(key, f"must have 6 entries (x, y, z, roll, pitch, yaw), got {len(d)}")
         return d
     ros2 = Ros2Config(
-        enabled=ro.bool_("enabled", False), domain_id=ro.int_("domain_id", 0, lo=0, hi=232),
+        enabled=ro.bool_("enabled", False), rmw=ro.str_("rmw", "zenoh", choices=("zenoh", "dds")),
+        distro=ro.str_("distro", "jazzy", choices=("jazzy", "humble", "kilted")),
+        cmd_vel_type=ro.str_("cmd_vel_type", "TwistStamped", choices=("TwistStamped", "Twist")),
+        discovery_range=ro.str_("discovery_range", "localhost", choices=("localhost", "subnet")),
+        publish_clock=ro.bool_("publish_clock", True), clock_hz=ro.num("clock_hz", 100.0, lo=1.0, hi=1000.0),
+        domain_id=ro.int_("domain_id", 0, lo=0, hi=232),
         namespace=ros_name("namespace", "", empty_ok=True), node_name=ros_name("node_name", "omnirt_base"),
         cmd_vel_topic=ros_name("cmd_vel_topic", "cmd_vel"), odom_topic=ros_name("odom_topic", "odom"),
         odom_frame=ros_name("odom_frame", "odom"), base_frame=ros_name("base_frame", "base_link"),

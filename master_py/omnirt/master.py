@@ -153,10 +153,10 @@ class Master:
                                                                    on_link_thread(self._on_participant))]
         self.ros: Any = None
         self.ros_step_ns = 0  # time the ROS face took in the newest control step
-        if cfg.ros2.enabled:
+        if cfg.ros2.enabled and cfg.ros2.rmw == "zenoh":  # rmw "dds": omnirt ros2-node carries it
             from .ros2 import RosFace
             self._ros_seq = 0
-            self.ros = RosFace(session, cfg, self._on_ros_twist, self._reject)
+            self.ros = RosFace(session, cfg, self._on_ros_twist, self._reject, lockstep=self._lockstep)
 
     # -- callbacks (Zenoh threads): decode, validate, store -----------------------------------
 

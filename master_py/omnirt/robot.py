@@ -164,8 +164,15 @@ class SecurityConfig:
 
 @dataclass(frozen=True)
 class Ros2Config:
-    """``[ros2]``: the master's ROS 2 face on rmw_zenoh's keys (omnirt.ros2, docs/ros2.md)."""
+    """``[ros2]``: the robot's ROS 2 face (omnirt.ros2, docs/ros2.md): on rmw_zenoh's keys in the
+    master (``rmw = "zenoh"``) or through ``omnirt ros2-node`` on ROS 2's DDS (``rmw = "dds"``)."""
     enabled: bool = False
+    rmw: str = "zenoh"  # "zenoh" | "dds"
+    distro: str = "jazzy"  # "jazzy" | "humble" | "kilted": rmw_zenoh's format (the zenoh face)
+    cmd_vel_type: str = "TwistStamped"  # the DDS node's cmd_vel type ("TwistStamped" | "Twist")
+    discovery_range: str = "localhost"  # the DDS node's ROS_AUTOMATIC_DISCOVERY_RANGE ("localhost" | "subnet")
+    publish_clock: bool = True  # /clock (rosgraph_msgs/Clock) from the simulator's clock, in lockstep
+    clock_hz: float = 100.0
     domain_id: int = 0
     namespace: str = ""
     node_name: str = "omnirt_base"

@@ -97,6 +97,13 @@ ROLE_KEYS: dict[str, dict[str, tuple[str, ...]]] = {
         "token": ("clock/sync/characterize",),
         "watch": ("**",),
     },
+    # omnirt ros2-node ([ros2] rmw = "dds"): a command source's and a monitor's rights.
+    "ros2-node": {
+        "pub": ("cmd/twist",),
+        "sub": ("**",),
+        "token": (),
+        "watch": ("**",),
+    },
 }
 
 _FLOWS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -164,7 +171,10 @@ def role_keys(cfg: RobotConfig, part: str) -> dict[str, list[str]]:
         return ros2_keys(cfg)
     if part not in ROLE_KEYS:
         raise KeyError(f"no role {part!r}")
-    return {verb: [cfg.keys.expand(t) for t in templates] for verb, templates in ROLE_KEYS[part].items()}
+    out = {verb: [cfg.keys.expand(t) for t in templates] for verb, templates in ROLE_KEYS[part].items()}
+    if part == "monitor" and cfg.ros2.enabled and cfg.ros2.rmw == "zenoh":
+        out["watch"].append(f"@ros2_lv/{cfg.ros2.domain_id}/**")  # omnirt topics lists the ROS 2 graph
+    return out
 
 
 def ros2_keys(cfg: RobotConfig) -> dict[str, list[str]]:
@@ -188,7 +198,7 @@ def parts_of(cfg: RobotConfig) -> list[str]:
     if any(b.serial for b in cfg.boards):
         parts.append("serial-router")
     if cfg.ros2.enabled:
-        parts.append("ros2")
+        parts.append("ros2" if cfg.ros2.rmw == "zenoh" else "ros2-node")
     return parts
 
 

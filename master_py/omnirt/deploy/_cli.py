@@ -152,7 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "exported certificate stop working)")
     p.add_argument("--for", dest="part", metavar="PART", help="with --export: the part to export (e.g. teleop)")
     p.add_argument("--export", type=Path, metavar="FILE", help="write PART's user and password to FILE (0600), "
-                   "and a TLS client certificate when the robot has a tls/ listener")
+                   "and a TLS client certificate when the robot has a tls/ listener; for ros2 also FILE's .json5, "
+                   "the session config rmw_zenoh reads (ZENOH_SESSION_CONFIG_URI)")
+    p.add_argument("--host", metavar="NAME", help="with --for ros2: the robot's address in the session config when it "
+                   "listens on a wildcard address (default: this machine's name)")
 
     p = sub.add_parser("firmware", help="build one board's MCU firmware and print its size and how to flash it")
     _config_args(p)
@@ -172,8 +175,15 @@ def _keys_cmd(args: argparse.Namespace) -> int:
             if args.export is None or args.part is None:
                 _err("keys: --for PART and --export FILE go together")
                 return EXIT_USAGE
-            out = _keys.export_part(cfg, args.part, args.export, args.dir)
+            files = _keys.export_part(cfg, args.part, args.export, args.dir, host=args.host)
+            out = files[0]
             tls = " and TLS client certificate" if _keys.has_tls(cfg) else ""
+            if args.part == "ros2":
+                print(f"the ROS 2 part's session config for rmw_zenoh written to {files[1]}, with "
+                      f"{', '.join(str(f) for f in files[2:]) or 'no TLS files (a tcp/ endpoint)'} (mode 0600). "
+                      f"Copy {'them' if len(files) > 2 else 'it'} to the ROS 2 machine and run there: export "
+                      f"RMW_IMPLEMENTATION=rmw_zenoh_cpp ZENOH_SESSION_CONFIG_URI={files[1].name}"
+                      f"{' (and fix the PEM paths in it)' if len(files) > 2 else ''}")
             print(f"{args.part}'s credentials{tls} for {cfg.name} written to {out} (mode 0600); copy it to "
                   f"the other machine, set OMNIRT_CREDENTIALS={out.name} there, and remove it here")
             return EXIT_OK
@@ -393,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
             venv_bin = args.venv / "bin" if args.venv else None
             tools = Tools(python=venv_bin / "python" if venv_bin else base.python,
                           omnirt=venv_bin / "omnirt" if venv_bin else base.omnirt,
-                          slave=args.slave_bin or base.slave, build_firmware=base.build_firmware)
+                          slave=args.slave_bin or base.slave, build_firmware=base.build_firmware, ros2=base.ros2)
             res = install(args.config, root=args.root, user=args.user, tools=tools, router=args.router)
             print(f"config  {res.config}")
             for u in res.units:

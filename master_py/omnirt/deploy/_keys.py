@@ -22,7 +22,7 @@ from pathlib import Path
 from ..config import RobotConfig
 from ..hints import deploy_command
 from ..keystore import KeyError_, check_private, keys_dir, read_password, write_private
-from ..security import parts_of, user_of
+from ..security import Credentials, parts_of, user_of
 
 __all__ = ["KeyError_", "keys_dir", "parts_of", "make_keys", "read_password", "export_part",
            "has_tls"]
@@ -74,8 +74,12 @@ def has_tls(cfg: RobotConfig) -> bool:
     return any(ep.startswith("tls/") for ep in (*cfg.zenoh.listen, *cfg.zenoh.connect))
 
 
-def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str | None = None) -> Path:
-    """Write ``part``'s user and password (``user = ...``, ``password = ...``) to ``out`` (0600)."""
+def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str | None = None,
+                host: str | None = None) -> list[Path]:
+    """Write ``part``'s user and password (``user = ...``, ``password = ...``) to ``out`` (0600),
+    with its TLS client identity when the robot has a TLS link. For ``ros2`` also the session
+    config rmw_zenoh reads (``out`` with the suffix .json5) and, for a TLS endpoint, its PEM files
+    beside it. Returns the files written, ``out`` first."""
     if part not in parts_of(cfg):
         raise KeyError_(f"--for {part}: not a part of {cfg.name} ({', '.join(parts_of(cfg))})")
     d = keys_dir(cfg, folder)
@@ -84,15 +88,34 @@ def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str
         raise KeyError_(f"{f}: no credentials yet: run {deploy_command()} keys {cfg.path} first")
     pw = read_password(f)
     path = Path(out)
+    written = [path]
     text = f'user = "{user_of(cfg, part)}"\npassword = "{pw}"\nrobot = "{cfg.name}"\n'
+    ident: tuple[str, str, str] | None = None
     if has_tls(cfg):
         from ._tls import client_identity, make_tls
         make_tls(cfg, d)
-        ca, cert, key = client_identity(cfg, d, part)
+        ident = client_identity(cfg, d, part)
+        ca, cert, key = ident
         text += ("\n# Mutual TLS with the robot's router: its CA, and this part's certificate and key.\n"
                  f'[tls]\nca = """\n{ca}"""\ncert = """\n{cert}"""\nkey = """\n{key}"""\n')
     write_private(path, text)
-    return path
+    if part == "ros2":
+        from ._ros2 import session_config, session_endpoint
+        try:
+            ep = session_endpoint(cfg, host)
+        except ValueError as e:
+            raise KeyError_(str(e)) from None
+        pems: tuple[Path, Path, Path] | None = None
+        if ep.startswith("tls/") and ident is not None:
+            pems = tuple(path.with_name(f"{path.stem}-{what}.pem") for what in ("ca", "cert", "key"))  # type: ignore[assignment]
+            assert pems is not None
+            for p, pem in zip(pems, ident):
+                write_private(p, pem)
+        conf = path.with_suffix(".json5")
+        write_private(conf, session_config(cfg, Credentials(user_of(cfg, part), pw), ep,
+                                           tuple(p.resolve() for p in pems) if pems else None))  # type: ignore[arg-type]
+        written += [conf, *(pems or ())]
+    return written
 
 
 def masked(pw: str) -> str:

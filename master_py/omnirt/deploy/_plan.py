@@ -18,7 +18,7 @@ from ._paths import Tools
 from ._qemu import QEMU_KIND, qemu_exe, qemu_paths
 
 __all__ = ["ProcessSpec", "Plan", "make_plan", "parse_endpoint", "local_endpoint", "STOP_ORDER",
-           "ROUTER_CHOICES", "board_processes", "sim_stands_in", "serial_router_argv", "on_serial_router", "process_name"]
+           "ROUTER_CHOICES", "ros2_node_process", "board_processes", "sim_stands_in", "serial_router_argv", "on_serial_router", "process_name"]
 
 _ENDPOINT_RE = re.compile(r"^tcp/(\[[0-9A-Fa-f:]+\]|[^:/\s\[\]#]+):(\d{1,5})(#iface=[A-Za-z0-9_.:-]{1,15})?$")
 
@@ -26,7 +26,7 @@ ROUTER_CHOICES = ("auto", "start", "external")
 
 # ``down`` stops kinds in this order: the master first (it sends zero setpoints on SIGTERM
 # while the slaves still listen), then the slaves, the simulator, the router last.
-STOP_ORDER = ("master", "slave", "sim", "router")
+STOP_ORDER = ("ros2", "master", "slave", "sim", "router")  # ros2: omnirt ros2-node, a command source
 
 
 @dataclass(frozen=True)
@@ -140,8 +140,18 @@ def make_plan(cfg: RobotConfig, cfg_path: Path, tools: Tools, *, sim: bool,
                                                *own, *pace, *faults)))
     # The simulator first when the slaves' sim HAL joins its router, else last, as before.
     procs.extend([*sims, *slaves] if hal else [*slaves, *qemus, *sims])
+    node = ros2_node_process(cfg, cfg_arg, tools, connect)
+    if node is not None:
+        procs.append(node)
     return Plan(robot=cfg.name, endpoint=ep, connect=connect,
                 owns_port=(z.mode == "router" and master) or start_router, processes=tuple(procs))
+
+
+def ros2_node_process(cfg: RobotConfig, cfg_arg: str, tools: Tools, connect: str) -> ProcessSpec | None:
+    """``omnirt ros2-node`` from the ROS 2 environment, for ``[ros2] rmw = "dds"`` (else None)."""
+    if not (cfg.ros2.enabled and cfg.ros2.rmw == "dds"):
+        return None
+    return ProcessSpec("ros2-node", "ros2", (str(tools.ros2), "ros2-node", "--robot", cfg_arg, "--connect", connect))
 
 
 def board_processes(cfg: RobotConfig, cfg_arg: str, tools: Tools, connect: str, *,

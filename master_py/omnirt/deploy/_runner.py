@@ -404,7 +404,8 @@ def up(cfg_path: Path | str, sim: bool = True, run_dir: Path | str | None = None
                            external_router_up=external_up, sim_speed=sim_speed, sim_listen=sim_listen,
                            sim_lane_listen=sim_lane_listen, run_dir=rdir,
                            master=master, sim_faults=sim_faults, sim_lifted=sim_lifted)
-    problems = tools.missing(need_slave=any(p.kind == "slave" for p in plan.processes))
+    problems = tools.missing(need_slave=any(p.kind == "slave" for p in plan.processes),
+                             need_ros2=any(p.kind == "ros2" for p in plan.processes))
     if problems:
         raise DeployError("cannot deploy, nothing started:\n  " + "\n  ".join(problems))
     if plan.owns_port and _proc.port_in_use(*plan.host_port):

@@ -14,7 +14,7 @@ from typing import Sequence
 from ._keys import keys_dir, make_keys
 from ..config import RobotConfig, load_robot
 from ._paths import Tools
-from ._plan import board_processes, on_serial_router, parse_endpoint, process_name, serial_router_argv
+from ._plan import board_processes, on_serial_router, parse_endpoint, process_name, ros2_node_process, serial_router_argv
 
 __all__ = ["InstallResult", "unit_names", "render_units", "install", "systemd_is_init"]
 
@@ -47,6 +47,8 @@ def unit_names(cfg: RobotConfig, router: bool) -> dict[str, str]:
         if b.kind == "linux":  # slave-<n> -> omnirt-slave-<r>-<n>, board-<x> -> omnirt-board-<r>-<x>
             kind, _, which = process_name(b).partition("-")
             names[process_name(b)] = f"omnirt-{kind}-{r}-{which}.service"
+    if cfg.ros2.enabled and cfg.ros2.rmw == "dds":
+        names["ros2-node"] = f"omnirt-ros2-node-{r}.service"
     return names
 
 
@@ -116,6 +118,9 @@ def render_units(cfg: RobotConfig, tools: Tools, config_path: Path, user: str | 
         what = (f"wheel {p.wheel} ({cfg.wheels[p.wheel - 1].name})" if p.name.startswith("slave-")
                 else f"board {p.name.removeprefix('board-')}, wheels {', '.join(map(str, p.wheels))}")
         units[names[p.name]] = service(f"omnirt slave of robot {cfg.name}, {what}", dep, p.argv)
+    node = ros2_node_process(cfg, str(config_path), tools, connect)
+    if node is not None:
+        units[names["ros2-node"]] = service(f"omnirt ROS 2 node of robot {cfg.name} (DDS)", dep, node.argv)
     members = [n for role, n in names.items() if role != "target"]
     units[target] = "\n".join([
         "[Unit]", f"Description=omnirt robot {cfg.name} (all its processes)",
@@ -148,7 +153,8 @@ def install(cfg_path: Path | str, root: Path | str | None = None, user: str | No
     if cfg.zenoh.mode == "client":
         parse_endpoint(cfg.zenoh.connect[0], "zenoh.connect[0]")
     prefix = Path(root) if root is not None else Path("/")
-    need = [tools.omnirt] + ([tools.python] if with_router else [])
+    need = [tools.omnirt] + ([tools.python] if with_router else []) + \
+        ([tools.ros2] if cfg.ros2.enabled and cfg.ros2.rmw == "dds" else [])
     if any(b.kind == "linux" for b in cfg.boards):
         need.append(tools.slave)
     missing = [str(p) for p in need if not (p.is_file() or (prefix / str(p).lstrip("/")).is_file())]
