@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Callable
 
 import zenoh
+from _cpus import cpu_s as _cpu_s
 
 from omnirt import deploy
 from omnirt import messages as M
@@ -31,15 +32,6 @@ from omnirt.zconf import part_config
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = ROOT / ".venv-ros2" / "bin" / "python"
-
-
-def _cpu_s(pid: int) -> float:
-    tick = os.sysconf("SC_CLK_TCK")
-    total = 0
-    for t in os.listdir(f"/proc/{pid}/task"):
-        f = Path(f"/proc/{pid}/task/{t}/stat").read_text().rsplit(")", 1)[1].split()
-        total += int(f[11]) + int(f[12])
-    return total / tick
 
 
 def _pcts(xs: list[float]) -> str:

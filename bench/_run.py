@@ -47,7 +47,7 @@ from _ros2 import ros2_faces  # noqa: E402
 from _firmware import firmware, qemu_session_open, qemu_setpoint_latency, slave_step  # noqa: E402
 from _results import row  # noqa: E402
 import _zenoh_rtt as rtt  # noqa: E402
-from _cpus import set_affinity  # noqa: E402
+from _cpus import cpu_s as _cpu_s, set_affinity  # noqa: E402
 from omnirt import deploy  # noqa: E402
 from omnirt import messages as M  # noqa: E402
 from omnirt.config import load_robot  # noqa: E402
@@ -236,16 +236,6 @@ def slave_setpoint_to_state(seconds: float) -> None:
 
 
 # -- 2/5. realtime deployment: master jitter and CPU ----------------------------------------------
-
-def _cpu_s(pid: int) -> float:
-    """CPU seconds (user + system) of every thread of ``pid`` so far."""
-    tick = os.sysconf("SC_CLK_TCK")
-    total = 0
-    for t in os.listdir(f"/proc/{pid}/task"):
-        f = Path(f"/proc/{pid}/task/{t}/stat").read_text().rsplit(")", 1)[1].split()
-        total += int(f[11]) + int(f[12])
-    return total / tick
-
 
 def _children() -> dict[int, str]:
     """This process's children that make up a rig, by role: sim, master, slaves (all four)."""

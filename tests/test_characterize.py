@@ -210,3 +210,28 @@ def test_deadMotor_onTheSim_refusedNothingWritten(tmp_path: Path) -> None:
     assert "3 rear_right" in r.stdout and "did not move at duty" in r.stdout, r.stdout
     assert "nothing written" in r.stderr
     assert path.read_text(encoding="utf-8") == text
+
+
+def test_rerunSeries_theFitAgainstItsData_asThePlotShowsIt(tmp_path: Path) -> None:
+    """--rerun FILE.rrd: per wheel the measured mean speed, the duty and the model's one-period
+    prediction (Fit.predict, what the PNG plots), at the reports' stamps on robot_time."""
+    from omnirt._tuneplot import plot_fits, rerun_fits
+    from test_monitor import read_rrd, rows
+    cfg = load_robot(SEED)
+    data = run_world(cfg, {1: 1.0, 2: 1.0}, Plan(), lifted=True)
+    fits: dict[int, Fit | str] = {1: fit_wheel([data[1]]), 2: "refused: a reason"}
+    rrd = tmp_path / "fit.rrd"
+    rerun_fits(str(rrd), cfg, data, fits)
+    plot_fits(tmp_path / "fit.png", cfg, data, fits)
+    assert (tmp_path / "fit.png").stat().st_size > 10_000
+    tab = read_rrd(rrd)
+    t, meas, pred = fits[1].predict(data[1])  # type: ignore[union-attr]
+    assert rows(tab, "/characterize/wheel/1/model", "Scalars:scalars") == [[p] for p in pred]
+    assert rows(tab, "/characterize/wheel/1/model", "robot_time") == [round(x * 1e9) for x in t]
+    assert rows(tab, "/characterize/wheel/1/measured", "Scalars:scalars")[:len(meas)] == [[v] for v in meas]
+    assert len(rows(tab, "/characterize/wheel/2/duty", "Scalars:scalars")) == len(data[2]) - 2
+    assert "/characterize/wheel/2/model" not in tab  # a refused fit has no model
+    # The prediction is the fit's: away from the input's jumps (which the fit leaves out) it is
+    # as close to the data as the fit's residual says.
+    errs = sorted(abs(a - b) for a, b in zip(meas, pred))
+    assert errs[len(errs) // 2] < 2 * fits[1].rms  # type: ignore[union-attr]

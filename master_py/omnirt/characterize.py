@@ -211,6 +211,9 @@ def _mean_fit(fits: list[Fit]) -> Fit:
                    r2=min(f.r2 for f in fits), rows=sum(f.rows for f in fits))
 
 
+RERUN_VIEWER = "rerun+http://127.0.0.1:9876/proxy"  # rerun's native viewer's default gRPC address
+
+
 def _parse(argv: list[str]) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="omnirt characterize", description=(
         "Fit each wheel's motor model (kS, kV, kA) from an open-loop ramp and steps, derive the "
@@ -229,6 +232,9 @@ def _parse(argv: list[str]) -> argparse.Namespace:
     ap.add_argument("--yes", action="store_true", help="write the gains without asking")
     ap.add_argument("--dry-run", action="store_true", help="measure and show the diff, never write")
     ap.add_argument("--plot", type=Path, metavar="FILE.png", help="also plot each wheel's data against its fitted model")
+    ap.add_argument("--rerun", nargs="?", const=RERUN_VIEWER, metavar="URL|FILE.rrd",
+                    help="and send the same series to a rerun viewer (default: the one on this machine, "
+                         f"{RERUN_VIEWER}; `omnirt monitor` or `rerun` opens one) or to an .rrd file")
     ap.add_argument("--wait", type=float, default=20.0, metavar="S", help="wall s to wait for the wheels (default 20)")
     return parse_with_robot(ap, argv)
 
@@ -308,10 +314,15 @@ def main(argv: list[str] | None = None) -> int:
         if "did not move" not in note:
             print(f"  wheel {n}: {note}")
     good = [f for f in fits.values() if isinstance(f, Fit)]
+    series = {n: samples(cfg, n, record[n]) for n in shares}
     if args.plot:
         from ._tuneplot import plot_fits
-        plot_fits(args.plot, cfg, {n: samples(cfg, n, record[n]) for n in shares}, fits)
+        plot_fits(args.plot, cfg, series, fits)
         print(f"plot: {args.plot}")
+    if args.rerun:
+        from ._tuneplot import rerun_fits
+        rerun_fits(args.rerun, cfg, series, fits)
+        print(f"rerun: the series sent to {args.rerun}")
     if len(good) != len(fits):
         print(f"{prog}: {len(fits) - len(good)} wheel(s) refused (above); nothing written", file=sys.stderr)
         return EXIT_FAILED

@@ -69,7 +69,8 @@ class Bridge:
         self.session = session
         self.lock = threading.Lock()
         self.received = 0
-        self.dropped = 0
+        self.dropped = 0  # cmd_vel a base cannot carry
+        self.bad_payloads = 0  # robot keys' payloads that did not decode
         self._cmd_seq = 0
         self._sim_ns: int | None = None  # newest sim time
         self._sim_seen = 0.0  # time.monotonic() of it
@@ -133,10 +134,21 @@ class Bridge:
     def _lockstep(self) -> bool:
         return self._sim_ns is not None and time.monotonic() - self._sim_seen < CLOCK_FRESH_NS / 1e9
 
-    def _on_clock(self, sample: zenoh.Sample) -> None:
+    def _decode(self, sample: zenoh.Sample, T: Any) -> Any:
+        """``T.decode`` of the payload; a bad one (None) is counted and, the first ten, logged."""
         try:
-            c = M.Clock.decode(sample.payload.to_bytes())
-        except M.DecodeError:
+            return T.decode(sample.payload.to_bytes())
+        except M.DecodeError as e:
+            with self.lock:
+                self.bad_payloads += 1
+                n = self.bad_payloads
+            if n <= 10:
+                log.warning("dropped %s: %s (%d so far)", sample.key_expr, e, n)
+            return None
+
+    def _on_clock(self, sample: zenoh.Sample) -> None:
+        c = self._decode(sample, M.Clock)
+        if c is None:
             return
         with self.lock:
             self._sim_ns = c.stamp_ns
@@ -147,9 +159,8 @@ class Bridge:
             self.pub_clock.publish(R.clock(self.kit, c.stamp_ns))
 
     def _on_odom(self, sample: zenoh.Sample) -> None:
-        try:
-            o = M.Odometry.decode(sample.payload.to_bytes())
-        except M.DecodeError:
+        o = self._decode(sample, M.Odometry)
+        if o is None:
             return
         with self.lock:
             due = self._odom_due.due(o.stamp_ns)
@@ -172,9 +183,8 @@ class Bridge:
             self.pub_joints.publish(R.joint_state(self.kit, self._names, joints, stamp))
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        try:
-            s = M.WheelState.decode(sample.payload.to_bytes())
-        except M.DecodeError:
+        s = self._decode(sample, M.WheelState)
+        if s is None:
             return
         with self.lock:
             self._states[s.wheel] = s

@@ -74,6 +74,22 @@ class Fit:
     def time_constant_s(self) -> float:
         return self.ka / self.kv
 
+    def predict(self, segment: Sequence[Sample]) -> tuple[list[float], list[float], list[float]]:
+        """The fit against its data: for each report period k of ``segment`` after the first, its
+        end time (s), the measured mean speed, and the model's one-period prediction from period
+        k-1 (the recursion the fit minimised, with each period's own length): (t, measured,
+        predicted), rad/s."""
+        v = [(b.position - a.position) / (b.t - a.t) for a, b in zip(segment, segment[1:])]
+        t, meas, pred = [], [], []
+        for k in range(1, len(v)):
+            dt = segment[k + 1].t - segment[k].t
+            a = math.exp(-dt * self.kv / self.ka)
+            sgn = 1.0 if v[k - 1] > 0 else -1.0 if v[k - 1] < 0 else 0.0
+            t.append(segment[k + 1].t)
+            meas.append(v[k])
+            pred.append(a * v[k - 1] + (1 - a) / self.kv * (segment[k + 1].duty - self.ks * sgn))
+        return t, meas, pred
+
 
 def _rows(segment: Sequence[Sample]) -> tuple[list[list[float]], list[float], list[float]]:
     """Regression rows of a run of reports in time order: [v_k, u, sgn] -> v_{k+1}, and each

@@ -112,6 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wheel", type=int, action="append", metavar="N", help="with --lifted: only wheel N (repeatable)")
     p.add_argument("--bandwidth", type=float, metavar="HZ", help="closed-loop bandwidth for the PI gains (default 7)")
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="also plot the data against the fitted models")
+    p.add_argument("--rerun", nargs="?", const="", metavar="URL|FILE.rrd",
+                   help="and send the same series to a rerun viewer (default: this machine's) or an .rrd file")
 
     p = sub.add_parser("status", help="processes and wheel health; non-zero exit when anything is down")
     _run_dir_args(p, positional=True)
@@ -227,6 +229,7 @@ def _characterize_cmd(args: argparse.Namespace) -> int:
     argv += [a for n in args.wheel or [] for a in ("--wheel", str(n))]
     argv += ["--bandwidth", str(args.bandwidth)] if args.bandwidth is not None else []
     argv += ["--plot", str(args.plot)] if args.plot else []
+    argv += (["--rerun", args.rerun] if args.rerun else ["--rerun"]) if args.rerun is not None else []
     if args.qemu and args.sim:
         # The firmware in QEMU runs the derived file's loop (its rates and its 200 Hz wheel loop,
         # deploy/_qemu.py): characterize that robot, at the report rate its emulated UART carries,
