@@ -400,6 +400,32 @@ def characterize_fit(tmp: Path) -> None:
         f"{wall / len(cfg.wheels):.1f} s", f"{wall:.0f} s for {len(cfg.wheels)} wheels, flat out")
 
 
+def characterize_qemu(tmp: Path, runs: int) -> None:
+    """``omnirt-deploy characterize --sim --qemu --lifted --wheel 1``: the seed robot's own firmware
+    in QEMU (50 Hz reports over the emulated UART, its 200 Hz wheel loop), ``runs`` times: each
+    fitted constant against the simulator's analytical one, or the refusal."""
+    from test_characterize import analytical
+    seed = ROOT / "deploy" / "robots" / "seed.toml"
+    truth = analytical(load_robot(seed))
+    got: list[str] = []
+    fitted = 0
+    t0 = time.monotonic()
+    for k in range(runs):
+        r = subprocess.run([str(ROOT / "deploy" / "omnirt-deploy"), "characterize", "--robot", str(seed), "--sim", "--qemu",
+                            "--lifted", "--wheel", "1", "--run-dir", str(tmp / f"run-qemu-{k}")],
+                           capture_output=True, text=True, check=False, timeout=600)
+        line = next((ln.split() for ln in r.stdout.splitlines() if ln.startswith("1 ")), None)
+        if line is None:
+            got.append(f"failed (exit {r.returncode})")
+        elif line[2] == "refused:":
+            got.append("refused (" + " ".join(line[3:])[:60] + "…)")
+        else:
+            fitted += 1
+            got.append(" / ".join(f"{(float(line[i]) / want - 1) * 100:+.1f} %" for i, want in ((2, truth[0]), (3, truth[1]), (4, truth[2]))))
+    row(f"characterize on the firmware in QEMU, wheel 1 lifted: kS / kV / kA against analytical, {runs} runs",
+        "; ".join(got), f"{fitted} of {runs} fitted; {(time.monotonic() - t0) / runs:.0f} s a run")
+
+
 def idle_cost(tmp: Path, seconds: float) -> None:
     """The simulated robot standing still at real time (up --sim, --speed 1): CPU of the master
     and of the sim, with the sim's traffic through the master's router, on the sim's own router,
@@ -546,6 +572,7 @@ def main() -> int:
             ("lockstep RTF", lambda: lockstep_rtf(tmp, 2 if q else 8)),
             ("idle cost at 1x", lambda: idle_cost(tmp, 3 if q else 10)),
             ("characterize", lambda: characterize_fit(tmp)),
+            ("characterize qemu", lambda: characterize_qemu(tmp, 1 if q else 5)),
             ("monitor at rest", lambda: monitor_at_rest(tmp, 15 if q else 120, 15 if q else 60)),
             ("firmware", firmware),
             ("qemu session open", lambda: qemu_session_open(tmp, 2 if q else 5)),
@@ -555,7 +582,7 @@ def main() -> int:
             ("slave step", slave_step),
         ]
         order = [name for name, _ in steps]  # the file's row order, whatever this run skips
-        skip = ({"firmware", "qemu session open", "qemu setpoint latency"} if args.skip_firmware else set()) | \
+        skip = ({"firmware", "qemu session open", "qemu setpoint latency", "characterize qemu"} if args.skip_firmware else set()) | \
             ({"slave step"} if args.skip_step else set())
         steps = [(name, fn) for name, fn in steps if name not in skip]
         if args.only is not None:

@@ -235,3 +235,19 @@ def test_rerunSeries_theFitAgainstItsData_asThePlotShowsIt(tmp_path: Path) -> No
     # as close to the data as the fit's residual says.
     errs = sorted(abs(a - b) for a, b in zip(meas, pred))
     assert errs[len(errs) // 2] < 2 * fits[1].rms  # type: ignore[union-attr]
+
+
+def test_deployCharacterize_onAFreshMachine_makesTheCredentialsItSignsInWith(tmp_path: Path) -> None:
+    """No keys yet (a new user's first command): `omnirt-deploy characterize --sim` makes them, as
+    `up` does, before the tool signs in (it used to exit 2: "no credentials for robot seed")."""
+    import os
+    from rig import free_port
+    path = tmp_path / "seed-sim.toml"
+    path.write_text(SEED.read_text(encoding="utf-8").replace("127.0.0.1:7447", f"127.0.0.1:{free_port()}"))
+    env = {**os.environ, "OMNIRT_KEYS": str(tmp_path / "keys")}  # empty: nothing made yet
+    r = subprocess.run([str(ROOT / "deploy" / "omnirt-deploy"), "characterize", "--robot", str(path), "--sim",
+                        "--lifted", "--wheel", "1", "--dry-run", "--run-dir", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "security: made credentials for" in r.stdout + r.stderr and "dry run: not written" in r.stdout
+    assert (tmp_path / "keys" / "seed" / "characterize.pw").exists()

@@ -63,3 +63,21 @@ def test_upQemu_withoutSim_orWithoutFirmwareBoards_refusedNothingStarted(tmp_pat
     r = _run(DEPLOY, "up", str(linux), "--sim", "--qemu", "--run-dir", str(tmp_path / "b"))
     assert r.returncode == 1 and "has none" in r.stderr, r.stderr
     assert not (tmp_path / "b" / "deploy.json").exists()
+
+
+def test_characterizeQemu_theFirmwaresWheelFitted_kvAndKsAgainstTheMotor(tmp_path: Path) -> None:
+    """Issue 31: `omnirt-deploy characterize --sim --qemu --lifted --wheel 1`, the seed board's own
+    firmware in QEMU end to end (50 Hz reports over the emulated UART): kV within 3 % and kS within
+    20 % of the simulator's analytical values. kA is not held: 20 ms report periods against a
+    14 ms time constant, with the bridge's timing, resolve it only roughly (docs/tuning.md)."""
+    from test_characterize import analytical
+    port = free_port()
+    robot = robot_copy(tmp_path, src=SEED, edit=lambda t: t.replace(":7447", f":{port}"))
+    r = _run(DEPLOY, "characterize", "--robot", str(robot), "--sim", "--qemu", "--lifted", "--wheel", "1",
+             "--run-dir", str(tmp_path / "run"), timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "nothing is written to the robot file" in r.stdout + r.stderr
+    line = next(ln.split() for ln in r.stdout.splitlines() if ln.startswith("1 "))
+    ks, kv = float(line[2]), float(line[3])
+    want_ks, want_kv, _ = analytical(load_robot(SEED))
+    assert abs(kv / want_kv - 1) <= 0.03 and abs(ks / want_ks - 1) <= 0.20, (line, want_ks, want_kv)

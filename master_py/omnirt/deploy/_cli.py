@@ -263,6 +263,12 @@ def _in_masters_place(args: argparse.Namespace, tool: str, tool_args: list[str],
     argv = [str(tools.omnirt), tool, "--robot", str(robot or args.config), *tool_args]
     rdir = args.run_dir if args.run_dir is not None else default_run_dir(cfg.name)
     _runner.refuse_running(rdir)  # the master must not run: the tool takes its place
+    if cfg.security.enabled:  # the tool signs in before up runs: the credentials first, as up makes them
+        from ._keys import make_keys
+        keys = make_keys(cfg)
+        if keys.created:
+            _log(f"security: made credentials for {', '.join(keys.created)} in {keys.folder} "
+                 f"({deploy_command()} keys ROBOT.toml --rotate replaces them)")
     proc = subprocess.Popen(argv)  # the terminal's: it asks the operator and prints the diff
     dep = None
     try:
