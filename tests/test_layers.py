@@ -120,7 +120,7 @@ def test_roleKeys_areKeysOfTheSchema() -> None:
 # master_py's modules, lowest first: a module may import from its own layer or below, never above.
 LAYERS: list[set[str]] = [
     {"messages", "keys", "hints", "_tomledit", "_signals", "py.typed"},
-    {"robot", "config", "kinematics", "odometry", "control", "trajectory", "keystore", "sysid"},
+    {"robot", "config", "kinematics", "odometry", "fusion", "control", "trajectory", "keystore", "sysid"},
     {"security", "zconf", "timesource", "boards", "_args", "_edits", "_tuneplot"},
     {"door", "router", "supervisor", "ros2", "qemu_link"},
     {"master", "drive", "teleop", "wheel_test", "calibrate", "characterize", "monitor", "bus", "qemu_bridge", "demo",

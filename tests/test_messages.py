@@ -60,7 +60,7 @@ ALL = sorted(m.MESSAGES)
 
 def test_schema_lists_every_design_message() -> None:
     assert set(ALL) == {"Twist", "Polar", "WheelSetpoint", "WheelState", "WheelTest", "WheelConfig", "Odometry",
-                        "Status", "SimEncoder", "SimDrive", "Clock", "BoardSetpoint", "BoardState"}
+                        "Status", "SimEncoder", "SimDrive", "Clock", "BoardSetpoint", "BoardState", "Imu"}
 
 
 def test_generated_files_are_fresh() -> None:

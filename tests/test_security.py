@@ -68,10 +68,10 @@ def test_acl_defaultDeny_eachBoardOnlyItsOwnWheels(tmp_path: Path) -> None:
     assert acl["enabled"] and acl["default_permission"] == "deny"
     users = {u for s in acl["subjects"] for u in s["usernames"]}
     assert users == {user_of(cfg, p) for p in set(ROLE_KEYS) - {"board", "ros2-node"} | {f"board-{b.name}" for b in cfg.boards}}
-    # (ros2-node is a part only of a robot with [ros2] rmw = "dds": tests/test_ros2_dds.py)
+    # (ros2-node is a part only of a robot with [ros2] rmw = "dds": tests/test_ros2_e2e.py)
     assert "seed.board-wheel1" in users  # robot-qualified: unique on a fleet's router
     w1 = role_keys(cfg, "board-wheel1")
-    assert w1["pub"] == [cfg.keys.wheel_state(1), cfg.keys.board_state("wheel1"),
+    assert w1["pub"] == [cfg.keys.wheel_state(1), cfg.keys.board_state("wheel1"), cfg.keys.board_imu("wheel1"),
                          cfg.keys.sim_drive(1)]
     assert cfg.keys.wheel_setpoint(1) in w1["sub"] and cfg.keys.wheel_setpoint(2) not in w1["sub"]
     everything = [k for keys in w1.values() for k in keys]

@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, TypeVar
 from . import messages as M
 from .hints import deploy_command
 from .robot import (_SERIAL_RE, _WILDCARD_HOSTS, BoardConfig, ChassisConfig, ConfigError, LimitsConfig,
-                    MotorConfig, PidConfig, RatesConfig, RobotConfig, Ros2Config, SecurityConfig, SimConfig,
+                    ImuConfig, MotorConfig, PidConfig, RatesConfig, RobotConfig, Ros2Config, SecurityConfig, SimConfig,
                     TimeoutsConfig, WheelSpec, ZenohConfig, _reached_by_loopback, interface_address,
                     local_endpoint, split_endpoint)
 
@@ -171,6 +171,41 @@ class _Reader:
 _ROS_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 
 
+def _imu(top: "_Reader", file: str, boards: tuple[BoardConfig, ...]) -> ImuConfig:
+    """``[imu]``: the source, the mounting, the chip's range and the noise figures."""
+    im = top.sub("imu")
+    im.unknown({"source", "board", "rotation_deg", "rate_hz", "gyro_range", "accel_range", "gyro_noise",
+                "gyro_bias_walk", "accel_noise", "wheel_noise", "gate"})
+    source = im.str_("source", choices=("board", "ros2"))
+    board = ""
+    if source == "board":
+        names = [b.name for b in boards]
+        board = im.str_("board")
+        if board not in names:
+            raise im.err("board", f"no board {board!r} in this file (its boards: {', '.join(names)})")
+    rot = im.list_("rotation_deg", _finite_num(file), [0.0, 0.0, 0.0])
+    if len(rot) != 3:
+        raise im.err("rotation_deg", f"must be [roll, pitch, yaw] in degrees, got {len(rot)} numbers")
+    return ImuConfig(
+        source=source, board=board, rotation_deg=(rot[0], rot[1], rot[2]),
+        rate_hz=im.num("rate_hz", 100.0, lo=10.0, hi=2000.0),
+        gyro_range=im.num("gyro_range", 34.9, lo=1.0, hi=100.0),
+        accel_range=im.num("accel_range", 156.9, lo=10.0, hi=2000.0),
+        gyro_noise=im.num("gyro_noise", 0.005, lo=1e-6, hi=1.0),
+        gyro_bias_walk=im.num("gyro_bias_walk", 2e-4, lo=0.0, hi=0.1),
+        accel_noise=im.num("accel_noise", 0.05, lo=1e-6, hi=10.0),
+        wheel_noise=im.num("wheel_noise", 0.3, lo=1e-3, hi=100.0),
+        gate=im.num("gate", 3.0, lo=1.0, hi=100.0))
+
+
+def _finite_num(file: str) -> Callable[[Any, str], float]:
+    def check(v: Any, where: str) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(file, where, f"must be a number, got {v!r}")
+        return float(v)
+    return check
+
+
 def _nonneg(file: str) -> Callable[[Any, str], float]:
     def check(v: Any, where: str) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -237,7 +272,7 @@ def _pair(r: _Reader, key: str, default: list[float], *, positive: bool = False)
 
 
 _TOP = {"name", "prefix", "zenoh", "geometry", "wheels", "wheel_defaults", "boards", "pid", "limits",
-        "rates", "timeouts", "chassis", "motor", "sim", "security", "ros2"}
+        "rates", "timeouts", "chassis", "motor", "sim", "security", "ros2", "imu"}
 _WHEEL_KEYS = {"name", "x", "y", "drive_deg", "radius", "roller_deg", "host", "max_speed",
                "counts_per_rev", "encoder_bits", "invert_motor", "invert_encoder", "board", "driver"}
 
@@ -503,8 +538,10 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
         pose_covariance_diagonal=diag("pose_covariance_diagonal"),
         twist_covariance_diagonal=diag("twist_covariance_diagonal"))
 
+    imu = _imu(top, file, boards) if "imu" in data else None
+
     return RobotConfig(
-        path=file, name=name, prefix=prefix, zenoh=zen, wheels=wheels, boards=boards,
+        path=file, name=name, prefix=prefix, zenoh=zen, wheels=wheels, boards=boards, imu=imu,
         center_of_rotation=_pair(g, "center_of_rotation", [0.0, 0.0]),
         pid=pid, limits=limits, rates=rates, timeouts=timeouts, chassis=chassis, motor=motor,
         sim=sim, security=security, ros2=ros2, raw=dict(data),

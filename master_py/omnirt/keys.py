@@ -22,6 +22,7 @@ TEMPLATES: dict[str, str] = {
     "wheel_alive": "wheel/{n}/alive",
     "board_setpoint": "board/{board}/setpoint",
     "board_state": "board/{board}/state",
+    "board_imu": "board/{board}/imu",
     "odom": "odom",
     "status": "status",
     "path": "path",
@@ -43,6 +44,7 @@ PAYLOADS: dict[str, str] = {
     "wheel_alive": "token",
     "board_setpoint": "BoardSetpoint",
     "board_state": "BoardState",
+    "board_imu": "Imu",
     "odom": "Odometry",
     "status": "Status",
     "path": "json",
@@ -64,6 +66,7 @@ _PATTERNS: dict[str, re.Pattern[str]] = {
     "wheel_alive": re.compile(r"wheel/(\{\w+\}|[^/{}]+)/alive"),
     "board_setpoint": re.compile(r"board/(\{\w+\}|[^/{}]+)/setpoint"),
     "board_state": re.compile(r"board/(\{\w+\}|[^/{}]+)/state"),
+    "board_imu": re.compile(r"board/(\{\w+\}|[^/{}]+)/imu"),
     "odom": re.compile(r"odom"),
     "status": re.compile(r"status"),
     "path": re.compile(r"path"),
@@ -140,6 +143,10 @@ class Keys:
     def board_state(self, board: int | str) -> str:
         """board/{board}/state: BoardState; board → master."""
         return f"{self.root}/board/{board}/state"
+
+    def board_imu(self, board: int | str) -> str:
+        """board/{board}/imu: Imu; board (the IMU it reads) → master, monitors."""
+        return f"{self.root}/board/{board}/imu"
 
     def odom(self) -> str:
         """odom: Odometry; master → any."""

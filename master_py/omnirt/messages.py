@@ -30,6 +30,7 @@ __all__ = [
     "WheelConfig",
     "Odometry",
     "Status",
+    "Imu",
     "SimEncoder",
     "SimDrive",
     "Clock",
@@ -55,6 +56,9 @@ __all__ = [
     "CONFIG_WATCHDOG_PID_RAMP",
     "TWIST_FRAME_BODY",
     "TWIST_FRAME_FIELD",
+    "IMU_ORIENTATION",
+    "IMU_FAULT_NO_ANSWER",
+    "IMU_FAULT_SATURATED",
     "STATUS_STARTING",
     "STATUS_RUNNING",
     "STATUS_STOPPED",
@@ -85,6 +89,9 @@ CONFIG_INVERT_ENCODER = 0x2  # WheelConfig.flags: encoder wired backwards
 CONFIG_WATCHDOG_PID_RAMP = 0x4  # WheelConfig.flags: watchdog stage 1 ramps the target to 0 at accel_limit under the PID instead of braking
 TWIST_FRAME_BODY = 0  # Twist.frame: body frame
 TWIST_FRAME_FIELD = 1  # Twist.frame: field frame
+IMU_ORIENTATION = 1  # Imu.flags: the quaternion is the chip's own orientation estimate
+IMU_FAULT_NO_ANSWER = 1  # Imu.fault: the chip did not answer on its bus
+IMU_FAULT_SATURATED = 2  # Imu.fault: a reading is at the end of the chip's range
 STATUS_STARTING = 0  # Status.state
 STATUS_RUNNING = 1  # Status.state
 STATUS_STOPPED = 2  # Status.state
@@ -854,6 +861,76 @@ class Status:
 
 
 @dataclass(slots=True)
+class Imu:
+    """One inertial sample in the chip's own axes (board/<board>/imu); the robot file's [imu] says how the chip is mounted and what it may read.
+
+    seq: u32, 1. sequence number, +1 per sample
+    stamp_ns: i64, ns. board's clock at the sample
+    gx: f32, rad/s. angular velocity about the chip's x axis
+    gy: f32, rad/s. angular velocity about the chip's y axis
+    gz: f32, rad/s. angular velocity about the chip's z axis
+    ax: f32, m/s^2. specific force along the chip's x axis (gravity included)
+    ay: f32, m/s^2. specific force along the chip's y axis
+    az: f32, m/s^2. specific force along the chip's z axis
+    qw: f32, 1. orientation quaternion of a chip that fuses on board (flags IMU_ORIENTATION), else 0
+    qx: f32, 1. quaternion x
+    qy: f32, 1. quaternion y
+    qz: f32, 1. quaternion z
+    flags: u8, bits. IMU_ORIENTATION: the quaternion is the chip's own estimate
+    fault: u16, bits. IMU_FAULT_*: the chip did not answer, a reading saturated (the sample's values are then not to be used)
+    """
+
+    seq: int = 0
+    stamp_ns: int = 0
+    gx: float = 0.0
+    gy: float = 0.0
+    gz: float = 0.0
+    ax: float = 0.0
+    ay: float = 0.0
+    az: float = 0.0
+    qw: float = 0.0
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    flags: int = 0
+    fault: int = 0
+
+    VERSION: ClassVar[int] = 1
+    SIZE: ClassVar[int] = 56
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIqffffffffffBH")
+    ZENOH_TYPES: ClassVar[tuple[str, ...]] = ("UInt8", "UInt32", "Int64", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "Float32", "UInt8", "UInt16")
+    FIELDS: ClassVar[tuple[str, ...]] = ('seq', 'stamp_ns', 'gx', 'gy', 'gz', 'ax', 'ay', 'az', 'qw', 'qx', 'qy', 'qz', 'flags', 'fault',)
+
+    def encode(self) -> bytes:
+        try:
+            return self.STRUCT.pack(1, self.seq, self.stamp_ns, self.gx, self.gy, self.gz, self.ax, self.ay, self.az, self.qw, self.qx, self.qy, self.qz, self.flags, self.fault)
+        except (struct.error, OverflowError, TypeError) as e:
+            raise EncodeError(f"Imu: {e} in {self!r}") from None
+
+    @classmethod
+    def decode(cls, data: Buffer) -> Imu:
+        if len(data) == 0:
+            raise BadLength("Imu", "(payload)", "empty, expected 56 bytes")
+        # The version first: a peer of another layout is told so, not that the length is wrong.
+        if data[0] != 1:
+            raise BadVersion("Imu", "version", f"version {data[0]}, this codec reads 1")
+        if len(data) != 56:
+            raise BadLength("Imu", "(payload)", f"length {len(data)}, expected 56")
+        v = cls.STRUCT.unpack(data)
+        _finite("Imu", "gx", v[3])
+        _finite("Imu", "gy", v[4])
+        _finite("Imu", "gz", v[5])
+        _finite("Imu", "ax", v[6])
+        _finite("Imu", "ay", v[7])
+        _finite("Imu", "az", v[8])
+        _finite("Imu", "qw", v[9])
+        _finite("Imu", "qx", v[10])
+        _finite("Imu", "qy", v[11])
+        _finite("Imu", "qz", v[12])
+        return cls(v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], v[12], v[13], v[14])
+
+
+@dataclass(slots=True)
 class SimEncoder:
     """Simulated encoder counter for slave n at tick k (sim/wheel/<n>/encoder).
 
@@ -985,6 +1062,7 @@ MESSAGES: dict[str, type] = {
     "WheelConfig": WheelConfig,
     "Odometry": Odometry,
     "Status": Status,
+    "Imu": Imu,
     "SimEncoder": SimEncoder,
     "SimDrive": SimDrive,
     "Clock": Clock,

@@ -188,6 +188,24 @@ class Ros2Config:
 
 
 @dataclass(frozen=True)
+class ImuConfig:
+    """``[imu]``: where the robot's IMU is read and how it is mounted (docs/fusion.md). ``source``
+    "board": the board ``board`` reads it and publishes ``board/<board>/imu``; "ros2": a ROS 2
+    IMU driver's sensor_msgs/Imu comes in through the ROS 2 face."""
+    source: str  # "board" | "ros2"
+    board: str = ""
+    rotation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)  # roll, pitch, yaw of the chip's axes in the body frame
+    rate_hz: float = 100.0
+    gyro_range: float = 34.9  # rad/s (2000 °/s): a reading beyond it is dropped
+    accel_range: float = 156.9  # m/s² (16 g)
+    gyro_noise: float = 0.005  # rad/s: σ of one sample
+    gyro_bias_walk: float = 2e-4  # rad/s/√s
+    accel_noise: float = 0.05  # m/s²: σ of one sample
+    wheel_noise: float = 0.3  # rad/s: the filter's σ of one wheel's mean speed over a control period
+    gate: float = 3.0  # σ: a wheel whose speed disagrees more is left out of the fusion (slip)
+
+
+@dataclass(frozen=True)
 class ZenohConfig:
     mode: str  # "router" (embedded, listening) | "client" (connect to routers)
     listen: tuple[str, ...]
@@ -271,6 +289,7 @@ class RobotConfig:
     sim: SimConfig
     security: SecurityConfig = field(default_factory=SecurityConfig)
     ros2: Ros2Config = field(default_factory=Ros2Config)
+    imu: ImuConfig | None = None  # no [imu]: the master runs on wheel odometry alone
     raw: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
 
     @property

@@ -49,7 +49,7 @@ ROLE_KEYS: dict[str, dict[str, tuple[str, ...]]] = {
         "watch": ("**",),
     },
     "board": {
-        "pub": ("wheel/{n}/state", "board/{board}/state", "sim/wheel/{n}/drive"),
+        "pub": ("wheel/{n}/state", "board/{board}/state", "board/{board}/imu", "sim/wheel/{n}/drive"),
         "sub": ("wheel/{n}/setpoint", "wheel/{n}/config", "wheel/{n}/test", "board/{board}/setpoint",
                 "sim/wheel/{n}/encoder", "clock"),
         "token": ("wheel/{n}/alive",),

@@ -123,6 +123,13 @@ om_err_t om_key_board_state_all(char *buf, size_t cap, const char *prefix, const
     return om_key_make(buf, cap, prefix, robot, "board/", "*", "/state");
 }
 
+om_err_t om_key_board_imu(char *buf, size_t cap, const char *prefix, const char *robot, const char *board) {
+    return om_key_name_ok(board) ? om_key_make(buf, cap, prefix, robot, "board/", board, "/imu") : OM_ERR_ARG;
+}
+om_err_t om_key_board_imu_all(char *buf, size_t cap, const char *prefix, const char *robot) {
+    return om_key_make(buf, cap, prefix, robot, "board/", "*", "/imu");
+}
+
 om_err_t om_key_odom(char *buf, size_t cap, const char *prefix, const char *robot) {
     return om_key_make(buf, cap, prefix, robot, "odom", "", "");
 }

@@ -635,6 +635,61 @@ om_err_t om_status_unpack(om_status_t *out, const uint8_t *buf, size_t len) {
     return OM_OK;
 }
 
+int om_imu_pack(const om_imu_t *m, uint8_t *buf, size_t cap) {
+    if (m == NULL || buf == NULL) { return OM_ERR_ARG; }
+    if (cap < OM_IMU_SIZE) { return OM_ERR_BUFFER; }
+    put_u8(buf, OM_IMU_VERSION);
+    put_u32(buf + 1, m->seq);
+    put_u64(buf + 5, (uint64_t)m->stamp_ns);
+    put_f32(buf + 13, m->gx);
+    put_f32(buf + 17, m->gy);
+    put_f32(buf + 21, m->gz);
+    put_f32(buf + 25, m->ax);
+    put_f32(buf + 29, m->ay);
+    put_f32(buf + 33, m->az);
+    put_f32(buf + 37, m->qw);
+    put_f32(buf + 41, m->qx);
+    put_f32(buf + 45, m->qy);
+    put_f32(buf + 49, m->qz);
+    put_u8(buf + 53, m->flags);
+    put_u16(buf + 54, m->fault);
+    return OM_IMU_SIZE;
+}
+
+om_err_t om_imu_unpack(om_imu_t *out, const uint8_t *buf, size_t len) {
+    if (out == NULL || (buf == NULL && len > 0)) { return OM_ERR_ARG; }
+    if (len == 0u) { return OM_ERR_MSG_LENGTH; }
+    if (get_u8(buf) != OM_IMU_VERSION) { return OM_ERR_MSG_VERSION; } /* before the length: another layout */
+    if (len != OM_IMU_SIZE) { return OM_ERR_MSG_LENGTH; }
+    om_imu_t v;
+    v.seq = get_u32(buf + 1);
+    v.stamp_ns = as_i64(get_u64(buf + 5));
+    v.gx = get_f32(buf + 13);
+    if (!isfinite(v.gx)) { return OM_ERR_MSG_VALUE; }
+    v.gy = get_f32(buf + 17);
+    if (!isfinite(v.gy)) { return OM_ERR_MSG_VALUE; }
+    v.gz = get_f32(buf + 21);
+    if (!isfinite(v.gz)) { return OM_ERR_MSG_VALUE; }
+    v.ax = get_f32(buf + 25);
+    if (!isfinite(v.ax)) { return OM_ERR_MSG_VALUE; }
+    v.ay = get_f32(buf + 29);
+    if (!isfinite(v.ay)) { return OM_ERR_MSG_VALUE; }
+    v.az = get_f32(buf + 33);
+    if (!isfinite(v.az)) { return OM_ERR_MSG_VALUE; }
+    v.qw = get_f32(buf + 37);
+    if (!isfinite(v.qw)) { return OM_ERR_MSG_VALUE; }
+    v.qx = get_f32(buf + 41);
+    if (!isfinite(v.qx)) { return OM_ERR_MSG_VALUE; }
+    v.qy = get_f32(buf + 45);
+    if (!isfinite(v.qy)) { return OM_ERR_MSG_VALUE; }
+    v.qz = get_f32(buf + 49);
+    if (!isfinite(v.qz)) { return OM_ERR_MSG_VALUE; }
+    v.flags = get_u8(buf + 53);
+    v.fault = get_u16(buf + 54);
+    *out = v;
+    return OM_OK;
+}
+
 int om_sim_encoder_pack(const om_sim_encoder_t *m, uint8_t *buf, size_t cap) {
     if (m == NULL || buf == NULL) { return OM_ERR_ARG; }
     if (cap < OM_SIM_ENCODER_SIZE) { return OM_ERR_BUFFER; }

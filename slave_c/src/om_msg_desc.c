@@ -224,6 +224,29 @@ static om_err_t status_unpack(void *out, const uint8_t *buf, size_t len) {
     return om_status_unpack((om_status_t *)out, buf, len);
 }
 
+static const om_field_desc_t imu_fields[] = {
+    {"seq", OM_T_U32, offsetof(om_imu_t, seq)},
+    {"stamp_ns", OM_T_I64, offsetof(om_imu_t, stamp_ns)},
+    {"gx", OM_T_F32, offsetof(om_imu_t, gx)},
+    {"gy", OM_T_F32, offsetof(om_imu_t, gy)},
+    {"gz", OM_T_F32, offsetof(om_imu_t, gz)},
+    {"ax", OM_T_F32, offsetof(om_imu_t, ax)},
+    {"ay", OM_T_F32, offsetof(om_imu_t, ay)},
+    {"az", OM_T_F32, offsetof(om_imu_t, az)},
+    {"qw", OM_T_F32, offsetof(om_imu_t, qw)},
+    {"qx", OM_T_F32, offsetof(om_imu_t, qx)},
+    {"qy", OM_T_F32, offsetof(om_imu_t, qy)},
+    {"qz", OM_T_F32, offsetof(om_imu_t, qz)},
+    {"flags", OM_T_U8, offsetof(om_imu_t, flags)},
+    {"fault", OM_T_U16, offsetof(om_imu_t, fault)},
+};
+static int imu_pack(const void *m, uint8_t *buf, size_t cap) {
+    return om_imu_pack((const om_imu_t *)m, buf, cap);
+}
+static om_err_t imu_unpack(void *out, const uint8_t *buf, size_t len) {
+    return om_imu_unpack((om_imu_t *)out, buf, len);
+}
+
 static const om_field_desc_t sim_encoder_fields[] = {
     {"wheel", OM_T_U8, offsetof(om_sim_encoder_t, wheel)},
     {"tick", OM_T_U32, offsetof(om_sim_encoder_t, tick)},
@@ -274,6 +297,7 @@ const om_msg_desc_t om_msg_descs[OM_MSG_COUNT] = {
     {"WheelConfig", OM_WHEEL_CONFIG_SIZE, sizeof(om_wheel_config_t), 21, wheel_config_fields, wheel_config_pack, wheel_config_unpack},
     {"Odometry", OM_ODOMETRY_SIZE, sizeof(om_odometry_t), 9, odometry_fields, odometry_pack, odometry_unpack},
     {"Status", OM_STATUS_SIZE, sizeof(om_status_t), 15, status_fields, status_pack, status_unpack},
+    {"Imu", OM_IMU_SIZE, sizeof(om_imu_t), 14, imu_fields, imu_pack, imu_unpack},
     {"SimEncoder", OM_SIM_ENCODER_SIZE, sizeof(om_sim_encoder_t), 5, sim_encoder_fields, sim_encoder_pack, sim_encoder_unpack},
     {"SimDrive", OM_SIM_DRIVE_SIZE, sizeof(om_sim_drive_t), 4, sim_drive_fields, sim_drive_pack, sim_drive_unpack},
     {"Clock", OM_CLOCK_SIZE, sizeof(om_clock_t), 3, clock_fields, clock_pack, clock_unpack},

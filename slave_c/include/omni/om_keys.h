@@ -41,6 +41,9 @@ OM_MUST_USE om_err_t om_key_board_setpoint_all(char *buf, size_t cap, const char
 /* board/{board}/state: BoardState; board → master. */
 OM_MUST_USE om_err_t om_key_board_state(char *buf, size_t cap, const char *prefix, const char *robot, const char *board);
 OM_MUST_USE om_err_t om_key_board_state_all(char *buf, size_t cap, const char *prefix, const char *robot);
+/* board/{board}/imu: Imu; board (the IMU it reads) → master, monitors. */
+OM_MUST_USE om_err_t om_key_board_imu(char *buf, size_t cap, const char *prefix, const char *robot, const char *board);
+OM_MUST_USE om_err_t om_key_board_imu_all(char *buf, size_t cap, const char *prefix, const char *robot);
 /* odom: Odometry; master → any. */
 OM_MUST_USE om_err_t om_key_odom(char *buf, size_t cap, const char *prefix, const char *robot);
 /* status: Status; master → any. */

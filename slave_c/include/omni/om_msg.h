@@ -40,6 +40,9 @@ extern "C" {
 #define OM_CONFIG_WATCHDOG_PID_RAMP 0x4u /* WheelConfig.flags: watchdog stage 1 ramps the target to 0 at accel_limit under the PID instead of braking */
 #define OM_TWIST_FRAME_BODY 0u /* Twist.frame: body frame */
 #define OM_TWIST_FRAME_FIELD 1u /* Twist.frame: field frame */
+#define OM_IMU_ORIENTATION 1u /* Imu.flags: the quaternion is the chip's own orientation estimate */
+#define OM_IMU_FAULT_NO_ANSWER 1u /* Imu.fault: the chip did not answer on its bus */
+#define OM_IMU_FAULT_SATURATED 2u /* Imu.fault: a reading is at the end of the chip's range */
 #define OM_STATUS_STARTING 0u /* Status.state */
 #define OM_STATUS_RUNNING 1u /* Status.state */
 #define OM_STATUS_STOPPED 2u /* Status.state */
@@ -262,6 +265,31 @@ OM_MUST_USE int om_status_pack(const om_status_t *m, uint8_t *buf, size_t cap);
 /* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
 OM_MUST_USE om_err_t om_status_unpack(om_status_t *out, const uint8_t *buf, size_t len);
 
+/* Imu: One inertial sample in the chip's own axes (board/<board>/imu); the robot file's [imu] says how the chip is mounted and what it may read. */
+#define OM_IMU_VERSION 1
+#define OM_IMU_SIZE 56
+typedef struct {
+    uint32_t seq; /* 1: sequence number, +1 per sample */
+    int64_t stamp_ns; /* ns: board's clock at the sample */
+    float gx; /* rad/s: angular velocity about the chip's x axis */
+    float gy; /* rad/s: angular velocity about the chip's y axis */
+    float gz; /* rad/s: angular velocity about the chip's z axis */
+    float ax; /* m/s^2: specific force along the chip's x axis (gravity included) */
+    float ay; /* m/s^2: specific force along the chip's y axis */
+    float az; /* m/s^2: specific force along the chip's z axis */
+    float qw; /* 1: orientation quaternion of a chip that fuses on board (flags IMU_ORIENTATION), else 0 */
+    float qx; /* 1: quaternion x */
+    float qy; /* 1: quaternion y */
+    float qz; /* 1: quaternion z */
+    uint8_t flags; /* bits: IMU_ORIENTATION: the quaternion is the chip's own estimate */
+    uint16_t fault; /* bits: IMU_FAULT_*: the chip did not answer, a reading saturated (the sample's values are then not to be used) */
+} om_imu_t;
+
+/* Write *m to buf (cap >= OM_IMU_SIZE). Returns OM_IMU_SIZE or OM_ERR_ARG/OM_ERR_BUFFER. */
+OM_MUST_USE int om_imu_pack(const om_imu_t *m, uint8_t *buf, size_t cap);
+/* Decode len bytes into *out; rejects wrong length, version and non-finite floats. */
+OM_MUST_USE om_err_t om_imu_unpack(om_imu_t *out, const uint8_t *buf, size_t len);
+
 /* SimEncoder: Simulated encoder counter for slave n at tick k (sim/wheel/<n>/encoder). */
 #define OM_SIM_ENCODER_VERSION 1
 #define OM_SIM_ENCODER_SIZE 19
@@ -323,7 +351,7 @@ typedef struct {
     int (*pack)(const void *m, uint8_t *buf, size_t cap);
     om_err_t (*unpack)(void *out, const uint8_t *buf, size_t len);
 } om_msg_desc_t;
-#define OM_MSG_COUNT 13
+#define OM_MSG_COUNT 14
 extern const om_msg_desc_t om_msg_descs[OM_MSG_COUNT];
 /* The descriptor of the message called name ("Twist"...), or NULL. */
 const om_msg_desc_t *om_msg_desc_find(const char *name);
