@@ -9,7 +9,7 @@ formats), opening the session config rmw_zenoh would read (ZENOH_SESSION_CONFIG_
 by rclpy.
 
 --bad: first send the cmd_vel values a base cannot carry (NaN, inf, beyond f32), one each, then
-the good ones. --stop-at FILE: send until FILE exists (instead of --seconds).
+the good ones.
 """
 
 from __future__ import annotations
@@ -26,14 +26,12 @@ from typing import Any
 BAD = [(math.nan, 0.0, 0.0), (0.0, math.inf, 0.0), (0.0, 0.0, -math.inf), (1e39, 0.0, 0.0)]
 
 
-def twist(cls: Any, stamped: bool, v: tuple[float, float, float], now: Any = None) -> Any:
+def twist(cls: Any, stamped: bool, v: tuple[float, float, float]) -> Any:
     m = cls()
     tw = m.twist if stamped else m
     tw.linear.x, tw.linear.y, tw.angular.z = v
     if stamped:
         m.header.frame_id = "base_link"
-        if now is not None:
-            m.header.stamp = now
     return m
 
 
@@ -42,7 +40,6 @@ def main() -> int:
     ap.add_argument("--rmw", choices=("dds", "zenoh"), required=True)
     ap.add_argument("--vx", type=float, default=0.3)
     ap.add_argument("--seconds", type=float, default=3.0)
-    ap.add_argument("--stop-at", default="")
     ap.add_argument("--listen-after", type=float, default=1.5, help="keep listening this long after the last send")
     ap.add_argument("--twist", action="store_true", help="send Twist, not TwistStamped")
     ap.add_argument("--bad", action="store_true")
@@ -87,8 +84,6 @@ def main() -> int:
             heard["clock"].append(m.clock.sec * 1_000_000_000 + m.clock.nanosec)
 
     def running(t0: float) -> bool:
-        if a.stop_at:
-            return not os.path.exists(a.stop_at)
         return time.monotonic() - t0 < a.seconds
 
     if a.rmw == "dds":

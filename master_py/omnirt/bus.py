@@ -242,7 +242,7 @@ def _print_ros_graph(cfg: RobotConfig, graph: list[Any]) -> None:
         print(f"  {'topic':{width}}  {'type':{twidth}}  pubs  subs  nodes")
         for g in graph:
             print(f"  {g.topic:{width}}  {g.ros_type:{twidth}}  {g.publishers:4d}  {g.subscribers:4d}  "
-                  f"{', '.join(sorted(g.nodes or ()))}")
+                  f"{', '.join(sorted(g.nodes))}")
     print()
 
 

@@ -32,7 +32,7 @@ import importlib
 import logging
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -42,7 +42,7 @@ import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
 
 from . import messages as M
-from .robot import Ros2Config
+from .robot import RobotConfig, Ros2Config
 
 __all__ = ["RosFace", "data_key", "TYPES", "attachment", "decode_cmd_vel", "check_twist", "RosError", "DISTROS",
            "type_hash", "QOS", "Kit", "ROSBAGS", "rclpy_kit", "odometry", "transforms", "joint_state", "clock",
@@ -140,7 +140,7 @@ class GraphTopic:
     ros_type: str
     publishers: int = 0
     subscribers: int = 0
-    nodes: set[str] | None = None
+    nodes: set[str] = field(default_factory=set)
 
 
 def ros_graph(token_keys: Sequence[str]) -> list[GraphTopic]:
@@ -154,12 +154,11 @@ def ros_graph(token_keys: Sequence[str]) -> list[GraphTopic]:
         dds = p[10]
         ros_type = dds[:-1].replace("::msg::dds_::", "/msg/") if dds.endswith("_") else dds
         node = (p[7].replace("%", "/") if p[7] != "%" else "") + "/" + p[8]
-        g = out.setdefault((topic, ros_type), GraphTopic(topic, ros_type, nodes=set()))
+        g = out.setdefault((topic, ros_type), GraphTopic(topic, ros_type))
         if p[5] == "MP":
             g.publishers += 1
         else:
             g.subscribers += 1
-        assert g.nodes is not None
         g.nodes.add(node)
     return [out[k] for k in sorted(out)]
 
@@ -279,7 +278,7 @@ class RosFace:
     ``on_twist(vx, vy, omega)`` feeds the master's command path (its watchdog included);
     ``on_bad(what, err)`` counts (and logs) what was dropped."""
 
-    def __init__(self, session: zenoh.Session, cfg: Any,
+    def __init__(self, session: zenoh.Session, cfg: RobotConfig,
                  on_twist: Callable[[float, float, float], None],
                  on_bad: Callable[[str, Exception], None], lockstep: bool = False) -> None:
         r: Ros2Config = cfg.ros2
