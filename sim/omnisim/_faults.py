@@ -10,7 +10,11 @@ A fault is written ``kind:wheel[:args]`` (CLI ``--fault``, or ``Fault.parse``):
 ``radius:N:R``          wheel N's true radius is R metres (config says otherwise)
 ``swap:A:B``            wheels A and B are wired to each other's slave (motor and encoder)
 ``dropout:N[:T0[:DT]]`` encoder N freezes from sim time T0 s (default 0) for DT s (default forever)
+``imu_dropout:T0[:DT]`` the IMU sends nothing from sim time T0 s for DT s (default forever)
+``imu_bias:B[:T0]``     the gyro's bias steps by B rad/s (about every axis) at sim time T0 s (default 0)
 =====================  ===========================================================
+
+The IMU's faults name no wheel (``wheel`` is 0): omnisim._imu applies them.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from dataclasses import dataclass
 
 __all__ = ["Fault", "FaultError", "FAULT_KINDS", "parse_faults"]
 
-FAULT_KINDS = ("motor_inverted", "encoder_inverted", "dead_motor", "slip", "radius", "swap", "dropout")
+FAULT_KINDS = ("motor_inverted", "encoder_inverted", "dead_motor", "slip", "radius", "swap", "dropout",
+               "imu_dropout", "imu_bias")
 
 _DEFAULT_SLIP_MU = 0.05
 
@@ -32,7 +37,8 @@ class FaultError(ValueError):
 @dataclass(frozen=True, slots=True)
 class Fault:
     """One injected fault. ``wheel`` is 1-based; ``other`` is the second wheel of a swap;
-    ``value`` is the friction (slip), the true radius (radius) or the start time (dropout);
+    ``value`` is the friction (slip), the true radius (radius), the start time (dropout,
+    imu_dropout) or the bias step (imu_bias, at sim time ``at``);
     ``duration`` is the dropout length in seconds (inf = forever)."""
 
     kind: str
@@ -40,6 +46,7 @@ class Fault:
     other: int = 0
     value: float = 0.0
     duration: float = math.inf
+    at: float = 0.0
 
     @classmethod
     def parse(cls, spec: str, wheel_count: int) -> Fault:
@@ -76,6 +83,20 @@ class Fault:
             if len(args) > most:
                 raise FaultError(f"fault {spec!r}: too many arguments")
 
+        if kind == "imu_dropout":
+            arity(2)
+            return cls(kind, 0, value=num(0, None, 0.0, False), duration=num(1, math.inf, 0.0, True))
+        if kind == "imu_bias":
+            arity(2)
+            if not args:
+                raise FaultError(f"fault {spec!r}: needs the bias step B (rad/s)")
+            try:
+                b = float(args[0])
+            except ValueError:
+                raise FaultError(f"fault {spec!r}: {args[0]!r} is not a number") from None
+            if not math.isfinite(b) or abs(b) > 1.0:
+                raise FaultError(f"fault {spec!r}: the bias step must be within ±1 rad/s")
+            return cls(kind, 0, value=b, at=num(1, 0.0, 0.0, False))
         n = wheel(0)
         if kind == "swap":
             arity(2)

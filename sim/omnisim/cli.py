@@ -82,6 +82,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_robot(args.robot)
         faults = parse_faults(args.fault, len(cfg.wheels))
+        imu = [f for f in faults if f.kind.startswith("imu_")]
+        if imu:
+            # The IMU model exists (omnisim._imu) but no board delivers its samples yet.
+            raise FaultError(f"fault {imu[0].kind}: the simulator's IMU is not delivered to a board yet "
+                             "(docs/fusion.md, 'Not built yet')")
     except (ConfigError, FaultError) as e:
         print(f"omnisim: {e}", file=sys.stderr)
         return EXIT_USAGE
