@@ -137,7 +137,7 @@ def test_noRobotUp_clearErrorExit1_asDriveAndTeleopSay(tmp_path: Path) -> None:
 def test_keyTable_coversEveryMessage() -> None:
     """Every message of the schema has a key echo can decode it on."""
     keys = {"cmd/twist", "cmd/polar", "wheel/1/setpoint", "wheel/1/state", "wheel/1/config", "wheel/1/test",
-            "board/base/setpoint", "board/base/state", "odom", "status", "sim/wheel/1/encoder",
+            "board/base/setpoint", "board/base/state", "board/base/imu", "odom", "status", "sim/wheel/1/encoder",
             "sim/wheel/1/drive", "clock", "clock/sync/master"}
     assert {message_type(k) for k in keys} == set(M.MESSAGES)
     assert message_type("clock/sync/master") == "Clock"  # each lockstep participant's ack (was "?")

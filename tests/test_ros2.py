@@ -99,7 +99,8 @@ def test_config_ros2_offByDefault_badValuesNameTheField(tmp_path: Path) -> None:
                         ("odom_hz = 0", "ros2.odom_hz"), ("colour = 1", "ros2.colour"),
                         ('rmw = "cyclonedds"', "ros2.rmw"), ('distro = "iron"', "ros2.distro"),
                         ('cmd_vel_type = "Twist3"', "ros2.cmd_vel_type"), ('discovery_range = "all"', "ros2.discovery_range"),
-                        ("clock_hz = 0", "ros2.clock_hz"), ("publish_clock = 1", "ros2.publish_clock")]:
+                        ("clock_hz = 0", "ros2.clock_hz"), ("publish_clock = 1", "ros2.publish_clock"),
+                        ('node_name = "a/b"', "ros2.node_name")]:
         p = tmp_path / "r.toml"
         p.write_text(SEED_SIM.read_text() + f"\n[ros2]\nenabled = true\n{edit}\n")
         with pytest.raises(ConfigError, match=field.replace(".", r"\.")):

@@ -29,6 +29,7 @@ from omnirt.ros2 import data_key
 from rig import MS, ROOT, Series, free_port
 from test_faults_kit import UP_TIMEOUT_S, FaultRig, wait_wall
 from test_ros2_rclpy import ros2_python
+from test_security import _with_tls_listener
 
 VX = 0.3
 SECONDS = 3.0
@@ -40,7 +41,9 @@ N_BAD = 4  # tests/ros2_peer.py's BAD
 def test_ros2Program_drivesTheBaseAtRealTime_stopsAtTheWatchdog(tmp_path: Path, rmw: str) -> None:
     domain = 40 + free_port() % 150  # a domain of its own: DDS finds every participant on the machine
     edit = f'\n[ros2]\nenabled = true\nrmw = "{rmw}"\ndomain_id = {domain}\n'
-    with FaultRig(tmp_path, client=False, edit=lambda t: t + edit, sim_speed=1.0) as rig:
+    # The zenoh face's ROS machine joins as seed.toml's Wi-Fi is served: mutual TLS only.
+    tls = _with_tls_listener(free_port()) if rmw == "zenoh" else (lambda t: t)
+    with FaultRig(tmp_path, client=False, edit=lambda t: tls(t) + edit, sim_speed=1.0) as rig:
         cfg = rig.cfg
         assert rig.session is not None
         odom = Series(rig.session, cfg.keys.odom(), M.Odometry.decode)
@@ -50,6 +53,7 @@ def test_ros2Program_drivesTheBaseAtRealTime_stopsAtTheWatchdog(tmp_path: Path, 
                 "--seconds", str(SECONDS), "--bad"]
         if rmw == "zenoh":
             files = export_part(cfg, "ros2", tmp_path / "ros2.toml")
+            assert '"tls/127.0.0.1:' in files[1].read_text()  # the TLS listener, not the loopback TCP one
             env["ZENOH_SESSION_CONFIG_URI"] = str(files[1])
             keys = {"cmd_key": data_key(domain, "", "cmd_vel", "geometry_msgs/msg/TwistStamped"),
                     **{f"{t}_key": data_key(domain, "", t, ty) for t, ty in (
@@ -130,11 +134,15 @@ def test_ros2Node_cannotPutASetpointOrAConfig_andComesBackAfterAMasterRestart(tm
         try:
             heard = Series(rig.session, cfg.keys.wheel_setpoint("1"), lambda b: b)
             conf = Series(rig.session, cfg.keys.wheel_config("1"), lambda b: b)
+            test = Series(rig.session, cfg.keys.wheel_test("1"), lambda b: b)
+            twists = Series(rig.session, cfg.keys.cmd_twist(), lambda b: b)
             node.put(cfg.keys.wheel_setpoint("1"), b"from ros2-node")
             node.put(cfg.keys.wheel_config("1"), b"from ros2-node")
             node.put(cfg.keys.wheel_test("1"), b"from ros2-node")
+            node.put(cfg.keys.cmd_twist(), b"from ros2-node")  # what it may put: the control that puts arrive
+            twists.wait(lambda xs: b"from ros2-node" in xs, 30, "the node's cmd/twist")  # type: ignore[attr-defined]
             wait_wall(lambda: len(heard.snapshot()) >= 20, 30, "20 more setpoints")  # type: ignore[attr-defined]
-            assert b"from ros2-node" not in heard.snapshot() + conf.snapshot()  # type: ignore[attr-defined]
+            assert b"from ros2-node" not in heard.snapshot() + conf.snapshot() + test.snapshot()  # type: ignore[attr-defined]
         finally:
             node.close()  # type: ignore[no-untyped-call]
         # The node's own session: after a master restart it sees the odometry again (its log says

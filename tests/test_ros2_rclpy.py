@@ -16,11 +16,13 @@ import math
 import struct
 import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+import xxhash
 import zenoh
 
 from omnirt import messages as M
@@ -171,10 +173,15 @@ def test_facePayloads_deserializeWithRclpy_toWhatOmnirtMeant(tmp_path: Path, ora
                   "position": [p for p, _ in JOINTS], "velocity": [v for _, v in JOINTS], "effort": []}
     ck = oracle.decode("rosgraph_msgs/msg/Clock", by_type["rosgraph_msgs::msg::dds_::Clock_"][1])
     assert ck == {"clock": stamp}
-    for key, payload, att in by_type.values():  # rmw_zenoh's attachment on each: sequence 1, the stamp, a GID
+    # rmw_zenoh's attachment on each: sequence 1, the system clock's time (not the header's sim
+    # time), and the GID of the topic's publisher token: XXH3-128 of its key, low 64 bits first.
+    tokens = {t.split("/")[10]: t for t in f.token_keys if "/MP/" in t}
+    for key, payload, att in by_type.values():
         assert att is not None and len(att) == 33
         seq, ts, n = struct.unpack_from("<qqB", att)
-        assert (seq, ts, n) == (1, ODOM.stamp_ns, 16)
+        assert seq == 1 and n == 16 and abs(ts - time.time_ns()) < 60 * 1_000_000_000
+        h = xxhash.xxh3_128_intdigest(tokens[key.split("/")[-2]].encode())
+        assert att[17:] == (h & (2**64 - 1)).to_bytes(8, "little") + (h >> 64).to_bytes(8, "little")
 
 
 def _twist(vx: float, vy: float, wz: float, lin_z: float = 0.0) -> dict[str, Any]:
@@ -241,6 +248,16 @@ def test_tokens_qosAndKeys_asRmwZenohWritesThem(tmp_path: Path) -> None:
     assert by_topic["%cmd_vel/MS/geometry_msgs::msg::dds_::TwistStamped_"].endswith(f"/{QOS}")
     assert data_key(0, "", "cmd_vel", "geometry_msgs/msg/Twist", "humble") == \
         f"0/cmd_vel/geometry_msgs::msg::dds_::Twist_/{NO_HASH}"
+    # A namespaced robot: the node's namespace %robot1, its topics under it, /clock absolute.
+    cfg, s, f, _ = face(tmp_path / "ns", 'namespace = "robot1"')
+    try:
+        assert f.token_keys[0].endswith("/NN/%/%robot1/omnirt_base")
+        assert any("/MP/%/%robot1/omnirt_base/%robot1%odom/" in t for t in f.token_keys)
+        assert any("/MP/%/%robot1/omnirt_base/%clock/" in t for t in f.token_keys)
+        assert f._odom.key.startswith("0/robot1/odom/") and f._clock is not None and f._clock.key.startswith("0/clock/")
+    finally:
+        f.close()
+        s.close()  # type: ignore[no-untyped-call]
     # Humble: the same layout with TypeHashNotSupported for the hash, the same 16-byte GID.
     cfg, s, f, _ = face(tmp_path / "h", 'distro = "humble"')
     try:
@@ -290,3 +307,13 @@ def test_ros2Node_refusesARobotWithoutTheDdsFace_andSaysWhereRclpyIs(tmp_path: P
     r = subprocess.run([str(ROOT / ".venv" / "bin" / "omnirt"), "ros2-node", "--robot", str(dds)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "deploy/ros2/venv" in r.stderr, r.stderr
+
+
+def test_due_meanRateHolds_underJitter_andAClockThatWentBack() -> None:
+    from omnirt.ros2 import Due
+    d = Due(50.0)  # every 20 ms, called by a 100 Hz loop whose wake-ups jitter by up to 4 ms
+    import random
+    rng = random.Random(3)
+    calls = [k * 10_000_000 + rng.randrange(0, 4_000_000) for k in range(1000)]  # 10 s
+    assert sum(d.due(t) for t in calls) == pytest.approx(500, abs=2)
+    assert d.due(0) and not d.due(5_000_000)  # the simulator restarted: the grid starts again

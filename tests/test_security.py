@@ -330,22 +330,27 @@ def test_tls_laptopWithExportedCertificate_drivesTheRobot_othersRefused(
         assert 0.4 < moved < 0.65, moved  # ≈ 0.6 m less the ramp up; nothing else drives it
 
 
-def test_ros2Export_writesTheSessionConfigRmwZenohReads_tlsFilesBeside(tmp_path: Path) -> None:
+def test_ros2Export_writesTheSessionConfigRmwZenohReads_tlsInline(tmp_path: Path) -> None:
     """keys --for ros2 --export: the JSON5 session config (ZENOH_SESSION_CONFIG_URI) eclipse-zenoh
     loads as is, with the ros2 part's sign-in, and for a robot whose Wi-Fi is TLS-only, the TLS
-    endpoint with mutual TLS and its PEM files."""
+    endpoint with mutual TLS, the identity inline (one file to copy), no name check (as omnirt's
+    own tools: --host may be any address), and a client that keeps retrying while the robot is away."""
+    import base64
     from omnirt.deploy._keys import export_part
     seed = ROOT / "deploy" / "robots" / "seed.toml"
     cfg = load_robot(robot_copy(tmp_path, src=seed, edit=lambda t: t + "\n[ros2]\nenabled = true\n"))
-    files = export_part(cfg, "ros2", tmp_path / "ros2.toml", host="robot.local")
+    files = export_part(cfg, "ros2", tmp_path / "ros2.toml", host="192.168.4.1")
     conf_file = files[1]
-    assert conf_file.suffix == ".json5" and [f.name for f in files[2:]] == ["ros2-ca.pem", "ros2-cert.pem", "ros2-key.pem"]
+    assert conf_file.suffix == ".json5" and len(files) == 2
     assert all(f.stat().st_mode & 0o777 == 0o600 for f in files)
     conf = zenoh.Config.from_file(str(conf_file))  # as rmw_zenoh loads it
-    assert json.loads(conf.get_json("connect/endpoints")) == ["tls/robot.local:7447"]
-    assert json.loads(conf.get_json("mode")) == "client"
-    assert json.loads(conf.get_json("transport/auth/usrpwd/user")) == "seed.ros2"
-    assert json.loads(conf.get_json("transport/auth/usrpwd/password")) == read_password(keys_dir(cfg) / "ros2.pw")
-    assert json.loads(conf.get_json("transport/link/tls/enable_mtls")) is True
-    assert json.loads(conf.get_json("transport/link/tls/root_ca_certificate")) == str(files[2].resolve())
-    assert "BEGIN CERTIFICATE" in files[3].read_text()
+    got = {k: json.loads(conf.get_json(k)) for k in (
+        "connect/endpoints", "mode", "transport/auth/usrpwd/user", "transport/auth/usrpwd/password",
+        "transport/link/tls/enable_mtls", "transport/link/tls/verify_name_on_connect", "connect/exit_on_failure",
+        "transport/link/tls/root_ca_certificate_base64")}
+    assert got["connect/endpoints"] == ["tls/192.168.4.1:7447"] and got["mode"] == "client"
+    assert got["transport/auth/usrpwd/user"] == "seed.ros2"
+    assert got["transport/auth/usrpwd/password"] == read_password(keys_dir(cfg) / "ros2.pw")
+    assert got["transport/link/tls/enable_mtls"] is True and got["transport/link/tls/verify_name_on_connect"] is False
+    assert got["connect/exit_on_failure"] is False
+    assert "BEGIN CERTIFICATE" in base64.b64decode(got["transport/link/tls/root_ca_certificate_base64"]).decode()

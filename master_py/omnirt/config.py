@@ -516,6 +516,8 @@ def parse_robot(data: Mapping[str, Any], file: str = "<robot>") -> RobotConfig:
         v = ro.str_(key, default)
         if not (v == "" and empty_ok) and not _ROS_NAME_RE.match(v):
             raise ro.err(key, f"must be a ROS name (letters, digits, _ and / between them), got {v!r}")
+        if key == "node_name" and "/" in v:
+            raise ro.err(key, f"a node's name has no / (its namespace is [ros2] namespace), got {v!r}")
         return v
 
     def diag(key: str) -> tuple[float, ...]:

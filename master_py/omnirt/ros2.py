@@ -32,6 +32,7 @@ import importlib
 import logging
 import math
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -46,7 +47,7 @@ from .robot import RobotConfig, Ros2Config
 
 __all__ = ["RosFace", "data_key", "TYPES", "attachment", "decode_cmd_vel", "check_twist", "RosError", "DISTROS",
            "type_hash", "QOS", "Kit", "ROSBAGS", "rclpy_kit", "odometry", "transforms", "joint_state", "clock",
-           "topic_name", "F32_MAX", "other_distro", "ros_graph", "GraphTopic"]
+           "topic_name", "F32_MAX", "other_distro", "ros_graph", "GraphTopic", "gid_of", "Due"]
 
 log = logging.getLogger("omnirt.ros2")
 
@@ -105,8 +106,14 @@ def _mangle(name: str) -> str:
     return name.replace("/", "%") if name else "%"
 
 
+def gid_of(token_key: str) -> bytes:
+    """An entity's 16-byte GID as rmw_zenoh makes it: XXH3-128 (seed 0) of its token key, the low
+    64 bits first, each half little-endian: the 128-bit value little-endian."""
+    return xxhash.xxh3_128_intdigest(token_key.encode()).to_bytes(16, "little")
+
+
 def attachment(seq: int, stamp_ns: int, gid: bytes) -> bytes:
-    """rmw_zenoh's 33-byte attachment."""
+    """rmw_zenoh's 33-byte attachment; ``stamp_ns`` the source timestamp (the system clock, ns)."""
     return zenoh.ext.z_serialize((zenoh.ext.Int64(seq), zenoh.ext.Int64(stamp_ns), gid)).to_bytes()
 
 
@@ -244,16 +251,23 @@ def clock(k: Kit, stamp_ns: int) -> Any:
 
 
 class Due:
-    """Publishing at a rate on a clock: ``due(now)`` is True at most once per period."""
+    """Publishing at a rate on a clock: ``due(now)`` is True at the first call at or after each
+    point of a grid of period 1/hz, so the mean rate is the rate whatever the callers' jitter; a
+    caller more than a period late resumes from now, and a clock that went back (a restarted
+    simulator) starts the grid again."""
 
     def __init__(self, hz: float) -> None:
         self.every_ns = int(1e9 / hz)
         self.next_ns: int | None = None
 
     def due(self, now_ns: int) -> bool:
-        if self.next_ns is not None and now_ns < self.next_ns:
+        nxt = self.next_ns
+        if nxt is not None and nxt - 2 * self.every_ns <= now_ns < nxt:
             return False
-        self.next_ns = now_ns + self.every_ns
+        if nxt is None or now_ns < nxt - 2 * self.every_ns or now_ns >= nxt + self.every_ns:
+            self.next_ns = now_ns + self.every_ns  # the first, back in time, or late by more than a period
+        else:
+            self.next_ns = nxt + self.every_ns
         return True
 
 
@@ -267,9 +281,9 @@ class _Pub:
     gid: bytes
     seq: int = 0
 
-    def put(self, payload: bytes, stamp_ns: int) -> None:
-        self.seq += 1
-        self.pub.put(payload, attachment=attachment(self.seq, stamp_ns, self.gid))
+    def put(self, payload: bytes) -> None:
+        self.seq += 1  # the source timestamp is the system clock's, as rmw_zenoh's (not the header's)
+        self.pub.put(payload, attachment=attachment(self.seq, time.time_ns(), self.gid))
 
 
 class RosFace:
@@ -314,7 +328,7 @@ class RosFace:
 
         def pub(fq: str, ros_type: str, qos: str = QOS, **opts: Any) -> _Pub:
             key = f"{r.domain_id}/{fq}/{TYPES[ros_type][0]}/{type_hash(ros_type, self.distro)}"
-            gid = xxhash.xxh3_128_digest(token("MP", fq, ros_type, qos).encode())
+            gid = gid_of(token("MP", fq, ros_type, qos))
             return _Pub(key, session.declare_publisher(key, **opts), gid)
 
         self._odom = pub(topic_name(r.namespace, r.odom_topic), "nav_msgs/msg/Odometry")
@@ -388,19 +402,20 @@ class RosFace:
         ``joints``: per wheel (position rad, velocity rad/s)."""
         r = self.cfg.ros2
         if self._clock is not None and self._clock_due is not None and self._clock_due.due(now_ns):
-            self._clock.put(_TS.serialize_cdr(clock(ROSBAGS, stamp_ns), "rosgraph_msgs/msg/Clock").tobytes(), stamp_ns)
+            self._clock.put(_TS.serialize_cdr(clock(ROSBAGS, stamp_ns), "rosgraph_msgs/msg/Clock").tobytes())
         if self._odom_due.due(now_ns):
-            self._odom.put(_TS.serialize_cdr(odometry(ROSBAGS, r, odom, stamp_ns), "nav_msgs/msg/Odometry").tobytes(),
-                           stamp_ns)
+            self._odom.put(_TS.serialize_cdr(odometry(ROSBAGS, r, odom, stamp_ns), "nav_msgs/msg/Odometry").tobytes())
             if self._tf is not None:
-                self._tf.put(_TS.serialize_cdr(transforms(ROSBAGS, r, odom, stamp_ns), "tf2_msgs/msg/TFMessage").tobytes(),
-                             stamp_ns)
+                self._tf.put(_TS.serialize_cdr(transforms(ROSBAGS, r, odom, stamp_ns), "tf2_msgs/msg/TFMessage").tobytes())
         if self._joints_due.due(now_ns):
             self._joints.put(_TS.serialize_cdr(joint_state(ROSBAGS, self._names, joints, stamp_ns),
-                                               "sensor_msgs/msg/JointState").tobytes(), stamp_ns)
+                                               "sensor_msgs/msg/JointState").tobytes())
 
     def close(self) -> None:
         for s in self.subs:
             s.undeclare()  # type: ignore[no-untyped-call]
+        for p in (self._odom, self._tf, self._joints, self._clock):
+            if p is not None:
+                p.pub.undeclare()
         for t in self.tokens:
             t.undeclare()  # type: ignore[no-untyped-call]

@@ -11,8 +11,8 @@ does:
   is dropped and counted, as the rmw_zenoh face does (omnirt.ros2.check_twist);
 - ``odom`` (nav_msgs/Odometry) and ``tf`` (odom → base_link) from the master's ``odom``;
 - ``joint_states`` from the wheels' states;
-- ``/clock`` from the simulator's clock in lockstep (and header stamps in sim time then; the wall
-  clock otherwise).
+- ``/clock`` from the simulator's clock in lockstep (and header stamps in sim time then: an odom
+  stamp near the newest clock sample; the wall clock otherwise).
 
 The content is built by the same functions as the rmw_zenoh face's (omnirt.ros2). It runs in the
 ROS 2 environment (deploy/ros2/venv, ``.venv-ros2``); ``deploy up`` starts it with the robot.
@@ -46,7 +46,7 @@ __all__ = ["main", "Bridge", "PART"]
 
 log = logging.getLogger("omnirt.ros2-node")
 PART = "ros2-node"
-CLOCK_FRESH_NS = 1_000_000_000  # sim clock samples within this (wall) time: lockstep, stamp in sim time
+SIM_NEAR_NS = 1_000_000_000  # an odom stamp this close to the newest sim clock is in sim time (lockstep)
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:
@@ -72,8 +72,7 @@ class Bridge:
         self.dropped = 0  # cmd_vel a base cannot carry
         self.bad_payloads = 0  # robot keys' payloads that did not decode
         self._cmd_seq = 0
-        self._sim_ns: int | None = None  # newest sim time
-        self._sim_seen = 0.0  # time.monotonic() of it
+        self._sim_ns: int | None = None  # newest sim time (the clock key is published in lockstep only)
         self._states: dict[int, M.WheelState] = {}
         self._rad = {w.number: 2 * math.pi / w.counts_per_rev for w in cfg.wheels}
         self._names = [w.name for w in cfg.wheels]
@@ -125,14 +124,16 @@ class Bridge:
             self.received += 1
             self._cmd_seq = (self._cmd_seq + 1) & 0xFFFFFFFF
             seq = self._cmd_seq
-            stamp = self._sim_ns if self._lockstep() else time.monotonic_ns()
-        self._twist.put(M.Twist(seq=seq, stamp_ns=stamp or 0, frame=M.TWIST_FRAME_BODY,
+            stamp = self._sim_ns if self._sim_ns is not None else time.monotonic_ns()
+        self._twist.put(M.Twist(seq=seq, stamp_ns=stamp, frame=M.TWIST_FRAME_BODY,
                                 vx=vx, vy=vy, omega=wz).encode())
 
     # -- robot → ROS
 
-    def _lockstep(self) -> bool:
-        return self._sim_ns is not None and time.monotonic() - self._sim_seen < CLOCK_FRESH_NS / 1e9
+    def _in_sim_time(self, stamp_ns: int) -> bool:
+        """Whether the master's ``stamp_ns`` is sim time (lockstep: its clock is the simulator's,
+        near the newest clock sample) rather than its monotonic clock (real time: no clock key)."""
+        return self._sim_ns is not None and abs(stamp_ns - self._sim_ns) < SIM_NEAR_NS
 
     def _decode(self, sample: zenoh.Sample, T: Any) -> Any:
         """``T.decode`` of the payload; a bad one (None) is counted and, the first ten, logged."""
@@ -152,7 +153,6 @@ class Bridge:
             return
         with self.lock:
             self._sim_ns = c.stamp_ns
-            self._sim_seen = time.monotonic()
             due = self.pub_clock is not None and self._clock_due.due(c.stamp_ns)
         if due:
             assert self.pub_clock is not None
@@ -166,10 +166,10 @@ class Bridge:
             due = self._odom_due.due(o.stamp_ns)
             joints_due = self._joints_due.due(o.stamp_ns)
             states = dict(self._states)
-            lockstep = self._lockstep()
+            sim = self._in_sim_time(o.stamp_ns)
         if not (due or joints_due):
             return
-        stamp = o.stamp_ns if lockstep else time.time_ns()
+        stamp = o.stamp_ns if sim else time.time_ns()  # ROS header stamps: sim time, else the wall clock
         r = self.cfg.ros2
         if due:
             self.pub_odom.publish(R.odometry(self.kit, r, o, stamp))
@@ -230,19 +230,23 @@ def main(argv: list[str] | None = None) -> int:
             return e.code
         if session is None:
             return 0
-        rclpy.init(domain_id=r.domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node(r.node_name, namespace="/" + r.namespace.strip("/") if r.namespace else None)
-        bridge = Bridge(node, session, cfg)
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
+        node = bridge = ex = None
         try:
+            rclpy.init(domain_id=r.domain_id, signal_handler_options=SignalHandlerOptions.NO)
+            node = rclpy.create_node(r.node_name, namespace="/" + r.namespace.strip("/") if r.namespace else None)
+            bridge = Bridge(node, session, cfg)
+            ex = SingleThreadedExecutor()
+            ex.add_node(node)
             while not stop.is_set():
                 ex.spin_once(timeout_sec=0.1)
         finally:
-            bridge.close()
-            ex.shutdown()
-            node.destroy_node()
+            if bridge is not None:
+                bridge.close()
+                log.info("ros2-node stopped: %d cmd_vel taken, %d dropped", bridge.received, bridge.dropped)
+            if ex is not None:
+                ex.shutdown()
+            if node is not None:
+                node.destroy_node()
             rclpy.try_shutdown()
             session.close()  # type: ignore[no-untyped-call]
-            log.info("ros2-node stopped: %d cmd_vel taken, %d dropped", bridge.received, bridge.dropped)
     return 0

@@ -21,7 +21,7 @@ from .security import Credentials, CredentialsError, acl_config, credentials, us
 
 __all__ = ["router_config", "client_config", "master_config", "peer_config", "part_config",
            "robot_router_config", "use_lean_runtime", "LEAN_RUNTIME", "router_tls",
-           "on_link_thread", "put_congestion"]
+           "on_link_thread", "put_congestion", "tls_client"]
 
 
 def on_link_thread(fn: Any) -> Any:
@@ -82,7 +82,7 @@ def _usrpwd(creds: Credentials | None) -> dict[str, Any]:
     return {"user": creds.user, "password": creds.password} if creds is not None else {}
 
 
-def _tls_client(eps: Sequence[str], creds: Credentials | None) -> dict[str, Any] | None:
+def tls_client(eps: Sequence[str], creds: Credentials | None) -> dict[str, Any] | None:
     """The TLS block of a session joining ``eps``, when one of them is ``tls/``: the robot's CA
     and the part's client certificate, inline. No name check: the robot's own CA signs one
     server certificate, so the chain proves the robot (omnirt.deploy._tls)."""
@@ -149,7 +149,7 @@ def client_config(connect: Sequence[str] | str, connect_timeout_s: float = 10.0,
     }
     if creds is not None:
         conf["transport"] = {"auth": {"usrpwd": _usrpwd(creds)}}
-    tls = _tls_client(eps, creds)
+    tls = tls_client(eps, creds)
     if tls is not None:
         conf["transport"]["link"] = {"tls": tls}
     return zenoh.Config.from_json5(json.dumps(conf))

@@ -181,11 +181,9 @@ def _keys_cmd(args: argparse.Namespace) -> int:
             out = files[0]
             tls = " and TLS client certificate" if _keys.has_tls(cfg) else ""
             if args.part == "ros2":
-                print(f"the ROS 2 part's session config for rmw_zenoh written to {files[1]}, with "
-                      f"{', '.join(str(f) for f in files[2:]) or 'no TLS files (a tcp/ endpoint)'} (mode 0600). "
-                      f"Copy {'them' if len(files) > 2 else 'it'} to the ROS 2 machine and run there: export "
-                      f"RMW_IMPLEMENTATION=rmw_zenoh_cpp ZENOH_SESSION_CONFIG_URI={files[1].name}"
-                      f"{' (and fix the PEM paths in it)' if len(files) > 2 else ''}")
+                print(f"the ROS 2 part's session config for rmw_zenoh written to {files[1]} (mode 0600; its TLS "
+                      "identity, if any, inline). Copy it to the ROS 2 machine and run there: export "
+                      f"RMW_IMPLEMENTATION=rmw_zenoh_cpp ZENOH_SESSION_CONFIG_URI=$PWD/{files[1].name}")
             print(f"{args.part}'s credentials{tls} for {cfg.name} written to {out} (mode 0600); copy it to "
                   f"the other machine, set OMNIRT_CREDENTIALS={out.name} there, and remove it here")
             return EXIT_OK

@@ -22,7 +22,7 @@ from pathlib import Path
 from ..config import RobotConfig
 from ..hints import deploy_command
 from ..keystore import KeyError_, check_private, keys_dir, read_password, write_private
-from ..security import Credentials, parts_of, user_of
+from ..security import Credentials, TlsIdentity, parts_of, user_of
 
 __all__ = ["KeyError_", "keys_dir", "parts_of", "make_keys", "read_password", "export_part",
            "has_tls"]
@@ -78,8 +78,8 @@ def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str
                 host: str | None = None) -> list[Path]:
     """Write ``part``'s user and password (``user = ...``, ``password = ...``) to ``out`` (0600),
     with its TLS client identity when the robot has a TLS link. For ``ros2`` also the session
-    config rmw_zenoh reads (``out`` with the suffix .json5) and, for a TLS endpoint, its PEM files
-    beside it. Returns the files written, ``out`` first."""
+    config rmw_zenoh reads (``out`` with the suffix .json5, the TLS identity inline). Returns the
+    files written, ``out`` first."""
     if part not in parts_of(cfg):
         raise KeyError_(f"--for {part}: not a part of {cfg.name} ({', '.join(parts_of(cfg))})")
     d = keys_dir(cfg, folder)
@@ -105,16 +105,10 @@ def export_part(cfg: RobotConfig, part: str, out: Path | str, folder: Path | str
             ep = session_endpoint(cfg, host)
         except ValueError as e:
             raise KeyError_(str(e)) from None
-        pems: tuple[Path, Path, Path] | None = None
-        if ep.startswith("tls/") and ident is not None:
-            pems = tuple(path.with_name(f"{path.stem}-{what}.pem") for what in ("ca", "cert", "key"))  # type: ignore[assignment]
-            assert pems is not None
-            for p, pem in zip(pems, ident):
-                write_private(p, pem)
         conf = path.with_suffix(".json5")
-        write_private(conf, session_config(cfg, Credentials(user_of(cfg, part), pw), ep,
-                                           tuple(p.resolve() for p in pems) if pems else None))  # type: ignore[arg-type]
-        written += [conf, *(pems or ())]
+        tls = TlsIdentity(*ident) if ident is not None else None
+        write_private(conf, session_config(cfg, Credentials(user_of(cfg, part), pw, tls), ep))
+        written.append(conf)
     return written
 
 

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import json
 import socket
-from pathlib import Path
+from typing import Any
 
 from ..config import RobotConfig, split_endpoint
 from ..security import Credentials
+from ..zconf import tls_client
 
 __all__ = ["session_endpoint", "session_config"]
 
@@ -37,29 +38,27 @@ def session_endpoint(cfg: RobotConfig, host: str | None = None) -> str:
     return f"{proto}/{h}:{port}"
 
 
-def session_config(cfg: RobotConfig, creds: Credentials | None, endpoint: str,
-                   tls_files: tuple[Path, Path, Path] | None) -> str:
-    """The JSON5 text: client mode at ``endpoint``, no scouting, the part's usrpwd sign-in and,
-    for a TLS endpoint, mutual TLS with ``tls_files`` (CA, certificate, key)."""
-    conf: dict[str, object] = {
+def session_config(cfg: RobotConfig, creds: Credentials | None, endpoint: str) -> str:
+    """The JSON5 text: a client of ``endpoint`` that keeps retrying while the robot is away (a ROS
+    node may start first), no scouting, the part's usrpwd sign-in and, for a TLS endpoint, mutual
+    TLS with the part's identity inline (one file to copy), as omnirt's own tools join: no name
+    check, the robot's own CA signing its one server certificate (omnirt.zconf.tls_client)."""
+    conf: dict[str, Any] = {
         "mode": "client",
-        "connect": {"endpoints": [endpoint]},
+        "connect": {"endpoints": [endpoint], "timeout_ms": -1, "exit_on_failure": False},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "timestamping": {"enabled": {"router": True, "peer": True, "client": True}},
         "queries_default_timeout": 600000,
     }
-    transport: dict[str, object] = {}
+    transport: dict[str, Any] = {}
     if creds is not None:
         transport["auth"] = {"usrpwd": {"user": creds.user, "password": creds.password}}
-    if endpoint.startswith("tls/"):
-        if tls_files is None:
-            raise ValueError(f"{endpoint}: a TLS endpoint needs the part's TLS files")
-        ca, cert, key = tls_files
-        transport["link"] = {"tls": {"root_ca_certificate": str(ca), "connect_certificate": str(cert),
-                                     "connect_private_key": str(key), "enable_mtls": True}}
+    tls = tls_client([endpoint], creds)
+    if tls is not None:
+        transport["link"] = {"tls": tls}
     if transport:
         conf["transport"] = transport
     head = (f"// rmw_zenoh session config for robot {cfg.name}'s ROS 2 part (written by omnirt-deploy keys --for ros2).\n"
             "// On the ROS 2 machine: export RMW_IMPLEMENTATION=rmw_zenoh_cpp ZENOH_SESSION_CONFIG_URI=<this file>\n"
-            "// It holds a password: keep it private (mode 0600).\n")
+            "// It holds a password and a private key: keep it private (mode 0600).\n")
     return head + json.dumps(conf, indent=2) + "\n"
