@@ -136,11 +136,20 @@ def test_ros2Node_cannotPutASetpointOrAConfig_andComesBackAfterAMasterRestart(tm
             conf = Series(rig.session, cfg.keys.wheel_config("1"), lambda b: b)
             test = Series(rig.session, cfg.keys.wheel_test("1"), lambda b: b)
             twists = Series(rig.session, cfg.keys.cmd_twist(), lambda b: b)
+            # What it may put, the control that its puts arrive: put until this session hears it
+            # (a put before the router knows of the new subscriber goes nowhere).
+            for _ in range(150):  # 30 s at most
+                node.put(cfg.keys.cmd_twist(), b"from ros2-node")
+                try:
+                    twists.wait(lambda xs: b"from ros2-node" in xs, 0.2, "the node's cmd/twist")  # type: ignore[attr-defined]
+                    break
+                except AssertionError:
+                    continue
+            else:
+                raise AssertionError("the node's cmd/twist never arrived in 30 s")
             node.put(cfg.keys.wheel_setpoint("1"), b"from ros2-node")
             node.put(cfg.keys.wheel_config("1"), b"from ros2-node")
             node.put(cfg.keys.wheel_test("1"), b"from ros2-node")
-            node.put(cfg.keys.cmd_twist(), b"from ros2-node")  # what it may put: the control that puts arrive
-            twists.wait(lambda xs: b"from ros2-node" in xs, 30, "the node's cmd/twist")  # type: ignore[attr-defined]
             wait_wall(lambda: len(heard.snapshot()) >= 20, 30, "20 more setpoints")  # type: ignore[attr-defined]
             assert b"from ros2-node" not in heard.snapshot() + conf.snapshot() + test.snapshot()  # type: ignore[attr-defined]
         finally:
