@@ -130,37 +130,26 @@ class Fusion:
         """Each wheel's mean speed over the period (rad/s; None: no reading). Every wheel is gated
         against the one prediction, then the ones kept are used. Returns which were used."""
         r = self.noise.wheel ** 2
-        used = []
-        rows = []
+        readings = []  # (wheel, H, z, within the gate)
         for i, z in enumerate(speeds):
             if z is None:
-                used.append(False)
                 continue
             H = np.zeros(7)
             H[VX:W + 1] = self.M[i]
-            S = float(H @ self.P @ H) + r
             nu = z - float(H @ self.x)
-            ok = nu * nu <= self.noise.gate ** 2 * S
-            used.append(ok)
-            if ok:
-                rows.append((H, z))
-            else:
-                self.left_out[i] += 1
-        if len(rows) < max(2, self.n - 2) and len(rows) < sum(z is not None for z in speeds):
+            readings.append((i, H, z, nu * nu <= self.noise.gate ** 2 * (float(H @ self.P @ H) + r)))
+        kept = [rd for rd in readings if rd[3]]
+        if len(kept) < max(2, self.n - 2):
             # More than one wheel disagrees at once: the twist changed faster than the model lets
             # it (a push, a collision), not a wheel slipping alone. Use them all.
-            for i, z in enumerate(speeds):
-                if z is not None and not used[i]:
-                    self.left_out[i] -= 1
-            used = [z is not None for z in speeds]
-            rows = []
-            for i, z in enumerate(speeds):
-                if z is not None:
-                    H = np.zeros(7)
-                    H[VX:W + 1] = self.M[i]
-                    rows.append((H, z))
-        for H, z in rows:
+            kept = readings
+        used = [False] * len(speeds)
+        for i, H, z, _ in kept:
+            used[i] = True
             self._update(H, z, r)
+        for i, _, _, _ in readings:
+            if not used[i]:
+                self.left_out[i] += 1
         return used
 
     def gyro(self, rate: float) -> None:

@@ -14,12 +14,11 @@ import socket
 from typing import Any
 
 from ..config import RobotConfig, split_endpoint
+from ..robot import _WILDCARD_HOSTS
 from ..security import Credentials
 from ..zconf import tls_client
 
 __all__ = ["session_endpoint", "session_config"]
-
-_WILDCARDS = ("0.0.0.0", "[::]", "::")
 
 
 def session_endpoint(cfg: RobotConfig, host: str | None = None) -> str:
@@ -33,7 +32,7 @@ def session_endpoint(cfg: RobotConfig, host: str | None = None) -> str:
     ep = eps[0].split("#", 1)[0]
     proto = ep.split("/", 1)[0]
     h, port, _ = split_endpoint("tcp/" + ep.split("/", 1)[1])
-    if h in _WILDCARDS:
+    if h in _WILDCARD_HOSTS:
         h = host or socket.gethostname()
     return f"{proto}/{h}:{port}"
 
